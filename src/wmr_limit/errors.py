@@ -1,0 +1,59 @@
+"""Every error the library raises on purpose derives from :class:`WmrLimitError`.
+
+Messages are built to be shown to a user as one line: they name the file (when there is
+one), the place (key, row, topic, byte offset) and what to do about it.  The CLI maps
+:class:`WmrLimitError` to exit code 2 and prints ``str(err)`` without a traceback.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class WmrLimitError(Exception):
+    """Base class of all wmr-limit errors."""
+
+
+class ConfigError(WmrLimitError):
+    """A robot description or an option is invalid.
+
+    Args:
+        message: what is wrong and how to fix it.
+        path: the file the value came from, if any.
+        key: the dotted key of the offending value, if any.
+    """
+
+    def __init__(self, message: str, *, path: Path | str | None = None, key: str | None = None):
+        self.path = None if path is None else Path(path)
+        self.key = key
+        where = []
+        if self.path is not None:
+            where.append(str(self.path))
+        if key:
+            where.append(f"key '{key}'")
+        prefix = ": ".join(where)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class LogReadError(WmrLimitError):
+    """A log cannot be read, or lacks what the replay needs.
+
+    Args:
+        message: what is wrong and how to fix it.
+        path: the log file.
+        where: the place in the file (row, topic, byte offset), if known.
+    """
+
+    def __init__(self, message: str, *, path: Path | str, where: str | None = None):
+        self.path = Path(path)
+        self.where = where
+        prefix = f"{self.path}" + (f": {where}" if where else "")
+        super().__init__(f"{prefix}: {message}")
+
+
+class OutputError(WmrLimitError):
+    """An output cannot be written where it was asked for."""
+
+
+class LimiterError(WmrLimitError):
+    """The limiter was called with inputs it cannot use (wrong wheel count, non-finite values)."""

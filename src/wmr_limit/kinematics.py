@@ -1,0 +1,176 @@
+"""Kinematics of a robot with steered wheels (paper Eq. 1-8), in the REP 103 robot frame.
+
+A chassis command is a :class:`Twist` (vx, vy in m/s at the robot's reference point p,
+omega in rad/s, counter-clockwise positive).  The velocity of a point q of the rigid body is
+``v(q) = (vx - omega (q_y - p_y), vy + omega (q_x - p_x))`` (Eq. 1 and 5), and the
+instantaneous centre of rotation (ICR) is the point where it vanishes,
+``m = p + (-vy, vx) / omega`` (Eq. 2-4).
+
+Straight motion puts the ICR at infinity.  Instead of the paper's "large but finite
+distance", we use homogeneous coordinates: the direction of the scaled twist
+``(vx, vy, L omega)`` on the unit sphere *is* the ICR (``m - p = L (-u_y, u_x) / u_w``), with
+points at infinity on the equator.  ``L`` is the robot's ``length_scale``.  u and -u are the
+same ICR, driven in opposite directions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wmr_limit.robot import Robot
+
+__all__ = [
+    "Twist",
+    "icr_point",
+    "icr_to_unit",
+    "inverse_kinematics",
+    "nearest_equivalent_angle",
+    "odometry",
+    "twist_to_unit",
+    "unit_to_icr_point",
+    "wheel_velocity",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+class Twist(NamedTuple):
+    """A chassis command, robot frame: vx, vy in m/s at the reference point, omega in rad/s."""
+
+    vx: float
+    vy: float
+    omega: float
+
+    @property
+    def speed(self) -> float:
+        """Translational speed at the reference point, m/s (paper Eq. 29)."""
+        return math.hypot(self.vx, self.vy)
+
+    def is_finite(self) -> bool:
+        return math.isfinite(self.vx) and math.isfinite(self.vy) and math.isfinite(self.omega)
+
+
+def wheel_velocity(robot: Robot, twist: Twist, index: int) -> tuple[float, float]:
+    """Ground velocity (m/s) of wheel ``index``'s contact point for ``twist`` (Eq. 5)."""
+    px, py = robot.reference_point
+    wx, wy = robot.wheels[index].position
+    return (twist.vx - twist.omega * (wy - py), twist.vy + twist.omega * (wx - px))
+
+
+def icr_point(
+    twist: Twist, reference_point: tuple[float, float] = (0.0, 0.0)
+) -> tuple[float, float] | None:
+    """The ICR in the robot frame, m (Eq. 2-4); None when omega = 0 (the ICR is at infinity)."""
+    if twist.omega == 0.0:
+        return None
+    px, py = reference_point
+    return (px - twist.vy / twist.omega, py + twist.vx / twist.omega)
+
+
+def twist_to_unit(twist: Twist, length_scale: float) -> tuple[float, float, float] | None:
+    """The homogeneous ICR of ``twist``: ``(vx, vy, L omega)`` normalised; None for a zero twist."""
+    wz = length_scale * twist.omega
+    norm = math.sqrt(twist.vx * twist.vx + twist.vy * twist.vy + wz * wz)
+    if norm == 0.0 or not math.isfinite(norm):
+        return None
+    return (twist.vx / norm, twist.vy / norm, wz / norm)
+
+
+def unit_to_icr_point(
+    u: tuple[float, float, float],
+    length_scale: float,
+    reference_point: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float] | None:
+    """The ICR (m, robot frame) of a homogeneous ICR ``u``; None when it lies at infinity."""
+    ux, uy, uw = u
+    if abs(uw) < 1e-12:
+        return None
+    return (
+        reference_point[0] - length_scale * uy / uw,
+        reference_point[1] + length_scale * ux / uw,
+    )
+
+
+def icr_to_unit(
+    point: tuple[float, float],
+    length_scale: float,
+    reference_point: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float, float]:
+    """The homogeneous ICR (positive omega) of a finite ICR ``point`` (m, robot frame)."""
+    mx = (point[0] - reference_point[0]) / length_scale
+    my = (point[1] - reference_point[1]) / length_scale
+    norm = math.sqrt(mx * mx + my * my + 1.0)
+    return (my / norm, -mx / norm, 1.0 / norm)
+
+
+def nearest_equivalent_angle(angle: float, reference: float) -> float:
+    """Of ``angle + k pi`` the one nearest ``reference`` (Eq. 8: a wheel drives both ways)."""
+    return angle + math.pi * round((reference - angle) / math.pi)
+
+
+def inverse_kinematics(
+    robot: Robot, twist: Twist, reference_angles: tuple[float, ...] | None = None
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Steering angles (rad) and wheel ground speeds (m/s) that realise ``twist`` (Eq. 5-8).
+
+    Of ``phi`` and ``phi +- pi`` the angle nearest ``reference_angles[i]`` is chosen and the
+    wheel speed takes the matching sign (Eq. 8).  A wheel at the ICR (zero speed) keeps its
+    reference angle: any angle serves there.  Divide the speeds by the wheel radius for the
+    drive joints' angular speed (Eq. 7).
+    """
+    refs = reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
+    angles = []
+    speeds = []
+    for index in range(len(robot.wheels)):
+        vx, vy = wheel_velocity(robot, twist, index)
+        speed = math.hypot(vx, vy)
+        if speed < 1e-12:
+            angles.append(refs[index])
+            speeds.append(0.0)
+            continue
+        heading = math.atan2(vy, vx)
+        angle = nearest_equivalent_angle(heading, refs[index])
+        angles.append(angle)
+        speeds.append(speed if math.cos(angle - heading) > 0 else -speed)
+    return tuple(angles), tuple(speeds)
+
+
+def _rigid_matrix(robot: Robot) -> FloatArray:
+    """The 2N x 3 matrix A with (v_1x, v_1y, ..., v_Nx, v_Ny) = A (vx, vy, omega) (Eq. 5)."""
+    px, py = robot.reference_point
+    rows = []
+    for wheel in robot.wheels:
+        wx, wy = wheel.position
+        rows.append((1.0, 0.0, -(wy - py)))
+        rows.append((0.0, 1.0, wx - px))
+    return np.asarray(rows, dtype=np.float64)
+
+
+def odometry(
+    robot: Robot, steer: FloatArray, wheel_speed: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The least-squares rigid twist of measured wheels, and the RMS slip (m/s).
+
+    Args:
+        robot: the robot.
+        steer: steering angles, rad, shape (..., N).
+        wheel_speed: signed wheel ground speeds, m/s, shape (..., N) (drive rate times radius).
+
+    Returns:
+        ``(twist, slip)``: twist of shape (..., 3) as (vx, vy, omega), and the RMS over wheels
+        of the difference between each wheel's velocity and the rigid twist's velocity at that
+        wheel, m/s, shape (...).  Zero slip means every wheel agrees on one ICR and speed.
+    """
+    steer = np.asarray(steer, dtype=np.float64)
+    wheel_speed = np.asarray(wheel_speed, dtype=np.float64)
+    matrix = _rigid_matrix(robot)
+    velocities = np.stack((wheel_speed * np.cos(steer), wheel_speed * np.sin(steer)), axis=-1)
+    stacked = velocities.reshape(*velocities.shape[:-2], 2 * len(robot.wheels))
+    twist = stacked @ np.linalg.pinv(matrix).T
+    residual = stacked - twist @ matrix.T
+    slip = np.sqrt(np.sum(residual * residual, axis=-1) / len(robot.wheels))
+    return twist, slip

@@ -1,0 +1,570 @@
+"""The limiter: the closest feasible chassis command for the next tick (the paper, end to end).
+
+One call of :meth:`Limiter.step` does the paper's control tick:
+
+1. steering windows of every wheel for the next tick (Eq. 9-13, :mod:`wmr_limit.limits`);
+2. the desired ICR (Eq. 2-4) as a homogeneous ICR, so straight motion is no special case;
+3. the cheap check (Eq. 14-15): a desired command that every wheel admits, and whose wheel
+   speeds keep their bounds, passes unchanged;
+4. otherwise the closest feasible ICR (Eq. 16-28, :mod:`wmr_limit.region`);
+5. the command on that ICR (Eq. 29-31, see *Magnitude* below), within the wheel speed and
+   acceleration bounds, which for a fixed ICR are one interval of the twist's size;
+6. steering set values (inside every window) and wheel speeds (Eq. 5-8).
+
+Magnitude.  Once the ICR is fixed, the command is ``lambda * u`` for a unit scaled twist
+``u`` and the steering set values do not depend on ``lambda``.  ``speed_rule="project"``
+(default) takes the command with that ICR closest to the desired one in the scaled norm,
+``lambda = u . (vx, vy, L omega)_des``; it never exceeds the desired command's size, keeps a
+turn on the spot turning, and is continuous through omega = 0.  ``speed_rule="paper"`` keeps
+the desired translational speed (Eq. 29-31: ``omega = |v| / |m|``, sign from the desired
+motion) and falls back to ``project`` when the desired or the chosen ICR leaves no
+translation to keep (a turn on the spot, where Eq. 30 would collapse to standstill).
+
+Spin guard.  A modified command never turns faster than
+``max(|omega_des|, |omega_prev|) + spin_margin``, ``omega_prev`` being the previous output:
+a chosen ICR close to the reference point cannot spin the robot up (the danger of Eq. 30
+with a small ``|m|``).  The guard only shrinks ``lambda``; the ICR stays.
+
+Priority when bounds conflict: steering windows (always kept), wheel speed, wheel
+acceleration, spin guard.  A bound that cannot be met together with those before it is
+dropped and reported in ``flags`` as ``bounds_conflict``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+from wmr_limit.errors import LimiterError
+from wmr_limit.kinematics import Twist, unit_to_icr_point
+from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
+from wmr_limit.region import (
+    FEASIBILITY_TOLERANCE,
+    Region,
+    Vec3,
+    WheelConstraint,
+    closest_feasible,
+    max_violation,
+    region_fast,
+)
+from wmr_limit.robot import Robot
+
+__all__ = ["Case", "Limiter", "LimiterOptions", "StepResult", "WheelState", "limit_command"]
+
+Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_violating"]
+"""Which rule decided a tick.
+
+* ``feasible``: the desired command keeps every limit and passes unchanged.
+* ``standstill``: the desired command is zero; wheels hold their angles (braking their rate).
+* ``scaled``: the desired ICR is admitted but a wheel speed or acceleration bound is not;
+  the command keeps the ICR and shrinks.
+* ``edge``: the ICR moved onto a border line of the region (Fig. 6a).
+* ``vertex``: the ICR moved onto a corner of the region (Fig. 6b).
+* ``least_violating``: no ICR is admitted by every wheel (measured wheels disagree); the ICR
+  that minimises the largest window violation is used and every set value is clamped into
+  its window.
+"""
+
+SpeedRule = Literal["project", "paper"]
+
+_STANDSTILL = 1e-12  # scaled twist size (m/s) below which a command counts as zero
+_AT_ICR = 1e-9  # wheel speed per unit command size below which a wheel counts as at the ICR
+_PI = math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class LimiterOptions:
+    """Tuning of the limiter; the defaults are the documented behaviour.
+
+    Attributes:
+        window_model: ``"corrected"`` Eq. 12 (default) or ``"paper"`` (as printed).
+        speed_rule: ``"project"`` (default) or ``"paper"``, see the module docstring.
+        spin_margin: rad/s the spin guard allows above ``max(|omega_des|, |omega_prev|)``.
+        tolerance: rad, slack of the admission test and of set values on a window's edge.
+        violation_resolution: rad, how finely the least violation is searched for.
+    """
+
+    window_model: WindowModel = "corrected"
+    speed_rule: SpeedRule = "project"
+    spin_margin: float = 0.05
+    tolerance: float = FEASIBILITY_TOLERANCE
+    violation_resolution: float = 1e-7
+
+    def validate(self) -> None:
+        """Raise :class:`LimiterError` naming the option and the allowed values."""
+        if self.window_model not in ("corrected", "paper"):
+            raise LimiterError(
+                f"window_model must be 'corrected' or 'paper', got {self.window_model!r}"
+            )
+        if self.speed_rule not in ("project", "paper"):
+            raise LimiterError(f"speed_rule must be 'project' or 'paper', got {self.speed_rule!r}")
+        for name in ("spin_margin", "tolerance", "violation_resolution"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise LimiterError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class WheelState:
+    """The state of every wheel at the current tick, in the robot's wheel order.
+
+    Attributes:
+        steer: steering angles, rad (unwrapped or not; set values follow the same branch).
+        steer_rate: steering rates, rad/s (measured, or Eq. 9-10's prediction).
+        drive: drive joint angular speeds, rad/s, or None when unknown (then the wheel
+            acceleration bound is not applied).
+    """
+
+    steer: Sequence[float]
+    steer_rate: Sequence[float]
+    drive: Sequence[float] | None = None
+
+    @classmethod
+    def at_rest(cls, count: int, steer: Sequence[float] | None = None) -> WheelState:
+        """Wheels standing still at the given angles (default 0)."""
+        angles = tuple(steer) if steer is not None else (0.0,) * count
+        return cls(angles, (0.0,) * count, (0.0,) * count)
+
+
+class StepResult(NamedTuple):
+    """Everything one tick decided, for control and for diagnosis.
+
+    Attributes:
+        command: the command to send, (vx, vy) m/s at the reference point, omega rad/s.
+        desired: the desired command as given.
+        feasible: the desired command keeps every limit (windows and wheel bounds).
+        modified: ``command`` differs from ``desired``.
+        case: which rule decided the tick, see :data:`Case`.
+        flags: further facts: ``wheel_speed``, ``wheel_accel`` (that bound shrank the
+            command), ``spin_guard``, ``bounds_conflict``, ``icr_on_wheel``,
+            ``through_infinity`` (omega changed sign against the desired one: the ICR is led
+            out through infinity towards the desired side, Fig. 7).
+        desired_icr: homogeneous ICR of ``desired`` (None for a zero command).
+        chosen_icr: homogeneous ICR the wheels are steered to (None at standstill).
+        distance: angle between the two, rad (0 when feasible).
+        violation: the largest window violation of the chosen ICR, rad (0 unless
+            ``least_violating``).
+        window_bounds: per wheel ``(lo, hi, rate_lo, rate_hi, base)``, see :attr:`windows`.
+        steer_set: steering set values, rad, each inside its window.
+        wheel_speed_set: signed wheel ground speeds, m/s.
+        drive_set: drive joint angular speeds, rad/s (``wheel_speed_set / radius``).
+        length_scale: the robot's L, m.
+        reference_point: the robot's reference point, m.
+    """
+
+    command: Twist
+    desired: Twist
+    feasible: bool
+    modified: bool
+    case: Case
+    flags: tuple[str, ...]
+    desired_icr: Vec3 | None
+    chosen_icr: Vec3 | None
+    distance: float
+    violation: float
+    window_bounds: tuple[tuple[float, float, float, float, float], ...]
+    steer_set: tuple[float, ...]
+    wheel_speed_set: tuple[float, ...]
+    drive_set: tuple[float, ...]
+    length_scale: float
+    reference_point: tuple[float, float]
+
+    @property
+    def windows(self) -> tuple[SteeringWindow, ...]:
+        """Every wheel's steering window for the next tick (Eq. 13)."""
+        return tuple(SteeringWindow(*bounds) for bounds in self.window_bounds)
+
+    def icr_point(
+        self, which: Literal["desired", "chosen"] = "chosen"
+    ) -> tuple[float, float] | None:
+        """The ICR in the robot frame, m; None at infinity or standstill."""
+        u = self.chosen_icr if which == "chosen" else self.desired_icr
+        if u is None:
+            return None
+        return unit_to_icr_point(u, self.length_scale, self.reference_point)
+
+
+class Limiter:
+    """The paper's limiter for one robot.
+
+    The only state kept between ticks is the previous output command (for the spin guard);
+    :meth:`reset` clears it.  Deterministic; no I/O.
+
+    Example:
+        >>> from wmr_limit import Limiter, Twist, WheelState, paper_robot
+        >>> limiter = Limiter(paper_robot())
+        >>> result = limiter.step(Twist(1.0, 0.0, 0.0), WheelState.at_rest(4))
+        >>> result.case, result.command
+        ('feasible', Twist(vx=1.0, vy=0.0, omega=0.0))
+    """
+
+    def __init__(self, robot: Robot, options: LimiterOptions | None = None) -> None:
+        self.robot = robot
+        self.options = options if options is not None else LimiterOptions()
+        self.options.validate()
+        scale = robot.length_scale
+        px, py = robot.reference_point
+        period = robot.period
+        self._scale = scale
+        self._period = period
+        self._count = len(robot.wheels)
+        self._radii = tuple(w.radius for w in robot.wheels)
+        self._offsets = tuple(
+            ((w.position[0] - px) / scale, (w.position[1] - py) / scale) for w in robot.wheels
+        )
+        self._steer_limits = tuple(
+            (w.limits.steer_rate, w.limits.steer_accel * period) for w in robot.wheels
+        )
+        self._has_wheel_bounds = any(
+            w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
+            for w in robot.wheels
+        )
+        self._previous: Twist | None = None
+
+    @property
+    def previous(self) -> Twist | None:
+        """The last command :meth:`step` returned (None after :meth:`reset`)."""
+        return self._previous
+
+    def reset(self) -> None:
+        """Forget the previous output (start of a new run)."""
+        self._previous = None
+
+    def windows(self, state: WheelState) -> tuple[SteeringWindow, ...]:
+        """Every wheel's steering window for the next tick (Eq. 9-13)."""
+        self._check_state(state)
+        return tuple(SteeringWindow(*bounds) for bounds in self._window_bounds(state))
+
+    def constraints(self, state: WheelState) -> tuple[WheelConstraint, ...]:
+        """The windows as constraints on the homogeneous ICR (see :mod:`wmr_limit.region`)."""
+        self._check_state(state)
+        return self._constraints(self._window_bounds(state))
+
+    def region(self, state: WheelState) -> Region:
+        """The feasible ICR region for the next tick, as data (for plots and analysis)."""
+        return region_fast(self.constraints(state))
+
+    def step(self, desired: Twist, state: WheelState) -> StepResult:
+        """Limit ``desired`` for the next tick, given the wheels' current ``state``.
+
+        Raises:
+            LimiterError: wrong number of wheels in ``state``, or a non-finite value.
+        """
+        result = self._limit(desired, state, self._previous)
+        self._previous = result.command
+        return result
+
+    # -- internals ---------------------------------------------------------------------------
+
+    def _check_state(self, state: WheelState) -> None:
+        n = self._count
+        arrays = [("steer", state.steer), ("steer_rate", state.steer_rate)]
+        if state.drive is not None:
+            arrays.append(("drive", state.drive))
+        for name, values in arrays:
+            if len(values) != n:
+                raise LimiterError(
+                    f"wheel state '{name}' has {len(values)} values but robot"
+                    f" '{self.robot.name}' has {n} wheels ({', '.join(self.robot.wheel_names)})"
+                )
+            for i, v in enumerate(values):
+                if not math.isfinite(v):
+                    raise LimiterError(
+                        f"wheel state '{name}' of wheel '{self.robot.wheels[i].name}' is {v!r};"
+                        " every value must be finite"
+                    )
+
+    def _window_bounds(self, state: WheelState) -> list[tuple[float, float, float, float, float]]:
+        period = self._period
+        if self.options.window_model != "corrected":
+            return [
+                astuple_window(
+                    steering_window(
+                        float(angle),
+                        float(rate),
+                        period=period,
+                        max_rate=rmax,
+                        max_accel=step / period,
+                        model=self.options.window_model,
+                    )
+                )
+                for angle, rate, (rmax, step) in zip(
+                    state.steer, state.steer_rate, self._steer_limits, strict=True
+                )
+            ]
+        bounds = []
+        for angle, rate, (rmax, step) in zip(
+            state.steer, state.steer_rate, self._steer_limits, strict=True
+        ):
+            # Eq. 11-13 with Eq. 12 corrected; see wmr_limit.limits.steering_window.
+            rate_lo = rate - step
+            if rate_lo < -rmax:
+                rate_lo = -rmax
+            rate_hi = rate + step
+            if rate_hi > rmax:
+                rate_hi = rmax
+            if rate_lo > rate_hi:
+                rate_lo = rate_hi = rate - step if rate > 0 else rate + step
+            bounds.append(
+                (angle + rate_lo * period, angle + rate_hi * period, rate_lo, rate_hi, float(angle))
+            )
+        return bounds
+
+    def _constraints(
+        self, bounds: Sequence[tuple[float, float, float, float, float]]
+    ) -> tuple[WheelConstraint, ...]:
+        # Widened by the tolerance: a zero-width window (a wheel braking from over-speed, or
+        # the literal Eq. 12 at full rate) would make the region a point rounding can lose.
+        slack = self.options.tolerance
+        return tuple(
+            WheelConstraint.make(dx, dy, b[0] - slack, b[1] + slack)
+            for (dx, dy), b in zip(self._offsets, bounds, strict=True)
+        )
+
+    def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
+        n = self._count
+        drive = state.drive
+        total = (
+            sum(state.steer) + sum(state.steer_rate) + (sum(drive) if drive is not None else 0.0)
+        )
+        if (
+            len(state.steer) != n
+            or len(state.steer_rate) != n
+            or (drive is not None and len(drive) != n)
+            or not math.isfinite(total)
+        ):
+            self._check_state(state)
+        vx_des, vy_des, omega_des = desired
+        if not math.isfinite(vx_des + vy_des + omega_des):
+            raise LimiterError(f"desired command {tuple(desired)} is not finite")
+        options = self.options
+        scale = self._scale
+        period = self._period
+        tolerance = options.tolerance
+        bounds = self._window_bounds(state)
+        flags: list[str] = []
+
+        wz = omega_des * scale
+        size = math.sqrt(vx_des * vx_des + vy_des * vy_des + wz * wz)
+        if size < _STANDSTILL:
+            # Hold the angles, braking the steering rate as hard as the window allows.
+            steer = tuple(b[4] + min(max(0.0, b[2]), b[3]) * period for b in bounds)
+            zero = (0.0,) * n
+            command = Twist(0.0, 0.0, 0.0)
+            moved = tuple(desired) != (0.0, 0.0, 0.0)  # below _STANDSTILL but not zero
+            return StepResult(
+                command,
+                desired,
+                not moved,
+                moved,
+                "standstill",
+                (),
+                None,
+                None,
+                0.0,
+                0.0,
+                tuple(bounds),
+                steer,
+                zero,
+                zero,
+                scale,
+                self.robot.reference_point,
+            )
+        target: Vec3 = (vx_des / size, vy_des / size, wz / size)
+
+        headings, gains, inside = self._headings(target, bounds, tolerance)
+        case: Case
+        violation = 0.0
+        if inside:
+            chosen, distance, case = target, 0.0, "feasible"
+        else:
+            constraints = self._constraints(bounds)
+            found = closest_feasible(constraints, target, tolerance)
+            if found is not None:
+                chosen, distance, case = found
+            else:
+                chosen, violation = _least_violating(constraints, target, options)
+                distance = math.acos(
+                    min(
+                        1.0,
+                        abs(chosen[0] * target[0] + chosen[1] * target[1] + chosen[2] * target[2]),
+                    )
+                )
+                case = "least_violating"
+            headings, gains, _ = self._headings(chosen, bounds, tolerance)
+
+        # Steering set values (Eq. 6 and 8): of phi and phi + pi the one in the window.
+        steer_set = []
+        signs = []
+        for heading, b in zip(headings, bounds, strict=True):
+            lo, hi = b[0], b[1]
+            if heading is None:
+                if "icr_on_wheel" not in flags:
+                    flags.append("icr_on_wheel")
+                steer_set.append(b[4] + min(max(0.0, b[2]), b[3]) * period)
+                signs.append(1.0)
+                continue
+            angle = heading + _PI * round((0.5 * (lo + hi) - heading) / _PI)
+            steer_set.append(lo if angle < lo else hi if angle > hi else angle)
+            signs.append(1.0 if math.cos(angle - heading) > 0 else -1.0)
+
+        # Magnitude: the wanted size of the command on the chosen ICR, then its bounds.
+        if case == "feasible":
+            wanted = size
+        elif (
+            options.speed_rule == "paper"
+            and math.hypot(vx_des, vy_des) > _STANDSTILL
+            and math.hypot(chosen[0], chosen[1]) > 1e-9
+        ):
+            wanted = math.hypot(vx_des, vy_des) / math.hypot(chosen[0], chosen[1])
+        else:
+            wanted = vx_des * chosen[0] + vy_des * chosen[1] + wz * chosen[2]
+        intervals = self._wheel_intervals(gains, signs, drive) if self._has_wheel_bounds else []
+        feasible = case == "feasible" and all(
+            b_lo - 1e-12 <= wanted <= b_hi + 1e-12 for _, b_lo, b_hi in intervals
+        )
+        if case == "feasible" and not feasible:
+            case = "scaled"
+        if case != "feasible" and abs(chosen[2]) > 1e-15:
+            previous_omega = abs(previous.omega) if previous is not None else 0.0
+            cap = max(abs(omega_des), previous_omega) + options.spin_margin
+            reach = cap * scale / abs(chosen[2])
+            intervals.append(("spin_guard", -reach, reach))
+        magnitude = wanted
+        if intervals:
+            lo_m, hi_m = -math.inf, math.inf
+            for name, b_lo, b_hi in intervals:
+                new_lo, new_hi = max(lo_m, b_lo), min(hi_m, b_hi)
+                if new_lo > new_hi:
+                    if "bounds_conflict" not in flags:
+                        flags.append("bounds_conflict")
+                    continue
+                if not (b_lo <= wanted <= b_hi) and name not in flags:
+                    flags.append(name)
+                lo_m, hi_m = new_lo, new_hi
+            magnitude = min(max(wanted, lo_m), hi_m)
+
+        if feasible:
+            command = desired
+        else:
+            command = Twist(
+                magnitude * chosen[0], magnitude * chosen[1], magnitude * chosen[2] / scale
+            )
+            if command.omega * omega_des < 0:
+                flags.append("through_infinity")
+        speeds = tuple(sign * gain * magnitude for sign, gain in zip(signs, gains, strict=True))
+        return StepResult(
+            command,
+            desired,
+            feasible,
+            not feasible,
+            case,
+            tuple(flags),
+            target,
+            chosen,
+            distance,
+            violation,
+            tuple(bounds),
+            tuple(steer_set),
+            speeds,
+            tuple(s / r for s, r in zip(speeds, self._radii, strict=True)),
+            scale,
+            self.robot.reference_point,
+        )
+
+    def _headings(
+        self,
+        u: Vec3,
+        bounds: Sequence[tuple[float, float, float, float, float]],
+        tolerance: float,
+    ) -> tuple[list[float | None], list[float], bool]:
+        """Per wheel: heading of its velocity for ICR ``u`` (None at the ICR), its speed per
+        unit command size, and whether every heading lies in its window (Eq. 14-15)."""
+        ux, uy, uw = u
+        headings: list[float | None] = []
+        gains = []
+        inside = True
+        for (dx, dy), b in zip(self._offsets, bounds, strict=True):
+            vx = ux - uw * dy
+            vy = uy + uw * dx
+            gain = math.hypot(vx, vy)
+            if gain < _AT_ICR:
+                gains.append(0.0)
+                headings.append(None)
+                continue
+            gains.append(gain)
+            heading = math.atan2(vy, vx)
+            headings.append(heading)
+            width = b[1] - b[0]
+            if inside and width < _PI:
+                offset = (heading - b[0]) % _PI
+                if width + tolerance < offset < _PI - tolerance:
+                    inside = False
+        return headings, gains, inside
+
+    def _wheel_intervals(
+        self, gains: Sequence[float], signs: Sequence[float], drive: Sequence[float] | None
+    ) -> list[tuple[str, float, float]]:
+        """The command sizes each wheel's speed and acceleration bound allows (Eq. 15, 2nd
+        line): with the ICR fixed every wheel speed is linear in the size."""
+        intervals: list[tuple[str, float, float]] = []
+        period = self._period
+        for i, wheel in enumerate(self.robot.wheels):
+            gain = gains[i]
+            if gain < _AT_ICR:
+                continue
+            limits = wheel.limits
+            if limits.wheel_speed is not None:
+                reach = limits.wheel_speed / gain
+                intervals.append(("wheel_speed", -reach, reach))
+            if limits.wheel_accel is not None and drive is not None:
+                current = float(drive[i]) * self._radii[i]
+                slope = signs[i] * gain
+                a = (current - limits.wheel_accel * period) / slope
+                b = (current + limits.wheel_accel * period) / slope
+                intervals.append(("wheel_accel", min(a, b), max(a, b)))
+        return intervals
+
+
+def astuple_window(window: SteeringWindow) -> tuple[float, float, float, float, float]:
+    return (window.lo, window.hi, window.rate_lo, window.rate_hi, window.base)
+
+
+def limit_command(
+    robot_or_limiter: Limiter | Robot,
+    desired: Twist,
+    state: WheelState,
+    *,
+    previous: Twist | None = None,
+) -> StepResult:
+    """The stateless form of :meth:`Limiter.step`; ``previous`` is the last output (spin guard)."""
+    limiter = (
+        robot_or_limiter if isinstance(robot_or_limiter, Limiter) else Limiter(robot_or_limiter)
+    )
+    return limiter._limit(desired, state, previous)
+
+
+def _least_violating(
+    constraints: tuple[WheelConstraint, ...], target: Vec3, options: LimiterOptions
+) -> tuple[Vec3, float]:
+    """The ICR that minimises the largest window violation, and that violation (rad).
+
+    Every window is widened by the same margin until some ICR is admitted by all (bisection
+    on the margin, to ``options.violation_resolution``); of those, the one nearest ``target``.
+    """
+    upper = max_violation(constraints, target)
+    best: Vec3 = target
+    lower = 0.0
+    while upper - lower > options.violation_resolution:
+        middle = 0.5 * (lower + upper)
+        found = closest_feasible(
+            tuple(c.widened(middle) for c in constraints), target, options.tolerance
+        )
+        if found is None:
+            lower = middle
+        else:
+            best = found[0]
+            upper = middle
+    return best, max_violation(constraints, best)

@@ -1,0 +1,479 @@
+"""The feasible ICR region (paper Eq. 14-28, Fig. 2-6), on the sphere of homogeneous ICRs.
+
+Every ICR is a unit vector ``u`` of the scaled twist ``(vx, vy, L omega)`` (see
+:mod:`wmr_limit.kinematics`); ``u`` and ``-u`` are the same ICR.  Wheel i, at ``(dx, dy)``
+from the reference point in units of L, moves with velocity ``(u_x - u_w dy, u_y + u_w dx)``.
+It admits the ICR (Eq. 15) when that velocity's direction, modulo pi (Eq. 8), lies in its
+steering window ``[lo, hi]``.
+
+* A window edge ``beta`` gives the border line of the paper's Fig. 2(b): the ICRs for which
+  the wheel points exactly at ``beta``.  On the sphere it is the great circle
+  ``n(beta) . u = 0`` with ``n(beta) = (-sin beta, cos beta, cos beta dx + sin beta dy)``; in
+  the plane, the line through the wheel perpendicular to ``beta`` (Eq. 16-17).
+* With ``g(beta) = n(beta) . u = |v| sin(theta - beta)`` the wheel admits ``u`` iff
+  ``g(lo) g(hi) <= 0``: the double wedge of Fig. 2(b) with its apex at the wheel (that is
+  the ``arctan`` rather than ``atan2`` of Eq. 14).  A window of width pi or more admits all.
+* The region's border is made of the pieces of those circles that every other wheel admits
+  (Fig. 3-5).  :func:`region_fast` classifies each circle's pieces from one crossing pair and
+  one sign test per other wheel (the role of the decision matrix of Fig. 4);
+  :func:`region_reference` splits every circle at all crossings and tests one point per piece.
+* The closest feasible ICR (Eq. 26-28, Fig. 6) minimises the angle between homogeneous ICRs,
+  ``acos |u . u*|``.  Near the robot this is the paper's Euclidean distance divided by L; it
+  stays finite through infinity, so straight motion needs no special case and an ICR that
+  switches sides far from the robot is led out through infinity (Fig. 7), while one that
+  switches within about L of the reference point crosses directly.  :func:`closest_feasible`
+  finds it without building the region (projections onto the circles, then their
+  intersections, nearest first, with early exit); :meth:`Region.closest` projects onto the
+  region's pieces and clamps to their ends, as Fig. 6 draws it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+__all__ = [
+    "BorderCircle",
+    "Region",
+    "RegionPiece",
+    "WheelConstraint",
+    "admits",
+    "admits_all",
+    "border_circles",
+    "closest_feasible",
+    "max_violation",
+    "region_fast",
+    "region_reference",
+    "wheel_violation",
+]
+
+Vec3 = tuple[float, float, float]
+Side = Literal["lo", "hi"]
+
+FEASIBILITY_TOLERANCE = 1e-9
+"""Default tolerance (rad, as the sine of an angle) of the admission test."""
+
+_TINY = 1e-12
+_PI = math.pi
+
+
+class WheelConstraint(NamedTuple):
+    """One wheel's steering window, in the scaled frame of the ICR sphere.
+
+    Build it with :meth:`make`, which fills in the cosines and sines of the window edges.
+
+    Attributes:
+        dx, dy: wheel position minus reference point, divided by L.
+        lo, hi: the steering window, rad (``hi >= lo``).
+        cos_lo, sin_lo, cos_hi, sin_hi: cosines and sines of ``lo`` and ``hi``.
+    """
+
+    dx: float
+    dy: float
+    lo: float
+    hi: float
+    cos_lo: float
+    sin_lo: float
+    cos_hi: float
+    sin_hi: float
+
+    @classmethod
+    def make(cls, dx: float, dy: float, lo: float, hi: float) -> WheelConstraint:
+        return cls(dx, dy, lo, hi, math.cos(lo), math.sin(lo), math.cos(hi), math.sin(hi))
+
+    @property
+    def free(self) -> bool:
+        """True when the window spans pi or more: every ICR is admitted."""
+        return self.hi - self.lo >= math.pi
+
+    def widened(self, margin: float) -> WheelConstraint:
+        return WheelConstraint.make(self.dx, self.dy, self.lo - margin, self.hi + margin)
+
+    def normal(self, side: Side) -> Vec3:
+        """Unit normal of the border circle of window edge ``side``."""
+        if side == "lo":
+            c, s = self.cos_lo, self.sin_lo
+        else:
+            c, s = self.cos_hi, self.sin_hi
+        z = c * self.dx + s * self.dy
+        norm = math.sqrt(1.0 + z * z)
+        return (-s / norm, c / norm, z / norm)
+
+
+def _dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _normalized(a: Vec3) -> Vec3 | None:
+    norm = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if norm < _TINY:
+        return None
+    return (a[0] / norm, a[1] / norm, a[2] / norm)
+
+
+def admits(c: WheelConstraint, u: Vec3, tolerance: float = FEASIBILITY_TOLERANCE) -> bool:
+    """Eq. 15 for one wheel: does the wheel admit the homogeneous ICR ``u``?"""
+    return admits_all((c,), u, tolerance)
+
+
+def admits_all(
+    constraints: Sequence[WheelConstraint], u: Vec3, tolerance: float = FEASIBILITY_TOLERANCE
+) -> bool:
+    """Eq. 15 for every wheel: is ``u`` inside the feasible region?
+
+    ``tolerance`` is the sine of the angle by which a wheel may miss its window.
+    """
+    ux, uy, uw = u
+    for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in constraints:
+        if hi - lo >= _PI:
+            continue
+        vx = ux - uw * dy
+        vy = uy + uw * dx
+        # Within about 1e-12 of the wheel (the singular point) its heading is rounding noise
+        # and any steering angle serves; hence the absolute part of the slack.
+        slack = tolerance * math.hypot(vx, vy) + _TINY
+        g_lo = cos_lo * vy - sin_lo * vx
+        g_hi = cos_hi * vy - sin_hi * vx
+        if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
+            return False
+    return True
+
+
+def wheel_violation(c: WheelConstraint, u: Vec3) -> float:
+    """How far (rad) wheel ``c``'s direction for ICR ``u`` lies outside its window (0 inside)."""
+    width = c.hi - c.lo
+    if width >= math.pi:
+        return 0.0
+    vx = u[0] - u[2] * c.dy
+    vy = u[1] + u[2] * c.dx
+    if math.hypot(vx, vy) < _TINY:
+        return 0.0
+    offset = (math.atan2(vy, vx) - c.lo) % math.pi
+    if offset <= width:
+        return 0.0
+    return min(offset - width, math.pi - offset)
+
+
+def max_violation(constraints: Sequence[WheelConstraint], u: Vec3) -> float:
+    """The largest :func:`wheel_violation` over all wheels, rad."""
+    return max((wheel_violation(c, u) for c in constraints), default=0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class BorderCircle:
+    """A border line of one wheel's double wedge: the great circle ``normal . u = 0``.
+
+    Points are ``cos(t) e1 + sin(t) e2`` for ``t`` in ``[0, pi)``; ``t = 0`` is the point at
+    infinity of the line (``e1`` is a pure translation), and ``t`` runs along the line from one
+    end to the other.
+    """
+
+    wheel: int
+    side: Side
+    normal: Vec3
+    e1: Vec3
+    e2: Vec3
+
+    def point(self, t: float) -> Vec3:
+        c, s = math.cos(t), math.sin(t)
+        e1, e2 = self.e1, self.e2
+        return (c * e1[0] + s * e2[0], c * e1[1] + s * e2[1], c * e1[2] + s * e2[2])
+
+    def parameter(self, u: Vec3) -> float:
+        """The parameter t in [0, pi) of the point of this circle nearest ``u`` (or ``-u``)."""
+        return math.atan2(_dot(u, self.e2), _dot(u, self.e1)) % math.pi
+
+
+def border_circles(constraints: Sequence[WheelConstraint]) -> tuple[BorderCircle, ...]:
+    """The two border circles (lo, hi) of every wheel whose window is narrower than pi."""
+    circles = []
+    for index, c in enumerate(constraints):
+        if c.free:
+            continue
+        sides: tuple[Side, Side] = ("lo", "hi")
+        for side in sides:
+            normal = c.normal(side)
+            planar = math.hypot(normal[0], normal[1])
+            e1 = (-normal[1] / planar, normal[0] / planar, 0.0)
+            e2 = _cross(normal, e1)
+            circles.append(BorderCircle(index, side, normal, e1, e2))
+    return tuple(circles)
+
+
+@dataclass(frozen=True, slots=True)
+class RegionPiece:
+    """A valid piece of a border line: the arc ``start <= t <= end`` of ``circle``.
+
+    ``start`` is in ``[0, pi)`` and ``end`` in ``[start, start + pi]``.  An arc that contains
+    ``t = 0`` (mod pi) passes through infinity: in the plane it is two rays (or a ray, when it
+    ends there).  ``start == end`` is a single point.
+    """
+
+    circle: BorderCircle
+    start: float
+    end: float
+
+    @property
+    def length(self) -> float:
+        return self.end - self.start
+
+    def contains(self, t: float, tolerance: float = 0.0) -> bool:
+        offset = (t - self.start) % math.pi
+        return offset <= self.length + tolerance or offset >= math.pi - tolerance
+
+    def closest(self, u: Vec3) -> tuple[Vec3, float]:
+        """The point of this piece nearest ``u`` and the cosine of its angle to ``u`` (Fig. 6)."""
+        candidates = [self.start, self.end]
+        t = self.circle.parameter(u)
+        if self.contains(t):
+            candidates.append(t)
+        best_point = self.circle.point(self.start)
+        best_cos = -1.0
+        for t in candidates:
+            point = self.circle.point(t)
+            cosine = abs(_dot(point, u))
+            if cosine > best_cos:
+                best_point, best_cos = point, cosine
+        return best_point, best_cos
+
+
+@dataclass(frozen=True, slots=True)
+class Region:
+    """The feasible ICR region for the next tick, as the valid pieces of all border lines."""
+
+    constraints: tuple[WheelConstraint, ...]
+    circles: tuple[BorderCircle, ...]
+    pieces: tuple[RegionPiece, ...]
+
+    @property
+    def unconstrained(self) -> bool:
+        """True when no wheel constrains the ICR (every window spans pi or more)."""
+        return not self.circles
+
+    @property
+    def empty(self) -> bool:
+        """True when no ICR is admitted by every wheel (measured wheels that disagree)."""
+        return bool(self.circles) and not self.pieces
+
+    def pieces_of(self, wheel: int, side: Side) -> tuple[RegionPiece, ...]:
+        return tuple(p for p in self.pieces if p.circle.wheel == wheel and p.circle.side == side)
+
+    def contains(self, u: Vec3, tolerance: float = FEASIBILITY_TOLERANCE) -> bool:
+        return admits_all(self.constraints, u, tolerance)
+
+    def closest(self, u: Vec3) -> tuple[Vec3, float] | None:
+        """The feasible ICR nearest ``u`` and its angle (rad), by projection onto the pieces.
+
+        Returns ``(u, 0)`` for an admitted ``u`` and None for an empty region.
+        """
+        if self.contains(u, 0.0):
+            return u, 0.0
+        best: tuple[Vec3, float] | None = None
+        for piece in self.pieces:
+            point, cosine = piece.closest(u)
+            if best is None or cosine > best[1]:
+                best = (point, cosine)
+        if best is None:
+            return None
+        point = best[0] if _dot(best[0], u) >= 0 else (-best[0][0], -best[0][1], -best[0][2])
+        return point, math.acos(min(1.0, best[1]))
+
+
+def _crossing(circle: BorderCircle, normal: Vec3) -> float | None:
+    """Parameter t in [0, pi) where ``circle`` meets the circle of ``normal``; None if equal."""
+    a = _dot(normal, circle.e1)
+    b = _dot(normal, circle.e2)
+    if abs(a) < _TINY and abs(b) < _TINY:
+        return None
+    return math.atan2(-a, b) % math.pi
+
+
+def _wedge_product(c: WheelConstraint, u: Vec3) -> float:
+    """``g(lo) g(hi)`` of wheel ``c`` at ``u``: <= 0 where the wheel admits ``u``."""
+    vx = u[0] - u[2] * c.dy
+    vy = u[1] + u[2] * c.dx
+    return (c.cos_lo * vy - c.sin_lo * vx) * (c.cos_hi * vy - c.sin_hi * vx)
+
+
+def _admitted_arc(circle: BorderCircle, c: WheelConstraint) -> tuple[float, float] | None:
+    """The arc (start, end) of ``circle`` that wheel ``c`` admits; None for the whole circle."""
+    t_lo = _crossing(circle, c.normal("lo"))
+    t_hi = _crossing(circle, c.normal("hi"))
+    if t_lo is None or t_hi is None:
+        return None  # the circle is a border of this wheel too: admitted everywhere
+    first, second = min(t_lo, t_hi), max(t_lo, t_hi)
+    if second - first < _TINY:
+        # Both borders cross at one point: the circle runs through the wheel itself.
+        if _wedge_product(c, circle.point(first + math.pi / 2)) <= 0.0:
+            return None
+        return (first, first)
+    if _wedge_product(c, circle.point(0.5 * (first + second))) <= 0.0:
+        return (first, second)
+    return (second, first + math.pi)
+
+
+def _pieces_from_coverage(
+    circle: BorderCircle, arcs: Sequence[tuple[float, float]]
+) -> list[RegionPiece]:
+    """The parts of ``circle`` covered by every arc of ``arcs``, by a sweep over their ends."""
+    if not arcs:
+        return [RegionPiece(circle, 0.0, math.pi)]
+    events: list[tuple[float, int]] = []
+    for start, end in arcs:
+        if end <= math.pi:
+            events += [(start, 0), (end, 1)]
+        else:
+            events += [(start, 0), (math.pi, 1), (0.0, 0), (end - math.pi, 1)]
+    events.sort()  # opening (0) before closing (1) at equal t: closed arcs
+    needed = len(arcs)
+    count = 0
+    intervals: list[tuple[float, float]] = []
+    open_at = 0.0
+    for t, kind in events:
+        if kind == 0:
+            count += 1
+            if count == needed:
+                open_at = t
+        else:
+            if count == needed:
+                intervals.append((open_at, t))
+            count -= 1
+    return _merge_wrap(circle, intervals)
+
+
+def _merge_wrap(circle: BorderCircle, intervals: list[tuple[float, float]]) -> list[RegionPiece]:
+    """Pieces from sorted, disjoint intervals of [0, pi], joining the two that touch at pi ~ 0."""
+    merged: list[list[float]] = []
+    for start, end in sorted(intervals):
+        if merged and start <= merged[-1][1] + _TINY:
+            merged[-1][1] = max(merged[-1][1], end)
+        else:
+            merged.append([start, end])
+    if len(merged) >= 2 and merged[0][0] <= _TINY and merged[-1][1] >= math.pi - _TINY:
+        first = merged.pop(0)
+        merged[-1][1] = math.pi + first[1]
+    if len(merged) == 1 and merged[0][0] <= _TINY and merged[0][1] >= math.pi - _TINY:
+        return [RegionPiece(circle, 0.0, math.pi)]
+    return [RegionPiece(circle, start, end) for start, end in merged]
+
+
+def region_fast(constraints: Sequence[WheelConstraint]) -> Region:
+    """The feasible region's border pieces: one admitted arc per other wheel, then a sweep."""
+    constraints = tuple(constraints)
+    circles = border_circles(constraints)
+    pieces: list[RegionPiece] = []
+    for circle in circles:
+        arcs = []
+        for index, c in enumerate(constraints):
+            if index == circle.wheel or c.free:
+                continue
+            arc = _admitted_arc(circle, c)
+            if arc is not None:
+                arcs.append(arc)
+        pieces += _pieces_from_coverage(circle, arcs)
+    return Region(constraints, circles, tuple(pieces))
+
+
+def region_reference(
+    constraints: Sequence[WheelConstraint], tolerance: float = FEASIBILITY_TOLERANCE
+) -> Region:
+    """The same pieces as :func:`region_fast`, the slow and obvious way (a test oracle).
+
+    Every circle is split at its crossings with every other circle; a piece is valid when its
+    midpoint passes the full admission test, and a crossing point when it does.
+    """
+    constraints = tuple(constraints)
+    circles = border_circles(constraints)
+    pieces: list[RegionPiece] = []
+    for circle in circles:
+        cuts = sorted(
+            {
+                t
+                for other in circles
+                if other is not circle
+                for t in [_crossing(circle, other.normal)]
+                if t is not None
+            }
+        )
+        if not cuts:
+            cuts = [0.0]
+        intervals: list[tuple[float, float]] = []
+        bounds = [*cuts, cuts[0] + math.pi]
+        for start, end in itertools.pairwise(bounds):
+            if admits_all(constraints, circle.point(0.5 * (start + end)), tolerance):
+                intervals.append((start, end))
+            elif admits_all(constraints, circle.point(start), tolerance):
+                intervals.append((start, start))
+        unrolled: list[tuple[float, float]] = []
+        for start, end in intervals:
+            if end <= math.pi:
+                unrolled.append((start, end))
+            else:
+                unrolled += [(start, math.pi), (0.0, end - math.pi)]
+        pieces += _merge_wrap(circle, unrolled)
+    return Region(constraints, circles, tuple(pieces))
+
+
+def closest_feasible(
+    constraints: Sequence[WheelConstraint],
+    target: Vec3,
+    tolerance: float = FEASIBILITY_TOLERANCE,
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """The feasible ICR nearest ``target`` (Eq. 26-28), without building the region.
+
+    The nearest point of the region to an outside point is the projection onto one border
+    circle or a crossing of two.  Circles are visited nearest first; a circle farther than the
+    best point found cannot hold a nearer one, which ends the search early.
+
+    Returns:
+        ``(u, angle, kind)`` with ``u . target >= 0``, the angle in rad and ``kind`` saying
+        whether ``u`` is a projection onto a border line ("edge", Fig. 6a) or a corner of the
+        region ("vertex", Fig. 6b); None when no ICR is admitted by every wheel.  A ``target``
+        that is admitted comes back itself (callers test that first).
+    """
+    normals: list[Vec3] = []
+    for c in constraints:
+        if not c.free:
+            normals.append(c.normal("lo"))
+            normals.append(c.normal("hi"))
+    offsets = [abs(_dot(n, target)) for n in normals]
+    order = sorted(range(len(normals)), key=offsets.__getitem__)
+    best: Vec3 | None = None
+    best_cos = -1.0
+    kind: Literal["edge", "vertex"] = "edge"
+    seen: list[Vec3] = []
+    for index in order:
+        sine = offsets[index]
+        cos_circle = math.sqrt(max(0.0, 1.0 - sine * sine))
+        if cos_circle <= best_cos:
+            break
+        n = normals[index]
+        along = _dot(n, target)
+        projection = _normalized(
+            (target[0] - along * n[0], target[1] - along * n[1], target[2] - along * n[2])
+        )
+        if projection is not None and admits_all(constraints, projection, tolerance):
+            best, best_cos, kind = projection, cos_circle, "edge"
+        else:
+            for other in seen:
+                vertex = _normalized(_cross(n, other))
+                if vertex is None:
+                    continue
+                cosine = abs(_dot(vertex, target))
+                if cosine > best_cos and admits_all(constraints, vertex, tolerance):
+                    best, best_cos, kind = vertex, cosine, "vertex"
+        seen.append(n)
+    if best is None:
+        if not normals:
+            return target, 0.0, "edge"
+        return None
+    if _dot(best, target) < 0:
+        best = (-best[0], -best[1], -best[2])
+    return best, math.acos(min(1.0, best_cos)), kind

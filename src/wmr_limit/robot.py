@@ -1,0 +1,405 @@
+"""Robot description: steered wheels, their limits, and the control period.
+
+Frames and units follow REP 103: the robot frame has x forward, y left, z up; angles are
+counter-clockwise from +x in radians; lengths in metres, time in seconds.  (The paper drives
+towards +y and measures angles from the y axis; its frame is this one turned by +90 degrees,
+so a steering angle has the same number in both.)
+
+A robot is read from TOML (:func:`load_robot`) or taken from :func:`paper_robot`, the platform
+of the paper's experiment.  :meth:`Robot.validate` raises :class:`~wmr_limit.errors.ConfigError`
+naming the key and the fix; every constructor here validates.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from wmr_limit.errors import ConfigError
+
+__all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot", "robot_to_toml"]
+
+_LIMIT_KEYS = ("steer_rate", "steer_accel", "wheel_speed", "wheel_accel")
+_ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels")
+_WHEEL_KEYS = ("name", "position", "radius", "steer_joint", "drive_joint", *_LIMIT_KEYS)
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Actuator limits of one wheel module, SI units.
+
+    Attributes:
+        steer_rate: maximum |steering rate|, rad/s (paper: phi_dot_max).
+        steer_accel: maximum |steering acceleration|, rad/s^2 (paper: phi_ddot_max).
+        wheel_speed: maximum |wheel ground speed|, m/s, or None for unbounded.
+        wheel_accel: maximum |wheel ground acceleration|, m/s^2, or None for unbounded.
+    """
+
+    steer_rate: float
+    steer_accel: float
+    wheel_speed: float | None = None
+    wheel_accel: float | None = None
+
+    def validate(self, *, key: str = "limits", path: Path | None = None) -> None:
+        """Raise :class:`ConfigError` unless every limit is a positive finite number."""
+        for name in _LIMIT_KEYS:
+            value = getattr(self, name)
+            if value is None and name in ("wheel_speed", "wheel_accel"):
+                continue
+            if not _is_positive_finite(value):
+                raise ConfigError(
+                    f"must be a positive finite number, got {value!r}; give the limit in SI units"
+                    f" ({_unit(name)})",
+                    path=path,
+                    key=f"{key}.{name}",
+                )
+
+
+@dataclass(frozen=True, slots=True)
+class Wheel:
+    """One steered wheel module.
+
+    Attributes:
+        name: unique name, used for CSV columns and log fields.
+        position: (x, y) of the steering axis in the robot frame, m.
+        radius: wheel radius, m; converts wheel angular speed (rad/s) to ground speed (m/s).
+        steer_joint: joint name of the steering actuator in ``sensor_msgs/JointState``.
+        drive_joint: joint name of the drive actuator in ``sensor_msgs/JointState``.
+        limits: the limits of this module (the robot's ``[limits]`` with any per-wheel override).
+    """
+
+    name: str
+    position: tuple[float, float]
+    radius: float
+    steer_joint: str
+    drive_joint: str
+    limits: Limits
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    """A wheeled mobile robot with two or more steered wheels.
+
+    Attributes:
+        name: a label for reports.
+        period: control period T, s (paper Eq. 10-12).
+        wheels: the wheel modules, in the order used by every per-wheel array.
+        reference_point: the point (x, y) in the robot frame, m, at which chassis twists
+            (vx, vy, omega) are given; normally the origin of base_link.
+        length_scale: L, m, the length that makes omega commensurate with vx, vy (a twist's
+            size is sqrt(vx^2 + vy^2 + (L omega)^2)); it sets where the ICR distance measure
+            switches from 'near the robot' to 'towards infinity'.  Default: the largest
+            distance of a wheel from the reference point.
+    """
+
+    name: str
+    period: float
+    wheels: tuple[Wheel, ...]
+    reference_point: tuple[float, float] = (0.0, 0.0)
+    length_scale: float = field(default=0.0)
+
+    def __post_init__(self) -> None:
+        if self.length_scale == 0.0 and self.wheels:
+            px, py = self.reference_point
+            scale = max(math.hypot(w.position[0] - px, w.position[1] - py) for w in self.wheels)
+            object.__setattr__(self, "length_scale", scale)
+        self.validate()
+
+    @property
+    def wheel_names(self) -> tuple[str, ...]:
+        return tuple(w.name for w in self.wheels)
+
+    def validate(self, path: Path | None = None) -> None:
+        """Raise :class:`ConfigError` with the key and the fix when the description is unusable."""
+        if not _is_positive_finite(self.period):
+            raise ConfigError(
+                f"control period must be a positive number of seconds, got {self.period!r}",
+                path=path,
+                key="period",
+            )
+        if len(self.wheels) < 2:
+            raise ConfigError(
+                f"a steered robot needs at least two [[wheels]], got {len(self.wheels)}",
+                path=path,
+                key="wheels",
+            )
+        if not all(math.isfinite(c) for c in self.reference_point):
+            raise ConfigError(
+                f"must be two finite numbers [x, y] in m, got {list(self.reference_point)}",
+                path=path,
+                key="reference_point",
+            )
+        if not _is_positive_finite(self.length_scale):
+            raise ConfigError(
+                f"must be a positive length in m, got {self.length_scale!r}"
+                " (wheels all on the reference point?)",
+                path=path,
+                key="length_scale",
+            )
+        seen: dict[str, int] = {}
+        for index, wheel in enumerate(self.wheels):
+            key = f"wheels[{index}]"
+            if not wheel.name or not isinstance(wheel.name, str):
+                raise ConfigError("every wheel needs a non-empty name", path=path, key=key)
+            if wheel.name in seen:
+                raise ConfigError(
+                    f"duplicate wheel name '{wheel.name}' (also wheels[{seen[wheel.name]}]);"
+                    " give every wheel its own name",
+                    path=path,
+                    key=f"{key}.name",
+                )
+            seen[wheel.name] = index
+            if len(wheel.position) != 2 or not all(math.isfinite(c) for c in wheel.position):
+                raise ConfigError(
+                    f"must be two finite numbers [x, y] in m, got {list(wheel.position)}",
+                    path=path,
+                    key=f"{key}.position",
+                )
+            if not _is_positive_finite(wheel.radius):
+                raise ConfigError(
+                    f"wheel radius must be a positive number of metres, got {wheel.radius!r}",
+                    path=path,
+                    key=f"{key}.radius",
+                )
+            wheel.limits.validate(key=key, path=path)
+        for i, a in enumerate(self.wheels):
+            for b in self.wheels[i + 1 :]:
+                if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
+                    raise ConfigError(
+                        f"wheels '{a.name}' and '{b.name}' are at the same position"
+                        f" {list(a.position)}; every steering axis needs its own place",
+                        path=path,
+                        key="wheels",
+                    )
+
+    def with_limits(self, **overrides: float | None) -> Robot:
+        """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
+        wheels = tuple(
+            replace(w, limits=replace(w.limits, **overrides))  # type: ignore[arg-type]
+            for w in self.wheels
+        )
+        return replace(self, wheels=wheels)
+
+
+def paper_robot() -> Robot:
+    """The paper's platform: four identical driven and steered modules, T = 0.05 s.
+
+    Limits are those of the paper's Fig. 9(b): |steering rate| <= pi/2 rad/s and
+    |steering acceleration| <= 10 pi/2 rad/s^2.  The paper does not give the dimensions; we
+    take a 0.60 m x 0.50 m wheel rectangle (wheels at x = +-0.30 m, y = +-0.25 m) and 0.10 m
+    wheels, a typical size for such a platform.  Wheel speed and acceleration are unbounded,
+    as in the paper's experiment.
+    """
+    limits = Limits(steer_rate=math.pi / 2, steer_accel=10 * math.pi / 2)
+    layout = (("fl", 0.30, 0.25), ("fr", 0.30, -0.25), ("rl", -0.30, 0.25), ("rr", -0.30, -0.25))
+    wheels = tuple(
+        Wheel(
+            name=name,
+            position=(x, y),
+            radius=0.10,
+            steer_joint=f"{name}_steer_joint",
+            drive_joint=f"{name}_drive_joint",
+            limits=limits,
+        )
+        for name, x, y in layout
+    )
+    return Robot(name="paper-4ws", period=0.05, wheels=wheels)
+
+
+def load_robot(path: Path | str) -> Robot:
+    """Read and validate a robot description from a TOML file.
+
+    Raises:
+        ConfigError: the file is missing, is not TOML, or a key is wrong; the message names
+            the file and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as err:
+        raise ConfigError(
+            "robot file not found; run 'wmr-limit robot > robot.toml' to start one", path=path
+        ) from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"cannot read robot file: {err}", path=path) from err
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"not valid TOML: {err}", path=path) from err
+    return parse_robot(data, path=path)
+
+
+def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
+    """Build a :class:`Robot` from the parsed TOML mapping (see :func:`load_robot`)."""
+    _reject_unknown(data, _ROBOT_KEYS, "", path)
+    name = data.get("name", "robot")
+    if not isinstance(name, str):
+        raise ConfigError(f"must be a string, got {name!r}", path=path, key="name")
+    period = _number(data, "period", path, required=True)
+    reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
+    length_scale = _number(data, "length_scale", path, required=False)
+    limits_table = data.get("limits", {})
+    if not isinstance(limits_table, Mapping):
+        raise ConfigError("must be a table [limits]", path=path, key="limits")
+    _reject_unknown(limits_table, _LIMIT_KEYS, "limits", path)
+    wheels_data = data.get("wheels")
+    if not isinstance(wheels_data, list) or not wheels_data:
+        raise ConfigError(
+            "no [[wheels]] found; add one [[wheels]] table per steered wheel (at least two)",
+            path=path,
+            key="wheels",
+        )
+    wheels = []
+    for index, entry in enumerate(wheels_data):
+        key = f"wheels[{index}]"
+        if not isinstance(entry, Mapping):
+            raise ConfigError("must be a table [[wheels]]", path=path, key=key)
+        _reject_unknown(entry, _WHEEL_KEYS, key, path)
+        wheel_name = entry.get("name")
+        if not isinstance(wheel_name, str) or not wheel_name:
+            raise ConfigError('every wheel needs a name = "..."', path=path, key=f"{key}.name")
+        merged = {k: entry.get(k, limits_table.get(k)) for k in _LIMIT_KEYS}
+        for required in ("steer_rate", "steer_accel"):
+            if merged[required] is None:
+                raise ConfigError(
+                    f"missing; set {required} ({_unit(required)}) in [limits] or in this wheel",
+                    path=path,
+                    key=f"{key}.{required}",
+                )
+        limit_values: dict[str, float | None] = {}
+        for k, v in merged.items():
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+                raise ConfigError(f"must be a number, got {v!r}", path=path, key=f"{key}.{k}")
+            limit_values[k] = None if v is None else float(v)
+        steer_joint = entry.get("steer_joint", f"{wheel_name}_steer_joint")
+        drive_joint = entry.get("drive_joint", f"{wheel_name}_drive_joint")
+        for jkey, jval in (("steer_joint", steer_joint), ("drive_joint", drive_joint)):
+            if not isinstance(jval, str) or not jval:
+                raise ConfigError(
+                    f"must be a non-empty string, got {jval!r}", path=path, key=f"{key}.{jkey}"
+                )
+        wheels.append(
+            Wheel(
+                name=wheel_name,
+                position=_pair(entry.get("position"), f"{key}.position", path),
+                radius=_number(entry, "radius", path, required=True, prefix=key),
+                steer_joint=steer_joint,
+                drive_joint=drive_joint,
+                limits=Limits(
+                    steer_rate=limit_values["steer_rate"],  # type: ignore[arg-type]
+                    steer_accel=limit_values["steer_accel"],  # type: ignore[arg-type]
+                    wheel_speed=limit_values["wheel_speed"],
+                    wheel_accel=limit_values["wheel_accel"],
+                ),
+            )
+        )
+    try:
+        return Robot(
+            name=name,
+            period=period,
+            wheels=tuple(wheels),
+            reference_point=reference,
+            length_scale=length_scale or 0.0,
+        )
+    except ConfigError as err:
+        if path is None or err.path is not None:
+            raise
+        raise ConfigError(str(err), path=path) from err
+
+
+def robot_to_toml(robot: Robot) -> str:
+    """The robot as TOML in the format :func:`load_robot` reads (round-trips exactly).
+
+    Limits shared by every wheel are written once under ``[limits]``; a wheel whose limit
+    differs gets a per-wheel override.
+    """
+    lines = [
+        f"name = {_toml_str(robot.name)}",
+        f"period = {robot.period!r}                  # s, control period T",
+        f"reference_point = [{robot.reference_point[0]!r}, {robot.reference_point[1]!r}]   # m",
+        f"length_scale = {robot.length_scale!r}   # m, L: weighs omega against vx, vy",
+        "",
+        "[limits]                       # for every wheel unless a wheel overrides a key",
+    ]
+    common: dict[str, float | None] = {}
+    for key in _LIMIT_KEYS:
+        values = {getattr(w.limits, key) for w in robot.wheels}
+        common[key] = values.pop() if len(values) == 1 else None
+        if common[key] is not None:
+            lines.append(f"{key} = {common[key]!r}   # {_unit(key)}")
+    for wheel in robot.wheels:
+        lines += [
+            "",
+            "[[wheels]]",
+            f"name = {_toml_str(wheel.name)}",
+            f"position = [{wheel.position[0]!r}, {wheel.position[1]!r}]   # m, x forward, y left",
+            f"radius = {wheel.radius!r}   # m",
+            f"steer_joint = {_toml_str(wheel.steer_joint)}",
+            f"drive_joint = {_toml_str(wheel.drive_joint)}",
+        ]
+        for key in _LIMIT_KEYS:
+            value = getattr(wheel.limits, key)
+            if value is not None and common[key] is None:
+                lines.append(f"{key} = {value!r}   # {_unit(key)}, this wheel only")
+    return "\n".join(lines) + "\n"
+
+
+def _is_positive_finite(value: object) -> bool:
+    return (
+        isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value > 0
+    )
+
+
+def _unit(key: str) -> str:
+    return {
+        "steer_rate": "rad/s",
+        "steer_accel": "rad/s^2",
+        "wheel_speed": "m/s",
+        "wheel_accel": "m/s^2",
+    }[key]
+
+
+def _reject_unknown(
+    table: Mapping[str, Any], known: Sequence[str], where: str, path: Path | None
+) -> None:
+    for key in table:
+        if key not in known:
+            full = f"{where}.{key}" if where else key
+            raise ConfigError(
+                f"unknown key; known keys here are {', '.join(known)}", path=path, key=full
+            )
+
+
+def _number(
+    table: Mapping[str, Any], key: str, path: Path | None, *, required: bool, prefix: str = ""
+) -> float:
+    full = f"{prefix}.{key}" if prefix else key
+    if key not in table:
+        if required:
+            raise ConfigError("missing; this key is required", path=path, key=full)
+        return 0.0
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"must be a number, got {value!r}", path=path, key=full)
+    return float(value)
+
+
+def _pair(value: object, key: str, path: Path | None) -> tuple[float, float]:
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != 2
+        or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in value)
+    ):
+        raise ConfigError(f"must be [x, y] in metres, got {value!r}", path=path, key=key)
+    return (float(value[0]), float(value[1]))
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'

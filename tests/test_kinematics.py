@@ -1,0 +1,104 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from strategies import robots, twists
+from wmr_limit.kinematics import (
+    Twist,
+    icr_point,
+    icr_to_unit,
+    inverse_kinematics,
+    nearest_equivalent_angle,
+    odometry,
+    twist_to_unit,
+    unit_to_icr_point,
+)
+from wmr_limit.robot import paper_robot
+
+
+def test_ik_straight_ahead() -> None:
+    angles, speeds = inverse_kinematics(paper_robot(), Twist(1.0, 0.0, 0.0))
+    assert_allclose(angles, 0.0, atol=1e-15)
+    assert_allclose(speeds, 1.0, rtol=1e-15)
+
+
+def test_ik_turn_on_the_spot_by_hand() -> None:
+    # Front-left wheel at (0.30, 0.25): v = omega x r = (-0.25, 0.30) for omega = 1 rad/s.
+    # Heading atan2(0.30, -0.25) = 2.2655 rad; nearest 0 is 2.2655 - pi, driven backwards.
+    angles, speeds = inverse_kinematics(paper_robot(), Twist(0.0, 0.0, 1.0))
+    assert angles[0] == pytest.approx(math.atan2(0.30, -0.25) - math.pi, abs=1e-12)
+    assert speeds[0] == pytest.approx(-math.hypot(0.30, 0.25), abs=1e-12)
+    # Rear-right wheel at (-0.30, -0.25): v = (0.25, -0.30), heading -0.876 rad, forwards.
+    assert angles[3] == pytest.approx(math.atan2(-0.30, 0.25), abs=1e-12)
+    assert speeds[3] == pytest.approx(math.hypot(0.30, 0.25), abs=1e-12)
+
+
+def test_ik_wheel_on_the_icr_keeps_reference_angle() -> None:
+    robot = paper_robot()
+    # ICR exactly on the front-left wheel: m = p + (-vy, vx) / omega = (0.30, 0.25) (Eq. 2-4)
+    twist = Twist(0.25, -0.30, 1.0)
+    assert icr_point(twist) == pytest.approx((0.30, 0.25))
+    angles, speeds = inverse_kinematics(robot, twist, (0.7, 0.0, 0.0, 0.0))
+    assert angles[0] == 0.7
+    assert speeds[0] == 0.0
+
+
+def test_icr_of_a_left_turn() -> None:
+    assert icr_point(Twist(1.0, 0.0, 0.5)) == pytest.approx((0.0, 2.0))
+    assert icr_point(Twist(1.0, 0.0, 0.0)) is None
+    assert icr_point(Twist(0.0, 1.0, 1.0), (0.1, 0.0)) == pytest.approx((-0.9, 0.0))
+
+
+@given(st.floats(-10, 10), st.floats(-10, 10), st.floats(0.1, 3.0))
+def test_icr_unit_round_trip(x: float, y: float, scale: float) -> None:
+    u = icr_to_unit((x, y), scale, (0.05, -0.02))
+    assert unit_to_icr_point(u, scale, (0.05, -0.02)) == pytest.approx((x, y), abs=1e-9)
+
+
+def test_twist_to_unit_uses_the_length_scale() -> None:
+    assert twist_to_unit(Twist(0.0, 0.0, 2.0), 0.5) == pytest.approx((0.0, 0.0, 1.0))
+    u = twist_to_unit(Twist(1.0, 0.0, 2.0), 0.5)
+    assert u == pytest.approx((1 / math.sqrt(2), 0.0, 1 / math.sqrt(2)))
+    assert twist_to_unit(Twist(0.0, 0.0, 0.0), 0.5) is None
+
+
+@given(st.floats(-20, 20), st.floats(-20, 20))
+def test_nearest_equivalent_angle(angle: float, reference: float) -> None:
+    chosen = nearest_equivalent_angle(angle, reference)
+    assert abs(chosen - reference) <= math.pi / 2 + 1e-9
+    assert math.sin(chosen - angle) == pytest.approx(0.0, abs=1e-9)
+
+
+@given(robots(), twists, st.lists(st.floats(-3, 3), min_size=8, max_size=8))
+def test_ik_then_odometry_gives_the_twist_back_without_slip(robot, twist, refs) -> None:  # type: ignore[no-untyped-def]
+    angles, speeds = inverse_kinematics(robot, twist, tuple(refs[: len(robot.wheels)]))
+    estimate, slip = odometry(robot, np.array(angles), np.array(speeds))
+    assert_allclose(estimate, tuple(twist), atol=1e-9)
+    assert slip == pytest.approx(0.0, abs=1e-9)
+
+
+def test_odometry_measures_slip_of_disagreeing_wheels() -> None:
+    robot = paper_robot()
+    # Every wheel at 1 m/s straight ahead except one steered 90 degrees: the rigid fit is
+    # vx = 0.75 and the sideways wheel slips.
+    angles = np.array([0.0, 0.0, 0.0, math.pi / 2])
+    speeds = np.array([1.0, 1.0, 1.0, 1.0])
+    twist, slip = odometry(robot, angles, speeds)
+    assert twist[0] == pytest.approx(0.75, abs=1e-12)
+    assert float(slip) > 0.3
+
+
+def test_odometry_is_vectorised_over_ticks() -> None:
+    robot = paper_robot()
+    angles = np.zeros((5, 4))
+    speeds = np.ones((5, 4)) * np.arange(5)[:, None]
+    twist, slip = odometry(robot, angles, speeds)
+    assert twist.shape == (5, 3)
+    assert slip.shape == (5,)
+    assert_allclose(twist[:, 0], np.arange(5), atol=1e-12)

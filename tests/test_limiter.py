@@ -1,0 +1,312 @@
+"""The limiter end to end: invariants, optimality, and the paper's special cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from closed_loop import run_ideal
+from oracles import admitted, brute_closest, distances, local_grid
+from strategies import any_states, consistent_states, robots, twists
+from wmr_limit.errors import LimiterError
+from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
+from wmr_limit.limiter import Limiter, LimiterOptions, StepResult, WheelState, limit_command
+from wmr_limit.region import admits_all
+from wmr_limit.robot import paper_robot
+
+ROBOT = paper_robot()
+L = ROBOT.length_scale
+T = ROBOT.period
+RATE = math.pi / 2
+ACCEL = 10 * math.pi / 2
+
+
+def assert_invariants(result: StepResult) -> None:
+    """Every output is finite and every steering set value lies in its window."""
+    values = [*result.command, *result.steer_set, *result.wheel_speed_set, *result.drive_set]
+    assert all(math.isfinite(v) for v in values), result
+    for angle, (lo, hi, *_rest) in zip(result.steer_set, result.window_bounds, strict=True):
+        assert lo - 1e-9 <= angle <= hi + 1e-9, (angle, lo, hi)
+    if result.feasible:
+        assert result.command == result.desired and not result.modified
+
+
+# -- properties ------------------------------------------------------------------------------
+
+
+@given(st.data(), robots(), twists)
+def test_feasible_command_passes_unchanged(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
+    refs = tuple(data.draw(st.floats(-3, 3)) for _ in robot.wheels)
+    angles, _ = inverse_kinematics(robot, desired, refs)
+    state = WheelState(angles, (0.0,) * len(robot.wheels))
+    result = Limiter(robot).step(desired, state)
+    assert_invariants(result)
+    if result.case == "standstill":  # |command| below 1e-12: treated as zero
+        assert result.command == Twist(0.0, 0.0, 0.0)
+        return
+    assert result.case == "feasible"
+    assert result.feasible and not result.modified
+    assert result.command == desired
+
+
+@given(st.data(), robots(), twists)
+def test_outputs_keep_the_windows_for_consistent_wheels(
+    data: st.DataObject, robot, desired
+) -> None:  # type: ignore[no-untyped-def]
+    state = data.draw(consistent_states(robot))
+    limiter = Limiter(robot)
+    result = limiter.step(desired, state)
+    assert_invariants(result)
+    assert result.case != "least_violating"
+    if result.chosen_icr is not None:
+        assert admits_all(limiter.constraints(state), result.chosen_icr)
+
+
+@given(st.data(), robots(), twists)
+def test_outputs_are_finite_for_any_wheels(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
+    state = data.draw(any_states(robot))
+    result = Limiter(robot).step(desired, state)
+    assert_invariants(result)
+    assert result.violation >= 0.0
+
+
+@given(st.data(), robots(max_wheels=5), twists)
+def test_chosen_icr_is_optimal_against_brute_force(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
+    """No admitted ICR among 200k global samples or a dense local grid is closer (1e-9 rad)."""
+    state = data.draw(consistent_states(robot))
+    limiter = Limiter(robot)
+    result = limiter.step(desired, state)
+    assume(result.case in ("edge", "vertex"))
+    assert result.desired_icr is not None and result.chosen_icr is not None
+    constraints = limiter.constraints(state)
+    best = brute_closest(constraints, result.desired_icr, 200_000)
+    if best is not None:  # a region narrower than the sample spacing (5e-3 rad) has none
+        assert result.distance <= best + 1e-9
+    for radius in (0.01, 1e-3):
+        grid = local_grid(result.chosen_icr, radius, 161)
+        mask = admitted(constraints, grid)
+        if mask.any():
+            nearest = float(distances(grid[mask], result.desired_icr).min())
+            assert result.distance <= nearest + 1e-9
+
+
+@given(st.floats(-1e9, 1e9), st.floats(-1e9, 1e9), st.floats(-1e9, 1e9))
+def test_huge_commands_stay_finite(vx: float, vy: float, omega: float) -> None:
+    result = Limiter(ROBOT).step(Twist(vx, vy, omega), WheelState.at_rest(4))
+    assert_invariants(result)
+
+
+# -- special cases -----------------------------------------------------------------------------
+
+
+def test_straight_ahead_from_rest_is_feasible() -> None:
+    result = Limiter(ROBOT).step(Twist(1.0, 0.0, 0.0), WheelState.at_rest(4))
+    assert result.case == "feasible"
+    assert result.icr_point() is None  # at infinity, and no NaN anywhere
+    assert_invariants(result)
+
+
+def test_sideways_from_rest_is_limited_to_the_acceleration_step() -> None:
+    result = Limiter(ROBOT).step(Twist(0.0, 1.0, 0.0), WheelState.at_rest(4))
+    assert result.modified and not result.feasible
+    assert result.case in ("edge", "vertex")
+    step = ACCEL * T * T
+    for angle in result.steer_set:
+        assert abs(angle) == pytest.approx(step, abs=1e-9)
+    assert_invariants(result)
+
+
+def test_standstill_holds_the_wheels() -> None:
+    state = WheelState((0.1, 0.2, 0.3, 0.4), (0.5, 0.0, -0.5, 0.0))
+    result = Limiter(ROBOT).step(Twist(0.0, 0.0, 0.0), state)
+    assert result.case == "standstill"
+    assert result.command == Twist(0.0, 0.0, 0.0)
+    # Wheels brake their steering rate as hard as the acceleration limit allows.
+    assert result.steer_set[0] == pytest.approx(0.1 + max(0.0, 0.5 - ACCEL * T) * T)
+    assert result.steer_set[1] == pytest.approx(0.2)
+    assert_invariants(result)
+
+
+def test_icr_exactly_on_a_wheel() -> None:
+    # Desired ICR at the front-left wheel (0.30, 0.25); wheels already set for it.
+    desired = Twist(0.25, -0.30, 1.0)
+    angles, _ = inverse_kinematics(ROBOT, desired)
+    result = Limiter(ROBOT).step(desired, WheelState(angles, (0.0,) * 4))
+    assert result.case == "feasible"
+    assert "icr_on_wheel" in result.flags
+    assert result.wheel_speed_set[0] == 0.0
+    assert_invariants(result)
+
+
+def test_disagreeing_wheels_give_least_violating_command() -> None:
+    state = WheelState((0.0, 1.0, 2.0, -1.0), (0.0,) * 4)
+    result = Limiter(ROBOT).step(Twist(1.0, 0.0, 0.0), state)
+    assert result.case == "least_violating"
+    assert result.violation > 0.1
+    assert_invariants(result)
+
+
+def test_least_violating_is_the_minimax_of_window_violations() -> None:
+    limiter = Limiter(ROBOT)
+    state = WheelState((0.0, 0.3, 0.0, -0.3), (0.0,) * 4)
+    result = limiter.step(Twist(1.0, 0.0, 0.0), state)
+    assert result.case == "least_violating"
+    constraints = limiter.constraints(state)
+    # Brute force: the smallest largest-violation over 200k ICRs is no better.
+    from oracles import fibonacci_sphere
+    from wmr_limit.region import max_violation
+
+    points = fibonacci_sphere(50_000)
+    best = min(max_violation(constraints, tuple(p)) for p in points)
+    assert result.violation <= best + 1e-6
+
+
+def test_wheel_speed_bound_scales_the_command_on_the_same_icr() -> None:
+    robot = ROBOT.with_limits(wheel_speed=2.0)
+    result = Limiter(robot).step(Twist(5.0, 0.0, 0.0), WheelState.at_rest(4))
+    assert result.case == "scaled" and "wheel_speed" in result.flags
+    assert result.command.vx == pytest.approx(2.0)
+    assert max(abs(s) for s in result.wheel_speed_set) == pytest.approx(2.0)
+
+
+def test_wheel_accel_bound_is_one_interval_for_the_size() -> None:
+    robot = ROBOT.with_limits(wheel_accel=4.0)
+    state = WheelState((0.0,) * 4, (0.0,) * 4, (0.0,) * 4)  # standing still
+    result = Limiter(robot).step(Twist(1.0, 0.0, 0.0), state)
+    assert "wheel_accel" in result.flags
+    assert result.command.vx == pytest.approx(4.0 * T)  # one tick of 4 m/s^2
+
+
+def test_wrong_wheel_count_is_a_clear_error() -> None:
+    with pytest.raises(LimiterError, match=r"3 values but robot 'paper-4ws' has 4 wheels"):
+        Limiter(ROBOT).step(Twist(1, 0, 0), WheelState((0.0,) * 3, (0.0,) * 3))
+
+
+def test_non_finite_inputs_are_clear_errors() -> None:
+    with pytest.raises(LimiterError, match="wheel 'fr' is nan"):
+        Limiter(ROBOT).step(Twist(1, 0, 0), WheelState((0.0, math.nan, 0.0, 0.0), (0.0,) * 4))
+    with pytest.raises(LimiterError, match="not finite"):
+        Limiter(ROBOT).step(Twist(math.inf, 0, 0), WheelState.at_rest(4))
+
+
+def test_literal_eq12_option_changes_the_window() -> None:
+    state = WheelState((0.0,) * 4, (RATE,) * 4)
+    corrected = Limiter(ROBOT).windows(state)[0]
+    literal = Limiter(ROBOT, LimiterOptions(window_model="paper")).windows(state)[0]
+    assert corrected.width > 0.0
+    assert literal.width == pytest.approx(0.0, abs=1e-15)
+
+
+def test_paper_speed_rule_keeps_translational_speed() -> None:
+    limiter = Limiter(ROBOT, LimiterOptions(speed_rule="paper"))
+    result = limiter.step(Twist(1.0, 0.0, 1.0), WheelState.at_rest(4))
+    assert result.modified
+    assert result.command.speed == pytest.approx(1.0)
+
+
+def test_function_form_matches_the_class() -> None:
+    state = WheelState.at_rest(4)
+    a = limit_command(ROBOT, Twist(0.3, 0.4, 0.5), state)
+    b = Limiter(ROBOT).step(Twist(0.3, 0.4, 0.5), state)
+    assert a == b
+
+
+# -- closed loop: rates, continuity, spin guard, Fig. 7 ---------------------------------------
+
+
+def steer_rates(results: list[StepResult], start: tuple[float, ...]) -> np.ndarray:
+    angles = np.array([start] + [r.steer_set for r in results])
+    return np.diff(angles, axis=0) / T
+
+
+def assert_spin_guard(results: list[StepResult], margin: float = 0.05) -> None:
+    previous = 0.0
+    for r in results:
+        assert abs(r.command.omega) <= max(abs(r.desired.omega), previous) + margin + 1e-9
+        previous = abs(r.command.omega)
+
+
+def test_closed_loop_set_values_keep_rate_and_acceleration_limits() -> None:
+    commands = (
+        [Twist(1.0, 0.0, 0.0)] * 10 + [Twist(0.0, 1.0, 0.0)] * 40 + [Twist(0.5, 0.5, 2.0)] * 40
+    )
+    results = run_ideal(Limiter(ROBOT), commands)
+    rates = steer_rates(results, (0.0,) * 4)
+    accels = np.diff(np.vstack([np.zeros((1, 4)), rates]), axis=0) / T
+    assert np.abs(rates).max() <= RATE + 1e-6
+    assert np.abs(accels).max() <= ACCEL + 1e-6
+    assert any(r.modified for r in results)
+    for r in results:
+        assert_invariants(r)
+
+
+def test_continuity_as_omega_crosses_zero() -> None:
+    omegas = np.linspace(0.4, -0.4, 81)
+    commands = [Twist(1.0, 0.0, float(w)) for w in omegas]
+    # Start with the wheels set for the first command.
+    angles, _speeds = inverse_kinematics(ROBOT, commands[0])
+    start = WheelState(angles, (0.0,) * 4)
+    results = run_ideal(Limiter(ROBOT), commands, start)
+    out = np.array([tuple(r.command) for r in results])
+    assert np.all(np.isfinite(out))
+    assert np.abs(np.diff(out[:, 2])).max() < 0.05  # rad/s per tick
+    assert np.abs(np.diff(out[:, 0])).max() < 0.02  # m/s per tick
+    assert np.abs(out[:, 2] - omegas).max() < 0.1
+
+
+@pytest.mark.parametrize("radius_in_l", [1.5, 3.0, 10.0])
+def test_s_curve_far_from_the_robot_goes_out_through_infinity(radius_in_l: float) -> None:
+    """Fig. 7: the ICR jumps from the left to the right side; the chosen one leaves through
+    infinity and never comes near the robot."""
+    radius = radius_in_l * L
+    left = Twist(1.0, 0.0, 1.0 / radius)
+    right = Twist(1.0, 0.0, -1.0 / radius)
+    angles, _ = inverse_kinematics(ROBOT, left)
+    results = run_ideal(Limiter(ROBOT), [left] * 5 + [right] * 60, WheelState(angles, (0.0,) * 4))
+    switch = results[5:]
+    distances_m = [math.inf if (p := r.icr_point()) is None else math.hypot(*p) for r in switch]
+    # It may overshoot a little on arrival (the wheels brake), but never nears the robot.
+    assert min(distances_m) >= 0.8 * radius
+    assert any("through_infinity" in r.flags for r in switch)
+    assert switch[-1].command.omega == pytest.approx(right.omega, abs=1e-6)
+    assert_spin_guard(results)
+
+
+def test_s_curve_close_to_the_robot_crosses_directly() -> None:
+    """Within about L of the reference point the shorter way is through the robot."""
+    radius = 0.3 * L
+    left = Twist(0.3, 0.0, 0.3 / radius)
+    right = Twist(0.3, 0.0, -0.3 / radius)
+    angles, _ = inverse_kinematics(ROBOT, left)
+    results = run_ideal(Limiter(ROBOT), [left] * 5 + [right] * 80, WheelState(angles, (0.0,) * 4))
+    finite = [p for r in results[5:] if (p := r.icr_point()) is not None]
+    assert min(math.hypot(*p) for p in finite) < radius
+    assert all(r.icr_point() is not None for r in results[5:])  # never at infinity
+    assert_spin_guard(results)
+
+
+def test_no_spin_up_from_turning_to_straight_and_out_of_a_spin() -> None:
+    spin = Twist(0.0, 0.0, 1.5)
+    angles, _ = inverse_kinematics(ROBOT, spin)
+    commands = [spin] * 5 + [Twist(1.0, 0.0, 0.0)] * 60 + [Twist(0.8, 0.0, 1.0)] * 30
+    commands += [Twist(1.0, 0.0, 0.0)] * 40 + [Twist(0.0, 0.0, -1.0)] * 60
+    results = run_ideal(Limiter(ROBOT), commands, WheelState(angles, (0.0,) * 4))
+    assert_spin_guard(results)
+    # The turn on the spot at the end is reached, not collapsed to standstill.
+    assert results[-1].command.omega == pytest.approx(-1.0, abs=1e-6)
+
+
+def test_turn_on_the_spot_does_not_collapse_to_standstill() -> None:
+    results = run_ideal(Limiter(ROBOT), [Twist(0.0, 0.0, 1.0)] * 80)
+    assert all(r.command != Twist(0.0, 0.0, 0.0) for r in results)
+    assert results[-1].command.omega == pytest.approx(1.0, abs=1e-6)
+
+
+def test_desired_unit_icr_matches_kinematics() -> None:
+    result = Limiter(ROBOT).step(Twist(1.0, 0.0, 0.5), WheelState.at_rest(4))
+    assert result.desired_icr == pytest.approx(twist_to_unit(Twist(1.0, 0.0, 0.5), L))
+    assert result.icr_point("desired") == pytest.approx((0.0, 2.0))

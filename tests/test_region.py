@@ -1,0 +1,164 @@
+"""The feasible region: fast vs the exact reference, and closest points vs brute force."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from oracles import admitted, brute_closest, distances, local_grid
+from wmr_limit.kinematics import icr_to_unit
+from wmr_limit.region import (
+    WheelConstraint,
+    admits_all,
+    closest_feasible,
+    max_violation,
+    region_fast,
+    region_reference,
+)
+
+unit_floats = st.floats(-1.0, 1.0)
+
+
+@st.composite
+def constraint_sets(draw: st.DrawFn, consistent: bool) -> tuple[WheelConstraint, ...]:
+    """2-8 wheels; with ``consistent`` the windows all contain the direction of one ICR."""
+    count = draw(st.integers(2, 8))
+    if consistent:
+        v = np.array([draw(unit_floats), draw(unit_floats), draw(unit_floats)])
+        assume(np.linalg.norm(v) > 0.1)
+        icr = v / np.linalg.norm(v)
+    out: list[WheelConstraint] = []
+    while len(out) < count:
+        dx, dy = draw(st.floats(-2, 2)), draw(st.floats(-2, 2))
+        if any(math.hypot(dx - c.dx, dy - c.dy) < 0.05 for c in out):
+            continue  # a robot's wheels never share a place (Robot.validate)
+        if consistent:
+            vx = icr[0] - icr[2] * dy
+            vy = icr[1] + icr[2] * dx
+            center = math.atan2(vy, vx) + math.pi * draw(st.integers(-1, 1))
+        else:
+            center = draw(st.floats(-4, 4))
+        # Windows at least 1e-6 rad wide: a zero-width window makes the region a single point
+        # that rounding can lose; the limiter widens every window by its tolerance for that.
+        below = draw(st.floats(5e-7, 0.4))
+        above = draw(st.floats(5e-7, 0.4))
+        out.append(WheelConstraint.make(dx, dy, center - below, center + above))
+    return tuple(out)
+
+
+def unit_vectors() -> st.SearchStrategy[tuple[float, float, float]]:
+    return (
+        st.tuples(unit_floats, unit_floats, unit_floats)
+        .filter(lambda v: math.sqrt(sum(c * c for c in v)) > 0.1)
+        .map(lambda v: tuple(c / math.sqrt(sum(x * x for x in v)) for c in v))  # type: ignore[return-value]
+    )
+
+
+def membership(pieces, t: float) -> bool:  # type: ignore[no-untyped-def]
+    return any(p.contains(t) for p in pieces)
+
+
+def assert_same_pieces(constraints: tuple[WheelConstraint, ...]) -> None:
+    """Fast and reference pieces agree at 360 points per circle.
+
+    Where they disagree, the point must lie within 1e-6 rad of the border: the reference
+    tests one point per piece with the admission tolerance, so a sliver whose violation is
+    below the tolerance at its midpoint can pass there while the fast sweep, which uses exact
+    crossings, excludes it.
+    """
+    fast = region_fast(constraints)
+    ref = region_reference(constraints)
+    assert fast.circles == ref.circles
+    for circle in fast.circles:
+        fp = fast.pieces_of(circle.wheel, circle.side)
+        rp = ref.pieces_of(circle.wheel, circle.side)
+        for k in range(360):
+            t = (k + 0.37) * math.pi / 360
+            if membership(fp, t) != membership(rp, t):
+                assert max_violation(constraints, circle.point(t)) < 1e-6, (circle, t, fp, rp)
+
+
+@given(constraint_sets(consistent=True))
+def test_fast_region_matches_reference_when_wheels_agree(constraints) -> None:  # type: ignore[no-untyped-def]
+    assert_same_pieces(constraints)
+    assert not region_fast(constraints).empty
+
+
+@given(constraint_sets(consistent=False))
+def test_fast_region_matches_reference_for_any_windows(constraints) -> None:  # type: ignore[no-untyped-def]
+    assert_same_pieces(constraints)
+
+
+@given(constraint_sets(consistent=True))
+def test_pieces_lie_in_the_region_and_on_its_border(constraints) -> None:  # type: ignore[no-untyped-def]
+    region = region_fast(constraints)
+    for piece in region.pieces:
+        for f in (0.1, 0.5, 0.9):
+            point = piece.circle.point(piece.start + f * piece.length)
+            assert admits_all(constraints, point, 1e-9)
+
+
+@given(constraint_sets(consistent=True), unit_vectors())
+def test_closest_fast_matches_region_projection(constraints, target) -> None:  # type: ignore[no-untyped-def]
+    assume(not admits_all(constraints, target))
+    fast = closest_feasible(constraints, target)
+    ref = region_fast(constraints).closest(target)
+    assert fast is not None and ref is not None
+    assert fast[1] == pytest.approx(ref[1], abs=1e-8)
+    assert admits_all(constraints, fast[0], 1e-9)
+
+
+@given(constraint_sets(consistent=True), unit_vectors())
+def test_closest_is_optimal_against_brute_force(constraints, target) -> None:  # type: ignore[no-untyped-def]
+    """No admitted sample (200k global points, a 201x201 local grid) is closer (tol 1e-9 rad)."""
+    assume(not admits_all(constraints, target))
+    found = closest_feasible(constraints, target)
+    assert found is not None
+    point, angle, _ = found
+    best_global = brute_closest(constraints, target, 200_000)
+    if best_global is not None:
+        assert angle <= best_global + 1e-9
+    grid = local_grid(point, 0.02, 201)
+    mask = admitted(constraints, grid)
+    if mask.any():
+        assert angle <= float(distances(grid[mask], target).min()) + 1e-9
+
+
+def test_region_from_rest_allows_straight_ahead_only_nearby() -> None:
+    # Paper robot, all wheels at 0 rad and at rest: they may turn by +-a T^2 = 0.0393 rad.
+    a_t2 = 10 * math.pi / 2 * 0.05**2
+    positions = [(0.30, 0.25), (0.30, -0.25), (-0.30, 0.25), (-0.30, -0.25)]
+    scale = math.hypot(0.30, 0.25)
+    cons = tuple(WheelConstraint.make(x / scale, y / scale, -a_t2, a_t2) for x, y in positions)
+    assert admits_all(cons, (1.0, 0.0, 0.0))  # straight ahead: the ICR at infinity
+    assert not admits_all(cons, (0.0, 1.0, 0.0))  # sideways
+    assert not admits_all(cons, icr_to_unit((0.0, 2.0), scale))  # a 2 m left turn...
+    assert admits_all(cons, icr_to_unit((0.0, 20.0), scale))  # ...a 20 m one is fine
+    region = region_fast(cons)
+    assert not region.empty
+    assert len(region.pieces) >= 4
+
+
+def test_wheels_that_disagree_leave_an_empty_region() -> None:
+    cons = (
+        WheelConstraint.make(1.0, 0.0, -0.01, 0.01),
+        WheelConstraint.make(-1.0, 0.0, 0.5, 0.52),
+        WheelConstraint.make(0.0, 1.0, 1.3, 1.31),
+    )
+    region = region_fast(cons)
+    assert region.empty
+    assert region_reference(cons).empty
+    assert closest_feasible(cons, (0.0, 1.0, 0.0)) is None
+    assert max_violation(cons, (1.0, 0.0, 0.0)) > 0.1
+
+
+def test_icr_on_a_wheel_is_admitted_by_that_wheel() -> None:
+    # The apex of a wheel's double wedge (the singular point): any angle serves there.
+    cons = (WheelConstraint.make(0.5, 0.5, 0.0, 0.01), WheelConstraint.make(-0.5, 0.5, 0.0, 3.2))
+    apex = icr_to_unit((0.5, 0.5), 1.0)
+    assert admits_all(cons, apex)
+    assert not admits_all(cons, icr_to_unit((0.6, 0.5), 1.0))
