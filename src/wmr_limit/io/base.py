@@ -1,0 +1,118 @@
+"""The one small interface every log reader implements.
+
+A reader streams :class:`CommandSample` and :class:`WheelSample` records in the order of
+the file (log time for MCAP, row order for CSV); it never holds the whole log.  Times are
+seconds (float) on the log's own clock.  Wheel arrays are in the robot's wheel order, with
+NaN where a message carried no value for that wheel.
+
+Readers collect recoverable problems (a truncated file, skipped rows) as human-readable
+strings in :attr:`LogReader.warnings` while they stream, and raise
+:class:`~wmr_limit.errors.LogReadError` for anything that stops them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, NamedTuple, Protocol
+
+__all__ = [
+    "CommandSample",
+    "LogFormat",
+    "LogInfo",
+    "LogReader",
+    "Sample",
+    "TopicInfo",
+    "WheelSample",
+]
+
+LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+
+
+class CommandSample(NamedTuple):
+    """A desired chassis command: t in s, vx and vy in m/s, omega in rad/s (REP 103)."""
+
+    t: float
+    vx: float
+    vy: float
+    omega: float
+
+
+class WheelSample(NamedTuple):
+    """Measured wheel states: t in s; steer in rad and drive in rad/s, per robot wheel."""
+
+    t: float
+    steer: tuple[float, ...]
+    drive: tuple[float, ...]
+
+
+Sample = CommandSample | WheelSample
+
+
+@dataclass(frozen=True, slots=True)
+class TopicInfo:
+    """One topic (MCAP channel) or column group (CSV) of a log."""
+
+    name: str
+    message_type: str
+    encoding: str
+    count: int
+    first_time: float | None = None
+    last_time: float | None = None
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.first_time is None or self.last_time is None or self.count < 2:
+            return None
+        span = self.last_time - self.first_time
+        return (self.count - 1) / span if span > 0 else None
+
+
+@dataclass(frozen=True, slots=True)
+class LogInfo:
+    """What a log holds: what ``wmr-limit info`` prints and a robot config is written from."""
+
+    path: Path
+    format: LogFormat
+    topics: tuple[TopicInfo, ...]
+    joint_names: tuple[str, ...] = ()
+    wheel_names: tuple[str, ...] = ()
+    start_time: float | None = None
+    end_time: float | None = None
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def duration(self) -> float:
+        if self.start_time is None or self.end_time is None:
+            return 0.0
+        return self.end_time - self.start_time
+
+
+class LogReader(Protocol):
+    """A log of desired commands and (optionally) measured wheel states.
+
+    Attributes:
+        path: the file or rosbag2 folder.
+        format: which adapter reads it.
+        command_topic: the topic (or "columns") the commands come from.
+        command_type: message type of the commands (e.g. ``geometry_msgs/msg/Twist``), so
+            writers can answer in the input's encoding.
+        has_wheel_states: whether the log carries measured wheel states at all.
+        warnings: recoverable problems met so far, each with counts.
+    """
+
+    path: Path
+    format: LogFormat
+    command_topic: str
+    command_type: str
+    has_wheel_states: bool
+    warnings: list[str]
+
+    def samples(self) -> Iterator[Sample]:
+        """Stream every command and wheel-state record, in file order."""
+        ...
+
+    def info(self) -> LogInfo:
+        """Summarise the log (topics, types, counts, rates, joint names)."""
+        ...

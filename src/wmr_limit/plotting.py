@@ -1,0 +1,704 @@
+"""Figures of the paper, from replay traces and limiter results (the only module using matplotlib).
+
+* :func:`fig9` reproduces the paper's Fig. 9: steering angles, rates and accelerations of
+  every wheel without (a) and with (b) limiting, and the driven paths (c).
+* :func:`region_figure` draws the feasible ICR region of one tick, as the paper's Fig. 2(c)
+  and Fig. 5: every wheel's double wedge, the valid border pieces, the desired and the chosen
+  ICR.
+* :func:`save_figure` writes a figure atomically as PNG, SVG or PDF.
+
+Every function returns a :class:`matplotlib.figure.Figure` built without ``pyplot``: no global
+state, no window, safe in threads and on headless machines.  Nothing is shown.
+
+Every axes and every artist a reader (or a test) may look for carries a ``gid``: axes
+``a_angle``, ``a_rate``, ``a_accel``, ``b_angle``, ``b_rate``, ``b_accel``, ``c_path`` and
+``region``; lines ``wheel:<name>``, ``limit``, ``path:desired``, ``path:unlimited``,
+``path:limited``, ``wheels``, ``steer:<name>``, ``steer_set:<name>``, ``border``, ``piece``,
+``desired_icr``, ``chosen_icr``, ``reference_point``; patches ``wedge:<name>``, ``outline``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
+from numpy.typing import NDArray
+
+from wmr_limit.errors import OutputError
+from wmr_limit.io.atomic import atomic_path
+from wmr_limit.kinematics import unit_to_icr_point
+from wmr_limit.limiter import StepResult
+from wmr_limit.region import BorderCircle, Region, RegionPiece
+from wmr_limit.robot import Robot
+
+__all__ = ["FIGURE_FORMATS", "fig9", "region_figure", "save_figure"]
+
+FloatArray = NDArray[np.float64]
+Point = tuple[float, float]
+
+FIGURE_FORMATS: dict[str, str] = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+"""File suffixes :func:`save_figure` accepts, and the matplotlib format of each."""
+
+_PNG_DPI = 150
+_MAX_VIEW = 25.0  # largest default half-width of the region view, in units of length_scale
+# Without dates in the metadata the same figure gives the same PDF bytes (SVG ids stay salted
+# at random: fixing them needs the global rcParam svg.hashsalt).
+_METADATA: dict[str, dict[str, str | None]] = {
+    "png": {},
+    "svg": {"Date": None},
+    "pdf": {"CreationDate": None, "ModDate": None},
+}
+
+_PATH_STYLE = {
+    "desired": {"color": "black", "linestyle": "--", "linewidth": 1.1, "zorder": 4},
+    "unlimited": {"color": "tab:red", "linestyle": "-", "linewidth": 2.4, "alpha": 0.6},
+    "limited": {"color": "tab:blue", "linestyle": "-", "linewidth": 1.6, "zorder": 3},
+}
+
+
+def _wheel_colors(count: int) -> list[str]:
+    palette = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink"]
+    palette += ["tab:olive", "tab:cyan", "tab:gray", "tab:red"]
+    return [palette[i % len(palette)] for i in range(count)]
+
+
+# -- Fig. 9 -----------------------------------------------------------------------------------
+
+_QUANTITIES: tuple[tuple[str, str, str], ...] = (
+    ("angle", "steering angle", "angle (rad)"),
+    ("rate", "steering rate", "rate (rad/s)"),
+    ("accel", "steering acceleration", "acceleration (rad/s²)"),
+)
+
+
+def _trace_columns(robot: Robot, unlimited: str) -> dict[tuple[str, str, str], str]:
+    """(pipeline, quantity, wheel) -> trace column, for the six time-series axes.
+
+    With ``unlimited="set"`` column (a) shows the set values without limiting
+    (``steer_des_<w>``; rates and accelerations by first differences, as the statistics
+    count them); with ``"servo"`` the unlimited pipeline's servo state.
+    """
+    columns = {}
+    for name in robot.wheel_names:
+        if unlimited == "set":
+            columns[("a", "angle", name)] = f"steer_des_{name}"
+        else:
+            columns[("a", "angle", name)] = f"steer_unl_{name}"
+            columns[("a", "rate", name)] = f"steer_rate_unl_{name}"
+            columns[("a", "accel", name)] = f"steer_accel_unl_{name}"
+        columns[("b", "angle", name)] = f"steer_{name}"
+        columns[("b", "rate", name)] = f"steer_rate_{name}"
+        columns[("b", "accel", name)] = f"steer_accel_{name}"
+    return columns
+
+
+def _differences(t: FloatArray, angle: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Rates and accelerations of a set-value sequence by first differences over T."""
+    if angle.size == 0:
+        return angle.copy(), angle.copy()
+    period = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    rate = np.concatenate(([0.0], np.diff(angle))) / period
+    accel = np.concatenate(([0.0], np.diff(rate))) / period
+    return rate, accel
+
+
+def _column(trace: pd.DataFrame, name: str) -> FloatArray:
+    return np.asarray(trace[name].to_numpy(dtype=np.float64, na_value=np.nan), dtype=np.float64)
+
+
+def _require(trace: pd.DataFrame, columns: Sequence[str]) -> None:
+    missing = [c for c in columns if c not in trace.columns]
+    if missing:
+        raise ValueError(
+            f"trace lacks the column(s) {', '.join(missing)}; fig9 needs a replay trace of"
+            " the same robot (wheel names must match the steer_<wheel> columns)"
+        )
+
+
+def _limit_lines(ax: Axes, values: Sequence[tuple[float, str]]) -> None:
+    """Dashed horizontal lines at +-value for every distinct per-wheel limit."""
+    for value, label in values:
+        for sign in (1.0, -1.0):
+            ax.axhline(
+                sign * value,
+                color="crimson",
+                linestyle="--",
+                linewidth=1.0,
+                gid="limit",
+                label=label if sign > 0 else "_nolegend_",
+            )
+
+
+def _distinct_limits(
+    robot: Robot, key: Literal["steer_rate", "steer_accel"]
+) -> list[tuple[float, str]]:
+    """Distinct limit values over the wheels, each with its legend label."""
+    by_value: dict[float, list[str]] = {}
+    for wheel in robot.wheels:
+        by_value.setdefault(float(getattr(wheel.limits, key)), []).append(wheel.name)
+    if len(by_value) == 1:
+        return [(value, "limit") for value in by_value]
+    return [(value, f"limit ({', '.join(names)})") for value, names in sorted(by_value.items())]
+
+
+def _shade_modified(ax: Axes, t: FloatArray, modified: NDArray[np.bool_]) -> None:
+    """Light vertical bands over the ticks whose command the limiter changed."""
+    if not modified.any():
+        return
+    # Each run of modified ticks, from its first tick to the tick after its last one.
+    edges = np.diff(np.concatenate(([0], modified.astype(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    for index, (start, stop) in enumerate(zip(starts, stops, strict=True)):
+        end = float(t[stop]) if stop < len(t) else float(t[-1]) + step
+        ax.axvspan(
+            float(t[start]),
+            end,
+            color="gold",
+            alpha=0.18,
+            linewidth=0,
+            gid="modified",
+            label="command modified" if index == 0 else "_nolegend_",
+        )
+
+
+def fig9(
+    trace: pd.DataFrame,
+    robot: Robot,
+    *,
+    title: str | None = None,
+    unlimited: Literal["set", "servo"] = "set",
+) -> Figure:
+    """The paper's Fig. 9 from a replay trace: the wheels without and with limiting, the paths.
+
+    Args:
+        trace: one row per tick with the replay's columns ``t``, ``steer_<w>``,
+            ``steer_rate_<w>``, ``steer_accel_<w>`` (limited pipeline), ``steer_unl_<w>``,
+            ``steer_rate_unl_<w>``, ``steer_accel_unl_<w>`` (unlimited pipeline), ``x``,
+            ``y``, ``x_des``, ``y_des``, ``x_unl``, ``y_unl``, and optionally ``modified``
+            (shaded in column (b)); other columns are ignored.
+        robot: the robot of the trace (wheel names and steering limits).
+        title: the figure's title; a default names the robot.
+        unlimited: what column (a) shows: ``"set"`` (default) the set values the desired
+            commands ask of the wheels (``steer_des_<w>``, differenced), which is what the
+            paper's Fig. 9(a) records on hardware faster than the limits; ``"servo"`` the
+            unlimited pipeline's servo state (saturated by a limited servo model).
+
+    Returns:
+        A 14 x 9 in figure.  Column (a), "without limiting", and column (b), "with
+        limiting", each have three axes (steering angle, rate, acceleration over time, one
+        line per wheel); the rate and acceleration axes show the limits as dashed lines at
+        +-limit; the two columns share their y-limits row by row.  Axes (c) shows the desired,
+        unlimited and limited paths with equal aspect.
+
+    Raises:
+        ValueError: a column the figure needs is missing.
+    """
+    columns = _trace_columns(robot, unlimited)
+    path_columns = ["x", "y", "x_des", "y_des", "x_unl", "y_unl"]
+    _require(trace, ["t", *columns.values(), *path_columns])
+
+    fig = Figure(figsize=(14.0, 9.0), layout="constrained")
+    grid = fig.add_gridspec(3, 3, width_ratios=(1.0, 1.0, 1.3))
+    t = _column(trace, "t")
+    names = robot.wheel_names
+    colors = _wheel_colors(len(names))
+    limits = {
+        "rate": _distinct_limits(robot, "steer_rate"),
+        "accel": _distinct_limits(robot, "steer_accel"),
+    }
+    modified = (
+        trace["modified"].eq(True).to_numpy(dtype=bool)
+        if "modified" in trace.columns
+        else np.zeros(len(trace), dtype=bool)
+    )
+
+    first: Axes | None = None
+    for column, (pipeline, heading) in enumerate(
+        (("a", "without limiting"), ("b", "with limiting"))
+    ):
+        for row, (quantity, what, unit_label) in enumerate(_QUANTITIES):
+            share_row = fig.axes[row] if column == 1 else None
+            ax = fig.add_subplot(grid[row, column], sharex=first, sharey=share_row)
+            first = first if first is not None else ax
+            ax.set_title(f"({pipeline}) {what}, {heading}", fontsize=10)
+            ax.set_gid(f"{pipeline}_{quantity}")
+            ax.set_label(f"{pipeline}_{quantity}")
+            for name, color in zip(names, colors, strict=True):
+                key = (pipeline, quantity, name)
+                if key in columns:
+                    values = _column(trace, columns[key])
+                else:
+                    rate, accel = _differences(
+                        t, _column(trace, columns[(pipeline, "angle", name)])
+                    )
+                    values = rate if quantity == "rate" else accel
+                ax.plot(
+                    t,
+                    values,
+                    color=color,
+                    linewidth=1.1,
+                    label=name,
+                    gid=f"wheel:{name}",
+                )
+            if quantity in limits:
+                _limit_lines(ax, limits[quantity])
+            if pipeline == "b":
+                _shade_modified(ax, t, modified)
+            ax.set_ylabel(unit_label)
+            ax.grid(True, linewidth=0.4, alpha=0.5)
+            if row == len(_QUANTITIES) - 1:
+                ax.set_xlabel("t (s)")
+            else:
+                ax.tick_params(labelbottom=False)
+
+    path_ax = fig.add_subplot(grid[:, 2])
+    path_ax.set_title("(c) driven path", fontsize=10)
+    path_ax.set_gid("c_path")
+    path_ax.set_label("c_path")
+    x_des, y_des = _column(trace, "x_des"), _column(trace, "y_des")
+    for key, (xc, yc), label in (
+        ("desired", ("x_des", "y_des"), "desired"),
+        ("unlimited", ("x_unl", "y_unl"), "without limiting"),
+        ("limited", ("x", "y"), "with limiting"),
+    ):
+        x, y = _column(trace, xc), _column(trace, yc)
+        if key != "desired":
+            deviation = np.hypot(x - x_des, y - y_des)
+            if np.isfinite(deviation).any():
+                label += f" (max. deviation {float(np.nanmax(deviation)):.3f} m)"
+        path_ax.plot(x, y, label=label, gid=f"path:{key}", **_PATH_STYLE[key])  # type: ignore[arg-type]
+    path_ax.set_aspect("equal", adjustable="datalim")
+    path_ax.set_xlabel("x (m)")
+    path_ax.set_ylabel("y (m)")
+    path_ax.grid(True, linewidth=0.4, alpha=0.5)
+    path_ax.legend(loc="best", fontsize=9)
+
+    handles, labels = fig.axes[4].get_legend_handles_labels()  # (b) rate: wheels, limit, shade
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(handles), fontsize=9)
+    fig.suptitle(
+        title if title is not None else f"{robot.name}: influence of the limiter (paper Fig. 9)"
+    )
+    return fig
+
+
+# -- Fig. 2(c) / 5: the region ------------------------------------------------------------------
+
+
+def _line_of(circle: BorderCircle, scale: float, reference: Point) -> tuple[FloatArray, FloatArray]:
+    """The border circle as a line in the plane: ``m(t) = m0 + cot(t) d``.
+
+    The circle's points are ``cos t e1 + sin t e2`` with ``e1`` at infinity, so the planar
+    ICR is projectively linear in ``cot t``; ``m0`` is the point at ``t = pi / 2`` and ``-d``
+    the step to the point at ``t = 3 pi / 4``.
+    """
+    m0 = unit_to_icr_point(circle.point(0.5 * math.pi), scale, reference)
+    m1 = unit_to_icr_point(circle.point(0.75 * math.pi), scale, reference)
+    if m0 is None or m1 is None:  # cannot happen: only t = 0 is at infinity
+        raise AssertionError(f"border circle of wheel {circle.wheel} has no finite point")
+    start = np.asarray(m0, dtype=np.float64)
+    return start, start - np.asarray(m1, dtype=np.float64)
+
+
+def _cot(t: float, bound: float) -> float:
+    """cot(t) for t in [0, pi], clipped to [-bound, bound] (+bound at 0, -bound at pi)."""
+    s, c = math.sin(t), math.cos(t)
+    if s * bound <= abs(c):
+        return math.copysign(bound, c)
+    return c / s
+
+
+def _piece_segments(
+    piece: RegionPiece, scale: float, reference: Point, reach: float
+) -> list[tuple[FloatArray, FloatArray]]:
+    """The piece as planar segments, rays clipped ``reach`` m beyond the reference point."""
+    m0, d = _line_of(piece.circle, scale, reference)
+    bound = (float(np.hypot(*(m0 - np.asarray(reference)))) + reach) / float(np.hypot(*d))
+    if piece.end <= math.pi:
+        intervals = [(piece.start, piece.end)]
+    else:  # through infinity: two rays
+        intervals = [(piece.start, math.pi), (0.0, piece.end - math.pi)]
+    return [(m0 + _cot(a, bound) * d, m0 + _cot(b, bound) * d) for a, b in intervals]
+
+
+def _piece_ends(region: Region, scale: float, reference: Point) -> list[Point]:
+    """The finite end points of the region's pieces (its vertices), m."""
+    ends = []
+    for piece in region.pieces:
+        for t in (piece.start, piece.end):
+            point = unit_to_icr_point(piece.circle.point(t), scale, reference)
+            if point is not None:
+                ends.append(point)
+    return ends
+
+
+def _edge_point(reference: Point, direction: Point, extent: float, fraction: float) -> Point:
+    """The point at ``fraction`` of the way to the view box's edge from ``reference``."""
+    dx, dy = direction
+    norm = math.hypot(dx, dy)
+    dx, dy = dx / norm, dy / norm
+    reach = extent / max(abs(dx), abs(dy))
+    return (reference[0] + fraction * reach * dx, reference[1] + fraction * reach * dy)
+
+
+def _convex_hull(points: Sequence[Point]) -> list[Point]:
+    """Andrew's monotone chain; the hull counter-clockwise, without repeating the start."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+
+    def cross(o: Point, a: Point, b: Point) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[Point] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[Point] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return lower[:-1] + upper[:-1]
+
+
+def _draw_icr(
+    ax: Axes,
+    which: Literal["desired", "chosen"],
+    u: tuple[float, float, float] | None,
+    point: Point | None,
+    reference: Point,
+    extent: float,
+) -> None:
+    style = {
+        "desired": {"marker": "X", "color": "tab:red", "markersize": 11},
+        "chosen": {"marker": "o", "color": "tab:green", "markersize": 9},
+    }[which]
+    name = f"{which} ICR"
+    if u is None:
+        return
+    px, py = reference
+    inside = point is not None and max(abs(point[0] - px), abs(point[1] - py)) <= extent
+    if point is not None and inside:
+        ax.plot(
+            [point[0]],
+            [point[1]],
+            linestyle="none",
+            markeredgecolor="black",
+            markeredgewidth=0.8,
+            zorder=6,
+            gid=f"{which}_icr",
+            label=f"{name} ({point[0]:.2f}, {point[1]:.2f}) m",
+            **style,  # type: ignore[arg-type]
+        )
+        return
+    if point is None:
+        # At infinity: the ICR lies on both ends of the line through the reference point
+        # perpendicular to the translation.
+        directions: list[Point] = [(-u[1], u[0]), (u[1], -u[0])]
+        label = f"{name} at infinity (straight motion)"
+    else:
+        directions = [(point[0] - px, point[1] - py)]
+        label = f"{name} ({point[0]:.1f}, {point[1]:.1f}) m, off the view"
+    tips = [_edge_point(reference, d, extent, 0.97) for d in directions]
+    tails = [_edge_point(reference, d, extent, 0.80) for d in directions]
+    for tail, tip in zip(tails, tips, strict=True):
+        ax.annotate(
+            "",
+            xy=tip,
+            xytext=tail,
+            arrowprops={"arrowstyle": "-|>", "color": style["color"], "linewidth": 2.0},
+            zorder=6,
+        )
+    ax.plot(
+        [p[0] for p in tails],
+        [p[1] for p in tails],
+        linestyle="none",
+        markerfacecolor="none",
+        markeredgewidth=1.5,
+        zorder=6,
+        gid=f"{which}_icr",
+        label=label,
+        **{**style, "markeredgecolor": style["color"]},  # type: ignore[arg-type]
+    )
+
+
+def region_figure(
+    robot: Robot,
+    region: Region,
+    result: StepResult | None = None,
+    *,
+    extent: float | None = None,
+) -> Figure:
+    """The feasible ICR region of one tick, as in the paper's Fig. 2(c) and Fig. 5.
+
+    Draws the robot (the hull of its wheels, the reference point), every wheel (a marker at
+    its position; with ``result``, a solid line along its current steering angle and a dashed
+    one along its set value), every constrained wheel's double wedge of admitted ICRs (light
+    shading between its two border lines, dotted), the region's valid border pieces (thick
+    black; pieces through infinity are two rays) and, with ``result``, the desired and the
+    chosen ICR.  An ICR at infinity (straight motion) or outside the view is drawn as arrows
+    at the view's edge, and its legend entry says so.
+
+    Args:
+        robot: the robot.
+        region: the region, e.g. ``Limiter(robot).region(state)``.
+        result: the tick's :class:`StepResult` for the same state, if any.
+        extent: half-width of the view box around the reference point, m.  Default: large
+            enough for the robot, the finite ICRs shown and the region's vertices, between 4
+            and 25 times ``robot.length_scale``.
+
+    Returns:
+        A figure with one axes (gid ``region``), equal aspect, x forward to the right and y
+        left upwards (REP 103), in metres.
+
+    Raises:
+        ValueError: ``region`` or ``result`` has a different number of wheels than ``robot``,
+            or ``extent`` is not a positive finite number.
+    """
+    count = len(robot.wheels)
+    if len(region.constraints) != count:
+        raise ValueError(
+            f"region has {len(region.constraints)} wheels but robot '{robot.name}' has {count}"
+        )
+    if result is not None and len(result.steer_set) != count:
+        raise ValueError(
+            f"result has {len(result.steer_set)} wheels but robot '{robot.name}' has {count}"
+        )
+    scale = robot.length_scale
+    reference: Point = (float(robot.reference_point[0]), float(robot.reference_point[1]))
+    px, py = reference
+    icrs: list[tuple[Literal["desired", "chosen"], tuple[float, float, float], Point | None]] = []
+    if result is not None:
+        if result.desired_icr is not None:
+            icrs.append(("desired", result.desired_icr, result.icr_point("desired")))
+        if result.chosen_icr is not None:
+            icrs.append(("chosen", result.chosen_icr, result.icr_point("chosen")))
+    if extent is None:
+        wheel_reach = max(math.hypot(w.position[0] - px, w.position[1] - py) for w in robot.wheels)
+        shown = [p for _, _, p in icrs if p is not None] + _piece_ends(region, scale, reference)
+        farthest = max((max(abs(p[0] - px), abs(p[1] - py)) for p in shown), default=0.0)
+        extent = min(max(4.0 * scale, 2.0 * wheel_reach, 1.15 * farthest), _MAX_VIEW * scale)
+    elif not (math.isfinite(extent) and extent > 0):
+        raise ValueError(f"extent must be a positive number of metres, got {extent!r}")
+
+    # A fixed layout: constrained layout and a square axes beside a long legend can crop the
+    # y label.  The square view, then the legend in the 3.6 in to its right.
+    width, height = 11.0, 8.0
+    fig = Figure(figsize=(width, height))
+    ax = fig.add_axes((0.85 / width, 0.7 / height, 6.5 / width, 6.5 / height))
+    ax.set_gid("region")
+    ax.set_label("region")
+    names = robot.wheel_names
+    colors = _wheel_colors(count)
+    reach = 4.0 * extent + 2.0 * scale
+
+    # Double wedges and their border lines (Fig. 2(b)).
+    for index, (c, name, color) in enumerate(zip(region.constraints, names, colors, strict=True)):
+        wx, wy = robot.wheels[index].position
+        if c.free:
+            ax.plot([], [], color=color, label=f"{name}: window spans pi, admits every ICR")
+            continue
+        # The beam from the wheel to an admitted ICR is perpendicular to a steering angle in
+        # [lo, hi] (Eq. 14-15), in either direction (Eq. 8).
+        for lobe in (0.5 * math.pi, 1.5 * math.pi):
+            angles = np.linspace(c.lo + lobe, c.hi + lobe, 33)
+            corner = np.column_stack((wx + reach * np.cos(angles), wy + reach * np.sin(angles)))
+            ax.add_patch(
+                Polygon(
+                    np.vstack(([wx, wy], corner)),
+                    closed=True,
+                    facecolor=color,
+                    edgecolor="none",
+                    alpha=0.10,
+                    gid=f"wedge:{name}",
+                    label=f"ICRs {name} admits" if lobe < math.pi else "_nolegend_",
+                )
+            )
+    for circle in region.circles:
+        m0, d = _line_of(circle, scale, reference)
+        bound = (float(np.hypot(*(m0 - np.asarray(reference)))) + reach) / float(np.hypot(*d))
+        a, b = m0 - bound * d, m0 + bound * d
+        ax.plot(
+            [a[0], b[0]],
+            [a[1], b[1]],
+            color=colors[circle.wheel],
+            linestyle=":",
+            linewidth=0.9,
+            gid="border",
+            label="_nolegend_",
+        )
+
+    # The valid pieces (Fig. 5(b)).
+    first_piece = True
+    for piece in region.pieces:
+        for a, b in _piece_segments(piece, scale, reference, reach):
+            ax.plot(
+                [a[0], b[0]],
+                [a[1], b[1]],
+                color="black",
+                linewidth=3.0,
+                solid_capstyle="round",
+                marker="o" if piece.length == 0.0 else "None",
+                zorder=4,
+                gid="piece",
+                label="border of the feasible region" if first_piece else "_nolegend_",
+            )
+            first_piece = False
+
+    # The robot.
+    positions = [(float(w.position[0]), float(w.position[1])) for w in robot.wheels]
+    hull = _convex_hull(positions)
+    if len(hull) >= 3:
+        ax.add_patch(
+            Polygon(
+                np.asarray(hull),
+                closed=True,
+                facecolor="0.85",
+                edgecolor="0.3",
+                linewidth=1.2,
+                alpha=0.6,
+                zorder=2,
+                gid="outline",
+                label="_nolegend_",
+            )
+        )
+    else:
+        ax.plot(
+            [p[0] for p in hull], [p[1] for p in hull], color="0.3", linewidth=1.2, gid="outline"
+        )
+    ax.plot(
+        [p[0] for p in positions],
+        [p[1] for p in positions],
+        linestyle="none",
+        marker="o",
+        markersize=6,
+        markerfacecolor="white",
+        markeredgecolor="black",
+        zorder=5,
+        gid="wheels",
+        label="wheels",
+    )
+    spacing = min(
+        math.hypot(a[0] - b[0], a[1] - b[1])
+        for i, a in enumerate(positions)
+        for b in positions[i + 1 :]
+    )
+    for (wx, wy), name, wheel in zip(positions, names, robot.wheels, strict=True):
+        right, up = wx >= px, wy >= py
+        ax.annotate(
+            name,
+            (wx, wy),
+            xytext=(7 if right else -7, 7 if up else -7),
+            textcoords="offset points",
+            ha="left" if right else "right",
+            va="bottom" if up else "top",
+            fontsize=9,
+            zorder=7,
+        )
+        if result is None:
+            continue
+        index = names.index(name)
+        half = min(max(wheel.radius, 0.03 * extent), 0.35 * spacing)
+        for angle, length, color, key in (
+            (result.window_bounds[index][4], half, "black", "steer"),
+            (result.steer_set[index], 1.8 * half, "tab:red", "steer_set"),
+        ):
+            cx, cy = length * math.cos(angle), length * math.sin(angle)
+            ax.plot(
+                [wx - cx, wx + cx],
+                [wy - cy, wy + cy],
+                color=color,
+                linestyle="-" if key == "steer" else "--",
+                linewidth=3.5 if key == "steer" else 1.2,
+                zorder=5 if key == "steer" else 5.5,
+                gid=f"{key}:{name}",
+                label=(
+                    ("steering angle now" if key == "steer" else "steering set value")
+                    if index == 0
+                    else "_nolegend_"
+                ),
+            )
+    ax.plot(
+        [px],
+        [py],
+        linestyle="none",
+        marker="+",
+        markersize=10,
+        color="black",
+        zorder=5,
+        gid="reference_point",
+        label="reference point",
+    )
+
+    # The ICRs (Fig. 6: the chosen one is the feasible ICR nearest the desired one).
+    for which, u, point in icrs:
+        _draw_icr(ax, which, u, point, reference, extent)
+    finite = [p for _, _, p in icrs if p is not None]
+    if len(finite) == 2 and finite[0] != finite[1]:
+        ax.plot(
+            [finite[0][0], finite[1][0]],
+            [finite[0][1], finite[1][1]],
+            color="tab:green",
+            linestyle="-.",
+            linewidth=1.0,
+            zorder=5,
+            gid="icr_move",
+            label="_nolegend_",
+        )
+
+    ax.set_xlim(px - extent, px + extent)
+    ax.set_ylim(py - extent, py + extent)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m, forward)")
+    ax.set_ylabel("y (m, left)")
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+    heading = f"{robot.name}: feasible ICR region for the next tick (paper Fig. 2(c), 5)"
+    if region.empty:
+        heading += ": empty, no ICR fits every window"
+    elif region.unconstrained:
+        heading += ": every ICR is feasible"
+    if result is not None:
+        heading += f"\ncase: {result.case}, distance {math.degrees(result.distance):.2f} deg"
+    ax.set_title(heading, fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0.0, fontsize=9)
+    return fig
+
+
+# -- output -------------------------------------------------------------------------------------
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """Write ``fig`` to ``path`` atomically, in the format its suffix names.
+
+    Raises:
+        OutputError: the suffix is not one of :data:`FIGURE_FORMATS`, or the file cannot be
+            written.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    fmt = FIGURE_FORMATS.get(suffix)
+    if fmt is None:
+        raise OutputError(
+            f"{path}: cannot write a figure with suffix '{path.suffix}';"
+            f" use one of {', '.join(FIGURE_FORMATS)}"
+        )
+    try:
+        with atomic_path(path) as temporary:
+            fig.savefig(
+                temporary,
+                format=fmt,
+                dpi=_PNG_DPI if fmt == "png" else "figure",
+                metadata=_METADATA[fmt],
+            )
+    except OSError as err:
+        raise OutputError(f"{path}: cannot write figure: {err}") from err

@@ -1,0 +1,269 @@
+"""Text reports of run statistics: the human summary, tables, Markdown, JUnit XML, gates.
+
+Pure formatting of the ``stats.json`` dictionaries (:func:`wmr_limit.stats.compute_stats`);
+no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+from xml.sax.saxutils import escape, quoteattr
+
+__all__ = [
+    "Gate",
+    "GateFailure",
+    "check_gates",
+    "junit_xml",
+    "markdown_table",
+    "summary",
+    "text_table",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class Gate:
+    """CI thresholds; None disables one.
+
+    Attributes:
+        max_infeasible_fraction: largest allowed fraction of infeasible desired ticks.
+        max_limited_violations: largest allowed number of ticks whose limited set values
+            break a steering limit (default 0).
+        max_path_deviation: m, largest allowed deviation of the limited path from the
+            desired one.
+    """
+
+    max_infeasible_fraction: float | None = None
+    max_limited_violations: int | None = 0
+    max_path_deviation: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class GateFailure:
+    name: str
+    value: float
+    threshold: float
+    option: str
+
+    def message(self, label: str) -> str:
+        return f"{label}: {self.name} {_num(self.value)} > {_num(self.threshold)} ({self.option})"
+
+
+def check_gates(stats: dict[str, Any], gate: Gate) -> list[GateFailure]:
+    """The thresholds ``stats`` breaks."""
+    failures = []
+    if gate.max_infeasible_fraction is not None:
+        value = float(stats["infeasible_fraction"])
+        if value > gate.max_infeasible_fraction:
+            failures.append(
+                GateFailure(
+                    "infeasible fraction",
+                    value,
+                    gate.max_infeasible_fraction,
+                    "--max-infeasible-fraction",
+                )
+            )
+    if gate.max_limited_violations is not None:
+        value = int(stats["violations"]["limited"])
+        if value > gate.max_limited_violations:
+            failures.append(
+                GateFailure(
+                    "limited violations",
+                    value,
+                    gate.max_limited_violations,
+                    "--max-limited-violations",
+                )
+            )
+    if gate.max_path_deviation is not None:
+        value = float(stats["path_deviation_max_m"]["limited"])
+        if value > gate.max_path_deviation:
+            failures.append(
+                GateFailure(
+                    "path deviation (m)", value, gate.max_path_deviation, "--max-path-deviation"
+                )
+            )
+    return failures
+
+
+def _num(value: float | int | None, digits: int = 3) -> str:
+    """A number for a table: fixed point, or scientific when tiny or huge."""
+    if value is None:
+        return "-"
+    if isinstance(value, int) or not math.isfinite(value):
+        return str(value)
+    if value != 0 and (abs(value) >= 1e4 or abs(value) < 1e-3):
+        return f"{value:.{digits}g}"
+    return f"{value:.{digits}f}"
+
+
+def _pct(part: int, whole: int) -> str:
+    return f"{100.0 * part / whole:.1f} %" if whole else "-"
+
+
+def summary(label: str, stats: dict[str, Any], out: str | None = None) -> str:
+    """The few lines ``wmr-limit replay`` prints per log."""
+    ticks = stats["ticks"]
+    lim = stats["limits"]
+    lines = [
+        f"{label}: {ticks} ticks, {stats['duration_s']:.1f} s at {1 / stats['period_s']:.0f} Hz"
+        f" (state {stats['state_source']}, servo {stats['servo']})",
+        f"  infeasible        {stats['infeasible_ticks']} ticks ({_pct(stats['infeasible_ticks'], ticks)}),"
+        f" modified {stats['modified_ticks']} ({_pct(stats['modified_ticks'], ticks)})",
+        f"  steering rate     max {_num(stats['steer_rate_max']['desired'])} rad/s desired ->"
+        f" {_num(stats['steer_rate_max']['limited'])} rad/s limited (limit {_num(lim['steer_rate'])})",
+        f"  steering accel    max {_num(stats['steer_accel_max']['desired'])} rad/s^2 desired ->"
+        f" {_num(stats['steer_accel_max']['limited'])} rad/s^2 limited (limit {_num(lim['steer_accel'])})",
+        f"  violating ticks   {stats['violations']['desired']} desired -> {stats['violations']['limited']} limited",
+        f"  wheel slip RMS    {_num(stats['slip_rms']['unlimited'])} m/s unlimited ->"
+        f" {_num(stats['slip_rms']['limited'])} m/s limited",
+        f"  path deviation    max {_num(stats['path_deviation_max_m']['unlimited'])} m unlimited,"
+        f" {_num(stats['path_deviation_max_m']['limited'])} m limited",
+        f"  limiter time      p50 {_num(stats['limiter_us']['p50'], 1)} us,"
+        f" p99 {_num(stats['limiter_us']['p99'], 1)} us per tick",
+    ]
+    for warning in stats.get("warnings", []):
+        lines.append(f"  warning: {warning}")
+    if out is not None:
+        lines.append(f"  wrote {out}")
+    return "\n".join(lines)
+
+
+_COLUMNS = (
+    ("log", None),
+    ("ticks", "ticks"),
+    ("infeasible %", "infeasible_pct"),
+    ("modified %", "modified_pct"),
+    ("viol. desired", "viol_des"),
+    ("viol. limited", "viol_lim"),
+    ("rate max lim (rad/s)", "rate_lim"),
+    ("accel max lim (rad/s^2)", "accel_lim"),
+    ("slip RMS unl/lim (m/s)", "slip"),
+    ("path dev. max lim (m)", "path"),
+    ("status", "status"),
+)
+
+
+def _row(label: str, stats: dict[str, Any], failures: Sequence[GateFailure]) -> list[str]:
+    ticks = stats["ticks"]
+    return [
+        label,
+        str(ticks),
+        f"{100.0 * stats['infeasible_ticks'] / ticks:.1f}" if ticks else "-",
+        f"{100.0 * stats['modified_ticks'] / ticks:.1f}" if ticks else "-",
+        str(stats["violations"]["desired"]),
+        str(stats["violations"]["limited"]),
+        _num(stats["steer_rate_max"]["limited"]),
+        _num(stats["steer_accel_max"]["limited"]),
+        f"{_num(stats['slip_rms']['unlimited'])}/{_num(stats['slip_rms']['limited'])}",
+        _num(stats["path_deviation_max_m"]["limited"]),
+        "FAIL" if failures else "ok",
+    ]
+
+
+def total_stats(all_stats: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Totals over several logs (sums of counts, maxima of maxima, tick-weighted RMS)."""
+    ticks = sum(s["ticks"] for s in all_stats)
+
+    def weighted_rms(key: str, sub: str) -> float:
+        if not ticks:
+            return 0.0
+        return math.sqrt(sum(s[key][sub] ** 2 * s["ticks"] for s in all_stats) / ticks)
+
+    return {
+        "ticks": ticks,
+        "infeasible_ticks": sum(s["infeasible_ticks"] for s in all_stats),
+        "modified_ticks": sum(s["modified_ticks"] for s in all_stats),
+        "infeasible_fraction": sum(s["infeasible_ticks"] for s in all_stats) / ticks
+        if ticks
+        else 0.0,
+        "violations": {
+            k: sum(s["violations"][k] for s in all_stats) for k in ("desired", "limited")
+        },
+        "steer_rate_max": {
+            k: max(s["steer_rate_max"][k] for s in all_stats) for k in ("desired", "limited")
+        },
+        "steer_accel_max": {
+            k: max(s["steer_accel_max"][k] for s in all_stats) for k in ("desired", "limited")
+        },
+        "slip_rms": {k: weighted_rms("slip_rms", k) for k in ("unlimited", "limited")},
+        "path_deviation_max_m": {
+            k: max(s["path_deviation_max_m"][k] for s in all_stats)
+            for k in ("unlimited", "limited")
+        },
+    }
+
+
+def text_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
+    """A plain-text table, one row per log and a total when there are several."""
+    body = [_row(label, stats, failures) for label, stats, failures in rows]
+    if len(rows) > 1:
+        failed = [f for _, _, fs in rows for f in fs]
+        body.append(_row("total", total_stats([s for _, s, _ in rows]), failed))
+    header = [name for name, _ in _COLUMNS]
+    widths = [max(len(header[i]), *(len(r[i]) for r in body)) for i in range(len(header))]
+    lines = [
+        "  ".join(
+            h.ljust(w) if i == 0 else h.rjust(w)
+            for i, (h, w) in enumerate(zip(header, widths, strict=True))
+        )
+    ]
+    for r in body:
+        lines.append(
+            "  ".join(
+                c.ljust(w) if i == 0 else c.rjust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+        )
+    return "\n".join(lines)
+
+
+def markdown_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
+    """The same table as Markdown (for CI job summaries)."""
+    body = [_row(label, stats, failures) for label, stats, failures in rows]
+    if len(rows) > 1:
+        failed = [f for _, _, fs in rows for f in fs]
+        body.append(_row("**total**", total_stats([s for _, s, _ in rows]), failed))
+    header = [name for name, _ in _COLUMNS]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
+    ]
+    for r in body:
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in r) + " |")
+    failures = [f.message(label) for label, _, fs in rows for f in fs]
+    if failures:
+        lines += ["", *[f"- :x: {m}" for m in failures]]
+    return "\n".join(lines)
+
+
+def junit_xml(
+    rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]],
+    errors: Sequence[tuple[str, str]] = (),
+) -> str:
+    """JUnit XML: one test case per log; a broken threshold is a failure, a bad input an error."""
+    cases = []
+    for label, _stats, failures in rows:
+        attrs = f'classname="wmr-limit.stats" name={quoteattr(label)} time="0"'
+        if failures:
+            text = "\n".join(f.message(label) for f in failures)
+            cases.append(
+                f"  <testcase {attrs}>\n    <failure message={quoteattr(failures[0].message(label))}>"
+                f"{escape(text)}</failure>\n  </testcase>"
+            )
+        else:
+            cases.append(f"  <testcase {attrs}/>")
+    for label, message in errors:
+        attrs = f'classname="wmr-limit.stats" name={quoteattr(label)} time="0"'
+        cases.append(
+            f"  <testcase {attrs}>\n    <error message={quoteattr(message)}/>\n  </testcase>"
+        )
+    failed = sum(1 for _, _, fs in rows if fs)
+    total = len(rows) + len(errors)
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<testsuite name="wmr-limit stats" tests="{total}" failures="{failed}" errors="{len(errors)}">\n'
+        + "\n".join(cases)
+        + "\n</testsuite>\n"
+    )

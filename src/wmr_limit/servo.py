@@ -1,0 +1,173 @@
+"""Servo models of the wheel modules, for closed-loop replay (pure, no I/O).
+
+Steering: the paper's second-order actuator (its Eq. 10-12 model) discretised at the
+control period T: each tick the steering rate changes by at most ``steer_accel * T`` and
+never exceeds ``steer_rate``; the angle then advances by ``rate * T``.  A set value that can
+be reached this tick (one inside the limiter's window) is reached exactly; one out of reach
+saturates the servo, which then chases it at full rate and brakes in time
+(``|rate| <= sqrt(2 a |error|)``) so as not to overshoot much.  Options for realism: a
+first-order lag (time constant ``tau``: the servo chases ``phi + (set - phi)(1 - e^(-T/tau))``)
+and a one-tick transport delay.
+
+Drive: the wheel ground speed follows its set value within ``wheel_accel`` (and
+``wheel_speed``), when the robot gives those limits.
+
+``kind="ideal"`` follows every set value exactly (the paper's Fig. 9(a) hardware, faster than
+the limits applied in Fig. 9(b)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from wmr_limit.errors import ConfigError
+from wmr_limit.limiter import WheelState
+from wmr_limit.robot import Robot
+
+__all__ = ["Servo", "ServoConfig", "ServoKind"]
+
+ServoKind = Literal["ideal", "limited"]
+
+
+@dataclass(frozen=True, slots=True)
+class ServoConfig:
+    """The actuators' physical behaviour (apart from the limiter's limits).
+
+    Attributes:
+        kind: ``"limited"`` (rate and acceleration saturation) or ``"ideal"``.
+        steer_rate: rad/s, the servo's steering rate limit; None: the robot's per-wheel limit.
+        steer_accel: rad/s^2; None: the robot's per-wheel limit.
+        time_constant: s, first-order lag of the steering loop (0: none).
+        delay_ticks: 0 or 1, transport delay of the set values in ticks.
+    """
+
+    kind: ServoKind = "limited"
+    steer_rate: float | None = None
+    steer_accel: float | None = None
+    time_constant: float = 0.0
+    delay_ticks: int = 0
+
+    def validate(self) -> None:
+        if self.kind not in ("ideal", "limited"):
+            raise ConfigError(f"servo kind must be 'ideal' or 'limited', got {self.kind!r}")
+        for name in ("steer_rate", "steer_accel"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"servo {name} must be a positive number, got {value!r}")
+        if not (math.isfinite(self.time_constant) and self.time_constant >= 0):
+            raise ConfigError(f"servo time constant must be >= 0 s, got {self.time_constant!r}")
+        if self.delay_ticks not in (0, 1):
+            raise ConfigError(f"servo delay must be 0 or 1 tick, got {self.delay_ticks!r}")
+
+
+class Servo:
+    """The wheel modules of one robot, stepped once per control period.
+
+    Args:
+        robot: the robot (period, wheel radii and limits).
+        config: the servo behaviour.
+        initial: the starting state (default: at rest, wheels at 0 rad).
+    """
+
+    def __init__(
+        self, robot: Robot, config: ServoConfig | None = None, initial: WheelState | None = None
+    ) -> None:
+        self.config = config if config is not None else ServoConfig()
+        self.config.validate()
+        self.robot = robot
+        n = len(robot.wheels)
+        self._period = robot.period
+        self._rate = tuple(
+            self.config.steer_rate if self.config.steer_rate is not None else w.limits.steer_rate
+            for w in robot.wheels
+        )
+        self._accel_step = tuple(
+            (
+                self.config.steer_accel
+                if self.config.steer_accel is not None
+                else w.limits.steer_accel
+            )
+            * robot.period
+            for w in robot.wheels
+        )
+        self._speed_max = tuple(w.limits.wheel_speed for w in robot.wheels)
+        self._speed_step = tuple(
+            None if w.limits.wheel_accel is None else w.limits.wheel_accel * robot.period
+            for w in robot.wheels
+        )
+        self._radii = tuple(w.radius for w in robot.wheels)
+        tau = self.config.time_constant
+        self._lag = 1.0 if tau == 0.0 else 1.0 - math.exp(-robot.period / tau)
+        start = initial if initial is not None else WheelState.at_rest(n)
+        self.steer = [float(v) for v in start.steer]
+        self.steer_rate = [float(v) for v in start.steer_rate]
+        self.steer_accel = [0.0] * n
+        drive = start.drive if start.drive is not None else (0.0,) * n
+        self.speed = [float(d) * r for d, r in zip(drive, self._radii, strict=True)]
+        self.saturated = [False] * n
+        self._pending: tuple[Sequence[float], Sequence[float]] | None = None
+
+    @property
+    def state(self) -> WheelState:
+        """The current state, as the limiter takes it (drive in rad/s)."""
+        return WheelState(
+            tuple(self.steer),
+            tuple(self.steer_rate),
+            tuple(s / r for s, r in zip(self.speed, self._radii, strict=True)),
+        )
+
+    def step(self, steer_set: Sequence[float], wheel_speed_set: Sequence[float]) -> WheelState:
+        """Advance one period towards the set values (rad; wheel ground speed in m/s).
+
+        Returns the new state; :attr:`saturated` tells which steering servos could not reach
+        their target this tick.
+        """
+        if self.config.delay_ticks:
+            pending, self._pending = self._pending, (steer_set, wheel_speed_set)
+            if pending is None:
+                pending = (tuple(self.steer), tuple(self.speed))
+            steer_set, wheel_speed_set = pending
+        period = self._period
+        ideal = self.config.kind == "ideal"
+        lag = self._lag
+        for i, target in enumerate(steer_set):
+            angle = self.steer[i]
+            rate = self.steer_rate[i]
+            if lag != 1.0:
+                target = angle + (target - angle) * lag
+            wanted = (target - angle) / period
+            if ideal:
+                new_rate = wanted
+                self.saturated[i] = False
+            else:
+                step = self._accel_step[i]
+                limit = self._rate[i]
+                low, high = max(rate - step, -limit), min(rate + step, limit)
+                if low - 1e-12 <= wanted <= high + 1e-12:
+                    new_rate = wanted  # reachable this tick: reached exactly
+                    self.saturated[i] = False
+                else:
+                    # Out of reach: chase it at full rate, braking in time (v^2 = 2 a d).
+                    error = target - angle
+                    chase = math.copysign(
+                        min(limit, math.sqrt(2.0 * step / period * abs(error))), error
+                    )
+                    new_rate = min(max(chase, low), high)
+                    self.saturated[i] = True
+            self.steer_accel[i] = (new_rate - rate) / period
+            self.steer_rate[i] = new_rate
+            self.steer[i] = target if ideal else angle + new_rate * period
+        for i, target in enumerate(wheel_speed_set):
+            if not ideal:
+                speed_step = self._speed_step[i]
+                if speed_step is not None:
+                    current = self.speed[i]
+                    target = min(max(target, current - speed_step), current + speed_step)
+                speed_max = self._speed_max[i]
+                if speed_max is not None:
+                    target = min(max(target, -speed_max), speed_max)
+            self.speed[i] = float(target)
+        return self.state

@@ -1,0 +1,146 @@
+"""The replay engine and its statistics, on in-memory logs (no files)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wmr_limit.errors import LogReadError
+from wmr_limit.io.base import CommandSample, WheelSample
+from wmr_limit.replay import ReplayOptions, integrate_path, replay
+from wmr_limit.robot import paper_robot
+from wmr_limit.samples import fig9_log
+from wmr_limit.servo import ServoConfig
+from wmr_limit.stats import VIOLATION_TOLERANCE, compute_stats, set_value_dynamics
+
+ROBOT = paper_robot()
+T = ROBOT.period
+
+
+def straight_then_sideways() -> list[CommandSample]:
+    out = []
+    for k in range(60):
+        t = k * T
+        out.append(CommandSample(t, 1.0, 0.0, 0.0) if k < 20 else CommandSample(t, 0.0, 0.5, 0.0))
+    return out
+
+
+def test_sim_mode_limited_set_values_keep_the_limits_and_servo_never_saturates() -> None:
+    commands, states = fig9_log()
+    result = replay(iter(commands + states), ROBOT)
+    stats = compute_stats(result)
+    assert stats["violations"]["limited"] == 0
+    assert stats["violations"]["desired"] > 0  # the sample path does break the limits
+    assert stats["servo_saturated_ticks"]["limited"] == 0
+    assert stats["servo_saturated_ticks"]["unlimited"] > 0
+    assert stats["steer_rate_max"]["limited"] <= math.pi / 2 + VIOLATION_TOLERANCE
+    assert stats["steer_accel_max"]["limited"] <= 10 * math.pi / 2 + VIOLATION_TOLERANCE
+    assert stats["steer_rate_max"]["desired"] > math.pi / 2
+    assert stats["slip_rms"]["limited"] < 1e-6 < stats["slip_rms"]["unlimited"]
+
+
+def test_ideal_servo_unlimited_pipeline_has_no_slip() -> None:
+    options = ReplayOptions(servo=ServoConfig(kind="ideal"))
+    result = replay(iter(straight_then_sideways()), ROBOT, options)
+    stats = compute_stats(result)
+    assert stats["slip_rms"]["unlimited"] < 1e-9
+    assert stats["path_deviation_max_m"]["unlimited"] < 1e-9
+
+
+def test_zero_order_hold_and_timeout() -> None:
+    commands = [CommandSample(0.0, 1.0, 0.0, 0.0), CommandSample(2.0, 0.5, 0.0, 0.0)]
+    result = replay(iter(commands), ROBOT)
+    vx = result.columns["vx_des"]
+    t = result.columns["t"]
+    assert vx[0] == 1.0
+    assert np.all(vx[(t > 0.5 + 1e-9) & (t < 2.0 - 1e-9)] == 0.0)  # stale after 0.5 s
+    assert vx[-1] == 0.5
+    assert result.counts["stale_command_ticks"] == 29
+    assert any("taken as zero" in w for w in result.warnings)
+
+
+def test_unsorted_and_duplicate_timestamps_are_sorted_and_counted() -> None:
+    commands = [
+        CommandSample(0.1, 1.0, 0.0, 0.0),
+        CommandSample(0.0, 0.5, 0.0, 0.0),
+        CommandSample(0.1, 2.0, 0.0, 0.0),
+        CommandSample(0.2, 1.0, 0.0, 0.0),
+    ]
+    result = replay(iter(commands), ROBOT)
+    assert result.columns["vx_des"][0] == 0.5
+    assert result.columns["vx_des"][2] == 2.0  # the last of the duplicates
+    assert any("out of time order" in w for w in result.warnings)
+    assert any("share a timestamp" in w for w in result.warnings)
+
+
+def test_log_mode_needs_wheel_states() -> None:
+    with pytest.raises(LogReadError, match="--state log needs measured wheel states"):
+        replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(state_source="log"), source="x.csv")
+
+
+def test_log_mode_uses_measured_states() -> None:
+    commands, states = fig9_log()
+    result = replay(iter(commands + states), ROBOT, ReplayOptions(state_source="log"))
+    measured = result.wheel_matrix("steer_meas")
+    lo = result.wheel_matrix("steer_lo")
+    hi = result.wheel_matrix("steer_hi")
+    # Windows are built around the measured angle (+ its first-difference rate, Eq. 10).
+    assert np.all(lo <= measured + 0.1) and np.all(hi >= measured - 0.1)
+    assert compute_stats(result)["ticks"] == len(commands)
+
+
+def test_no_commands_is_a_clear_error() -> None:
+    with pytest.raises(LogReadError, match="no desired commands"):
+        replay(iter([WheelSample(0.0, (0.0,) * 4, (0.0,) * 4)]), ROBOT, source="empty.csv")
+
+
+def test_wheel_count_mismatch_is_a_clear_error() -> None:
+    samples = [CommandSample(0.0, 1, 0, 0), WheelSample(0.0, (0.0,) * 3, (0.0,) * 3)]
+    with pytest.raises(LogReadError, match="3 wheels but the robot has 4"):
+        replay(iter(samples), ROBOT, source="three.csv")
+
+
+def test_far_future_timestamp_is_refused() -> None:
+    samples = [CommandSample(0.0, 1, 0, 0), CommandSample(4e9, 1, 0, 0)]
+    with pytest.raises(LogReadError, match="a timestamp is probably wrong"):
+        replay(iter(samples), ROBOT, source="future.mcap")
+
+
+def test_period_override() -> None:
+    result = replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(period=0.01))
+    assert result.period == 0.01
+    assert result.ticks == 296
+
+
+def test_integrate_path_of_a_circle() -> None:
+    # 1 m/s at 1 rad/s for 2 pi s: back at the start (midpoint rule, 1e-3 s steps).
+    steps = int(round(2 * math.pi / 1e-3))
+    twist = np.tile([1.0, 0.0, 1.0], (steps + 1, 1))
+    x, y, yaw = integrate_path(twist, 2 * math.pi / steps)
+    assert x[-1] == pytest.approx(0.0, abs=1e-6)
+    assert y[-1] == pytest.approx(0.0, abs=1e-6)
+    assert np.max(y) == pytest.approx(2.0, abs=1e-4)
+
+
+def test_set_value_dynamics_first_differences() -> None:
+    angles = np.array([[0.1], [0.3], [0.4]])
+    rates, accels = set_value_dynamics(angles, np.array([0.0]), 0.1)
+    np.testing.assert_allclose(rates[:, 0], [1.0, 2.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(accels[:, 0], [10.0, 10.0, -10.0], atol=1e-9)
+
+
+def test_stats_keys_match_the_documented_schema() -> None:
+    stats = compute_stats(replay(iter(straight_then_sideways()), ROBOT))
+    for key in (
+        "ticks", "duration_s", "limits", "infeasible_ticks", "modified_ticks", "violations",
+        "steer_rate_max", "steer_accel_max", "slip_rms", "path_deviation_max_m",
+        "path_deviation_final_m", "command_deviation_rms", "limiter_us", "per_wheel",
+    ):
+        assert key in stats
+    assert set(stats["violations"]) == {"desired", "limited"}
+    assert set(stats["slip_rms"]) == {"unlimited", "limited"}
+    assert set(stats["command_deviation_rms"]) == {"vx", "vy", "omega"}
+    assert set(stats["limiter_us"]) == {"p50", "p99", "max"}
+    assert set(stats["per_wheel"]) == set(ROBOT.wheel_names)
