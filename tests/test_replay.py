@@ -77,7 +77,9 @@ def test_unsorted_and_duplicate_timestamps_are_sorted_and_counted() -> None:
 
 def test_log_mode_needs_wheel_states() -> None:
     with pytest.raises(LogReadError, match="--state log needs measured wheel states"):
-        replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(state_source="log"), source="x.csv")
+        replay(
+            iter(straight_then_sideways()), ROBOT, ReplayOptions(state_source="log"), source="x.csv"
+        )
 
 
 def test_log_mode_uses_measured_states() -> None:
@@ -116,9 +118,9 @@ def test_period_override() -> None:
 
 def test_integrate_path_of_a_circle() -> None:
     # 1 m/s at 1 rad/s for 2 pi s: back at the start (midpoint rule, 1e-3 s steps).
-    steps = int(round(2 * math.pi / 1e-3))
+    steps = round(2 * math.pi / 1e-3)
     twist = np.tile([1.0, 0.0, 1.0], (steps + 1, 1))
-    x, y, yaw = integrate_path(twist, 2 * math.pi / steps)
+    x, y, _yaw = integrate_path(twist, 2 * math.pi / steps)
     assert x[-1] == pytest.approx(0.0, abs=1e-6)
     assert y[-1] == pytest.approx(0.0, abs=1e-6)
     assert np.max(y) == pytest.approx(2.0, abs=1e-4)
@@ -134,9 +136,20 @@ def test_set_value_dynamics_first_differences() -> None:
 def test_stats_keys_match_the_documented_schema() -> None:
     stats = compute_stats(replay(iter(straight_then_sideways()), ROBOT))
     for key in (
-        "ticks", "duration_s", "limits", "infeasible_ticks", "modified_ticks", "violations",
-        "steer_rate_max", "steer_accel_max", "slip_rms", "path_deviation_max_m",
-        "path_deviation_final_m", "command_deviation_rms", "limiter_us", "per_wheel",
+        "ticks",
+        "duration_s",
+        "limits",
+        "infeasible_ticks",
+        "modified_ticks",
+        "violations",
+        "steer_rate_max",
+        "steer_accel_max",
+        "slip_rms",
+        "path_deviation_max_m",
+        "path_deviation_final_m",
+        "command_deviation_rms",
+        "limiter_us",
+        "per_wheel",
     ):
         assert key in stats
     assert set(stats["violations"]) == {"desired", "limited"}

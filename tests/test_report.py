@@ -39,7 +39,10 @@ def test_violations_gate() -> None:
 
 
 def test_tables_have_one_row_per_log_and_a_total() -> None:
-    rows = [("a.mcap", STATS, []), ("b.mcap", STATS, check_gates(STATS, Gate(max_path_deviation=0.0)))]
+    rows = [
+        ("a.mcap", STATS, []),
+        ("b.mcap", STATS, check_gates(STATS, Gate(max_path_deviation=0.0))),
+    ]
     text = text_table(rows).splitlines()
     assert len(text) == 4 and text[-1].startswith("total")
     assert text[1].rstrip().endswith("ok") and text[2].rstrip().endswith("FAIL")
@@ -49,7 +52,10 @@ def test_tables_have_one_row_per_log_and_a_total() -> None:
 
 
 def test_junit_marks_failures_and_errors() -> None:
-    rows = [("a.mcap", STATS, []), ("b.mcap", STATS, check_gates(STATS, Gate(max_path_deviation=0.0)))]
+    rows = [
+        ("a.mcap", STATS, []),
+        ("b.mcap", STATS, check_gates(STATS, Gate(max_path_deviation=0.0))),
+    ]
     root = ET.fromstring(junit_xml(rows, [("c.mcap", "c.mcap: not an MCAP or CSV log")]))
     assert root.attrib == {"name": "wmr-limit stats", "tests": "3", "failures": "1", "errors": "1"}
     cases = {c.attrib["name"]: c for c in root}

@@ -32,7 +32,11 @@ class ConfigError(WmrLimitError):
         if key:
             where.append(f"key '{key}'")
         prefix = ": ".join(where)
+        self.message = message
         super().__init__(f"{prefix}: {message}" if prefix else message)
+
+    def __reduce__(self) -> tuple[object, ...]:  # picklable across --jobs worker processes
+        return (_rebuild_config_error, (self.message, self.path, self.key))
 
 
 class LogReadError(WmrLimitError):
@@ -48,7 +52,11 @@ class LogReadError(WmrLimitError):
         self.path = Path(path)
         self.where = where
         prefix = f"{self.path}" + (f": {where}" if where else "")
+        self.message = message
         super().__init__(f"{prefix}: {message}")
+
+    def __reduce__(self) -> tuple[object, ...]:  # picklable across --jobs worker processes
+        return (_rebuild_log_read_error, (self.message, self.path, self.where))
 
 
 class OutputError(WmrLimitError):
@@ -57,3 +65,11 @@ class OutputError(WmrLimitError):
 
 class LimiterError(WmrLimitError):
     """The limiter was called with inputs it cannot use (wrong wheel count, non-finite values)."""
+
+
+def _rebuild_config_error(message: str, path: Path | None, key: str | None) -> ConfigError:
+    return ConfigError(message, path=path, key=key)
+
+
+def _rebuild_log_read_error(message: str, path: Path, where: str | None) -> LogReadError:
+    return LogReadError(message, path=path, where=where)

@@ -233,9 +233,9 @@ def fig9(
             ax.set_gid(f"{pipeline}_{quantity}")
             ax.set_label(f"{pipeline}_{quantity}")
             for name, color in zip(names, colors, strict=True):
-                key = (pipeline, quantity, name)
-                if key in columns:
-                    values = _column(trace, columns[key])
+                series = (pipeline, quantity, name)
+                if series in columns:
+                    values = _column(trace, columns[series])
                 else:
                     rate, accel = _differences(
                         t, _column(trace, columns[(pipeline, "angle", name)])

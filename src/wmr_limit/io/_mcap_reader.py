@@ -1,0 +1,480 @@
+"""What the JSON and ROS 2 MCAP readers share: topics, recovery, counting, info (private).
+
+A subclass says which message types it accepts on the command and state topics and how to
+decode one payload; this base resolves the topics (with errors that list what the log has),
+streams the samples, drops unusable messages with a counted warning (an error in strict
+mode), and builds :class:`~wmr_limit.io.base.LogInfo`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+from mcap.records import Channel, Schema
+
+from wmr_limit.errors import LogReadError
+from wmr_limit.io._mcap_scan import (
+    FileScan,
+    McapFile,
+    Problems,
+    TopicChannels,
+    collect_channels,
+)
+from wmr_limit.io.base import (
+    CommandSample,
+    LogFormat,
+    LogInfo,
+    Sample,
+    TopicInfo,
+    WheelSample,
+)
+from wmr_limit.robot import Robot
+
+__all__ = [
+    "NAME_CHECK_MESSAGES",
+    "BadMessageError",
+    "CommandDecoder",
+    "McapReaderBase",
+    "SkipMessageError",
+    "StateDecoder",
+    "describe_topics",
+]
+
+#: A configured wheel (or joint) name that has not appeared in this many state messages is
+#: reported as missing (earlier at the end of the log).  Waiting, rather than checking the
+#: first message, allows logs whose publishers split the joints over several messages.
+NAME_CHECK_MESSAGES = 100
+
+_NANOSECONDS = 1_000_000_000
+_LISTED_TOPICS = 25
+
+CommandDecoder = Callable[[bytes], tuple[float, float, float]]
+#: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
+StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
+
+
+class SkipMessageError(Exception):
+    """This one message cannot be used; it is counted under ``reason`` and skipped."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class BadMessageError(Exception):
+    """A message shows that the log does not fit the robot description: stop."""
+
+
+def describe_topics(topics: TopicChannels) -> str:
+    """``/a (type), /b (type)`` for an error message, or a note that there are none."""
+    if not topics:
+        return "no topics at all"
+    parts = [f"{topic} ({_type_name(*channels[0])})" for topic, channels in topics.items()]
+    if len(parts) > _LISTED_TOPICS:
+        rest = len(parts) - _LISTED_TOPICS
+        parts = [*parts[:_LISTED_TOPICS], f"... and {rest} more"]
+    return ", ".join(parts)
+
+
+def _type_name(channel: Channel, schema: Schema | None) -> str:
+    name = schema.name if schema is not None and schema.name else "no schema"
+    return f"{name}, {channel.message_encoding or 'no encoding'}"
+
+
+class _Skips:
+    """Counts skipped messages per (topic, reason); one warning each at the end."""
+
+    def __init__(self, problems: Problems) -> None:
+        self.problems = problems
+        self.counts: dict[tuple[str, str], list[float]] = {}
+
+    def add(self, topic: str, reason: str, log_time: int, offset: int) -> None:
+        where = f"{topic} at t={log_time / _NANOSECONDS:.9g} s (record at byte {offset})"
+        if self.problems.strict:
+            self.problems.report(f"message skipped: {reason}", where=where)
+        entry = self.counts.get((topic, reason))
+        if entry is None:
+            self.counts[(topic, reason)] = [1, log_time / _NANOSECONDS, offset]
+        else:
+            entry[0] += 1
+
+    def flush(self) -> None:
+        for (topic, reason), (count, first, offset) in self.counts.items():
+            self.problems.report(
+                f"skipped {int(count)} messages on {topic}: {reason}"
+                f" (first at t={first:.9g} s, record at byte {int(offset)})"
+            )
+        self.counts.clear()
+
+
+@dataclass
+class _TopicTally:
+    """Counts and log-time range (ns) of one topic over all files."""
+
+    name: str
+    message_type: str
+    encoding: str
+    count: int = 0
+    first: int | None = None
+    last: int | None = None
+
+    @classmethod
+    def of(cls, channel: Channel, schema: Schema | None) -> _TopicTally:
+        name = schema.name if schema is not None else ""
+        return cls(channel.topic, name, channel.message_encoding)
+
+    def add(self, count: int, first: int | None, last: int | None) -> None:
+        self.count += count
+        if first is not None:
+            self.first = first if self.first is None else min(self.first, first)
+        if last is not None:
+            self.last = last if self.last is None else max(self.last, last)
+
+    def info(self) -> TopicInfo:
+        return TopicInfo(
+            name=self.name,
+            message_type=self.message_type,
+            encoding=self.encoding,
+            count=self.count,
+            first_time=None if self.first is None else self.first / _NANOSECONDS,
+            last_time=None if self.last is None else self.last / _NANOSECONDS,
+        )
+
+
+class McapReaderBase:
+    """Streams commands and wheel states from MCAP files (one, or a rosbag2 folder's)."""
+
+    default_cmd_topic: ClassVar[str]
+    default_state_topic: ClassVar[str]
+    command_what: ClassVar[str]  # e.g. "geometry_msgs/msg/Twist or TwistStamped"
+    state_what: ClassVar[str]
+
+    def __init__(
+        self,
+        path: Path | str,
+        robot: Robot,
+        *,
+        format: LogFormat,
+        files: Sequence[Path] | None = None,
+        cmd_topic: str | None = None,
+        state_topic: str | None = None,
+        strict: bool = False,
+        validate_crc: bool = False,
+        notes: Sequence[str] = (),
+    ) -> None:
+        self.path = Path(path)
+        self.format: LogFormat = format
+        self.robot = robot
+        self.command_topic = cmd_topic or self.default_cmd_topic
+        self.state_topic = state_topic or self.default_state_topic
+        self.warnings: list[str] = []
+        self._strict = strict
+        self._validate_crc = validate_crc
+        self._notes = list(notes)
+        self._files = [McapFile(Path(f)) for f in (files if files is not None else [self.path])]
+        self._init_warnings: list[str] = []
+
+        topics, scan_notes = collect_channels(
+            self._files,
+            validate_crc=validate_crc,
+            wanted=(self.command_topic, self.state_topic),
+        )
+        self._notes += scan_notes
+        self._topics = topics
+        if self.command_topic not in topics:
+            raise self._missing_topic("command", self.command_topic, "cmd_topic", topics)
+        types = [self._command_type(ch, sc) for ch, sc in topics[self.command_topic]]
+        self.command_type = types[0]
+        self.has_wheel_states = self.state_topic in topics
+        if self.has_wheel_states:
+            for channel, schema in topics[self.state_topic]:
+                self._state_type(channel, schema)
+        elif state_topic is not None:
+            raise self._missing_topic("wheel-state", self.state_topic, "state_topic", topics)
+        else:
+            others = [t for t, chs in topics.items() if self._is_state(*chs[0])]
+            if others:
+                self._init_warnings.append(
+                    f"no wheel states read: topic '{self.state_topic}' is not in the log, but"
+                    f" {', '.join(others)} carries {self.state_what}; pass state_topic (or"
+                    " --state-topic) to use it"
+                )
+            self._notes.append(f"no wheel states: no topic '{self.state_topic}'")
+        self.warnings.extend(self._init_warnings)
+
+    # -- what a subclass provides ------------------------------------------------------------
+
+    def _is_command(self, channel: Channel, schema: Schema | None) -> bool:
+        raise NotImplementedError
+
+    def _is_state(self, channel: Channel, schema: Schema | None) -> bool:
+        raise NotImplementedError
+
+    def _command_decoder(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> CommandDecoder:
+        raise NotImplementedError
+
+    def _state_decoder(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> StateDecoder:
+        raise NotImplementedError
+
+    def _expected_names(self) -> tuple[str, ...]:
+        """The names each wheel-state message is matched by (joints or wheels)."""
+        raise NotImplementedError
+
+    def _names_fix(self) -> str:
+        """How to fix a configured name that the log never carries."""
+        raise NotImplementedError
+
+    def _name_kind(self) -> str:
+        raise NotImplementedError
+
+    # -- topics -----------------------------------------------------------------------------
+
+    def _command_type(self, channel: Channel, schema: Schema | None) -> str:
+        if not self._is_command(channel, schema):
+            raise self._wrong_type(
+                "command", channel, schema, self.command_what, "cmd_topic", self._is_command
+            )
+        return self._type_of(schema)
+
+    def _state_type(self, channel: Channel, schema: Schema | None) -> str:
+        if not self._is_state(channel, schema):
+            raise self._wrong_type(
+                "wheel-state", channel, schema, self.state_what, "state_topic", self._is_state
+            )
+        return self._type_of(schema)
+
+    def _type_of(self, schema: Schema | None) -> str:
+        return schema.name if schema is not None else ""
+
+    def _wrong_type(
+        self,
+        role: str,
+        channel: Channel,
+        schema: Schema | None,
+        expected: str,
+        option: str,
+        accepts: Callable[[Channel, Schema | None], bool],
+    ) -> LogReadError:
+        fitting = [t for t, chs in self._topics.items() if accepts(*chs[0])]
+        hint = (
+            f"topics of that type: {', '.join(fitting)}; pass {option} (or"
+            f" --{option.replace('_', '-')})"
+            if fitting
+            else f"the log has no topic of that type (it has: {describe_topics(self._topics)})"
+        )
+        return LogReadError(
+            f"{role} topic '{channel.topic}' carries {_type_name(channel, schema)}, expected"
+            f" {expected}; {hint}",
+            path=self.path,
+            where=f"topic {channel.topic}",
+        )
+
+    def _missing_topic(
+        self, role: str, topic: str, option: str, topics: TopicChannels
+    ) -> LogReadError:
+        accepts = self._is_command if role == "command" else self._is_state
+        fitting = [t for t, chs in topics.items() if accepts(*chs[0])]
+        flag = option.replace("_", "-")
+        hint = f"; pass {option} (or --{flag}) to choose one of {', '.join(fitting)}"
+        truncated = any((f.summary_note or "").startswith("no footer") for f in self._files)
+        cut = "; the file has no footer (truncated?)" if truncated and not topics else ""
+        return LogReadError(
+            f"no {role} topic '{topic}' in the log; it has {describe_topics(topics)}{cut}"
+            + (hint if fitting else ""),
+            path=self.path,
+        )
+
+    # -- streaming --------------------------------------------------------------------------
+
+    def samples(self) -> Iterator[Sample]:
+        """Stream every command and wheel-state record, in log-time order within the file.
+
+        Messages whose log time is earlier than the previous one on the same topic are
+        skipped (counted in :attr:`warnings`), so each stream is non-decreasing in time.
+        """
+        self.warnings[:] = list(self._init_warnings)
+        problems = Problems(self.path, self.warnings, strict=self._strict)
+        skips = _Skips(problems)
+        cmd_topic, state_topic = self.command_topic, self.state_topic
+        topics = frozenset({cmd_topic, state_topic} if self.has_wheel_states else {cmd_topic})
+        command_decoders: dict[tuple[int, int], CommandDecoder] = {}
+        state_decoders: dict[tuple[int, int], StateDecoder] = {}
+        expected = self._expected_names()
+        seen_names: dict[str, None] = {}
+        names_checked = False
+        state_count = 0
+        last_cmd = last_state = -1
+        isfinite = math.isfinite
+        isinf = math.isinf
+        for file_index, mcap in enumerate(self._files):
+            if not mcap.path.is_file():
+                raise LogReadError("the file is missing; check the rosbag2 folder", path=mcap.path)
+            scan = FileScan(mcap, problems, validate_crc=self._validate_crc)
+            for channel, schema, log_time, data, offset in scan.messages(topics):
+                key = (file_index, channel.id)
+                if channel.topic == cmd_topic:
+                    command = command_decoders.get(key)
+                    if command is None:
+                        self._command_type(channel, schema)
+                        command = self._command_decoder(file_index, channel, schema)
+                        command_decoders[key] = command
+                    try:
+                        vx, vy, omega = command(data)
+                    except SkipMessageError as skip:
+                        skips.add(cmd_topic, skip.reason, log_time, offset)
+                        continue
+                    except Exception as err:  # a decoder of corrupt bytes can raise anything
+                        skips.add(cmd_topic, f"cannot decode ({err})", log_time, offset)
+                        continue
+                    if not (isfinite(vx) and isfinite(vy) and isfinite(omega)):
+                        skips.add(cmd_topic, "non-finite command value", log_time, offset)
+                        continue
+                    if log_time < last_cmd:
+                        skips.add(
+                            cmd_topic, "log time earlier than the message before", log_time, offset
+                        )
+                        continue
+                    last_cmd = log_time
+                    yield CommandSample(log_time / _NANOSECONDS, vx, vy, omega)
+                else:
+                    state = state_decoders.get(key)
+                    if state is None:
+                        self._state_type(channel, schema)
+                        state = self._state_decoder(file_index, channel, schema)
+                        state_decoders[key] = state
+                    try:
+                        steer, drive, names = state(data)
+                    except SkipMessageError as skip:
+                        skips.add(state_topic, skip.reason, log_time, offset)
+                        continue
+                    except BadMessageError as err:
+                        raise LogReadError(
+                            str(err),
+                            path=self.path,
+                            where=f"{state_topic} at t={log_time / _NANOSECONDS:.9g} s",
+                        ) from err
+                    except Exception as err:  # a decoder of corrupt bytes can raise anything
+                        skips.add(state_topic, f"cannot decode ({err})", log_time, offset)
+                        continue
+                    if any(isinf(v) for v in steer) or any(isinf(v) for v in drive):
+                        skips.add(state_topic, "infinite wheel value", log_time, offset)
+                        continue
+                    if log_time < last_state:
+                        skips.add(
+                            state_topic,
+                            "log time earlier than the message before",
+                            log_time,
+                            offset,
+                        )
+                        continue
+                    last_state = log_time
+                    if not names_checked:
+                        seen_names.update(dict.fromkeys(names))
+                        state_count += 1
+                        if state_count >= NAME_CHECK_MESSAGES:
+                            self._check_names(expected, seen_names, state_count)
+                            names_checked = True
+                    yield WheelSample(log_time / _NANOSECONDS, steer, drive)
+        if not names_checked and state_count:
+            self._check_names(expected, seen_names, state_count)
+        skips.flush()
+
+    def _check_names(self, expected: Sequence[str], seen: dict[str, None], count: int) -> None:
+        missing = [name for name in expected if name not in seen]
+        if missing:
+            raise LogReadError(
+                f"no {self._name_kind()} {', '.join(missing)} in the first {count} messages;"
+                f" {self._name_kind()} seen: {', '.join(seen) or 'none'}; {self._names_fix()}",
+                path=self.path,
+                where=f"topic {self.state_topic}",
+            )
+
+    # -- info -------------------------------------------------------------------------------
+
+    def info(self) -> LogInfo:
+        """Topics, types, counts and times from the summaries (scanning files without one),
+        and the wheel/joint names in the first state messages."""
+        notes = list(self._notes)
+        tallies: dict[str, _TopicTally] = {}
+        for mcap in self._files:
+            mcap.load()
+            summary = mcap.summary
+            if summary is not None and summary.statistics is not None and mcap.indexed:
+                counts = summary.statistics.channel_message_counts
+                times = mcap.topic_times()
+                for channel in summary.channels.values():
+                    tally = tallies.setdefault(
+                        channel.topic,
+                        _TopicTally.of(channel, summary.schemas.get(channel.schema_id)),
+                    )
+                    tally.add(counts.get(channel.id, 0), *times.get(channel.id, (None, None)))
+                continue
+            scan_warnings: list[str] = []
+            scan = FileScan(mcap, Problems(mcap.path, scan_warnings, strict=False), tally=True)
+            for _ in scan.messages(()):
+                pass
+            notes += scan_warnings
+            counted = scan.tally or {}
+            for channel in scan.channels.values():
+                tally = tallies.setdefault(
+                    channel.topic, _TopicTally.of(channel, scan.schemas.get(channel.schema_id))
+                )
+                if channel.id in counted:
+                    count, first, last = counted[channel.id]
+                    tally.add(count, first, last)
+        names = self._names_in_first_states() if self.has_wheel_states else ()
+        joint_names, wheel_names = self._split_names(names)
+        firsts = [t.first for t in tallies.values() if t.first is not None]
+        lasts = [t.last for t in tallies.values() if t.last is not None]
+        return LogInfo(
+            path=self.path,
+            format=self.format,
+            topics=tuple(t.info() for t in tallies.values()),
+            joint_names=joint_names,
+            wheel_names=wheel_names,
+            start_time=min(firsts) / _NANOSECONDS if firsts else None,
+            end_time=max(lasts) / _NANOSECONDS if lasts else None,
+            notes=tuple(notes),
+        )
+
+    def _split_names(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(joint_names, wheel_names) of LogInfo from the names in the state messages."""
+        raise NotImplementedError
+
+    def _names_in_first_states(self) -> tuple[str, ...]:
+        """Names carried by the first NAME_CHECK_MESSAGES state messages (decoded)."""
+        seen: dict[str, None] = {}
+        count = 0
+        decoders: dict[tuple[int, int], Callable[[bytes], Sequence[str]]] = {}
+        problems = Problems(self.path, [], strict=False)
+        for file_index, mcap in enumerate(self._files):
+            scan = FileScan(mcap, problems)
+            for channel, schema, _, data, _ in scan.messages(frozenset({self.state_topic})):
+                key = (file_index, channel.id)
+                decoder = decoders.get(key)
+                if decoder is None:
+                    decoder = self._names_decoder(file_index, channel, schema)
+                    decoders[key] = decoder
+                try:
+                    seen.update(dict.fromkeys(decoder(data)))
+                except Exception:  # an undecodable message carries no names
+                    continue
+                count += 1
+                if count >= NAME_CHECK_MESSAGES:
+                    break
+            if count >= NAME_CHECK_MESSAGES:
+                break
+        return tuple(seen)
+
+    def _names_decoder(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> Callable[[bytes], Sequence[str]]:
+        raise NotImplementedError

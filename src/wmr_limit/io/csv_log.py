@@ -1,0 +1,347 @@
+"""CSV logs: a header row, then one row per time; streamed with the stdlib :mod:`csv` module.
+
+Columns (names are matched after stripping spaces; order is free)
+    ``t``
+        time in s, required in every row; rows must be in non-decreasing time.
+    ``vx``, ``vy`` (m/s), ``omega`` (rad/s)
+        the desired chassis command, REP 103 robot frame.  All three columns are required.
+    ``steer_<wheel>`` (rad), ``drive_<wheel>`` (wheel angular speed, rad/s)
+        optional measured wheel states, ``<wheel>`` being a wheel name of the robot.
+    anything else
+        ignored (listed in :meth:`CsvLogReader.info` notes).
+
+Rows
+    An empty cell means "no sample of that stream in this row".  A row with any of vx, vy,
+    omega non-empty gives a :class:`~wmr_limit.io.base.CommandSample` (then all three must be
+    there); a row with any steer_/drive_ cell non-empty gives a
+    :class:`~wmr_limit.io.base.WheelSample`, NaN for the wheels without a value.  A row with
+    both gives the command first.  Rows with only ``t`` are skipped (a warning counts them),
+    as are blank lines and lines starting with ``#``.
+
+Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
+    no ``t`` column, missing command columns, duplicate columns, steer_/drive_ columns for
+    wheels the robot does not have, a row with a different number of cells than the header,
+    a cell that is not a number, NaN or infinite values (leave the cell empty instead), a
+    command with only some of vx, vy, omega, and time going backwards.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TextIO
+
+from wmr_limit.errors import LogReadError
+from wmr_limit.io.base import (
+    CommandSample,
+    LogFormat,
+    LogInfo,
+    Sample,
+    TopicInfo,
+    WheelSample,
+)
+from wmr_limit.robot import Robot
+
+__all__ = ["CsvLogReader"]
+
+_COMMAND_COLUMNS = ("vx", "vy", "omega")
+
+
+class _Layout:
+    """Which column index holds what."""
+
+    def __init__(self, header: Sequence[str], robot: Robot, path: Path) -> None:
+        names = [name.strip() for name in header]
+        self.names = names
+        seen: dict[str, int] = {}
+        for index, name in enumerate(names):
+            if name and name in seen:
+                raise LogReadError(
+                    f"column '{name}' appears twice (columns {seen[name] + 1} and {index + 1});"
+                    " give every column its own name",
+                    path=path,
+                    where="line 1",
+                )
+            seen[name] = index
+        if "t" not in seen:
+            raise LogReadError(
+                f"no 't' column in the header (found: {', '.join(names) or 'nothing'}); the first"
+                " row must name the columns, with t in seconds, vx, vy and omega",
+                path=path,
+                where="line 1",
+            )
+        present = [c for c in _COMMAND_COLUMNS if c in seen]
+        if not present:
+            raise LogReadError(
+                f"no command columns (found: {', '.join(names)}); a CSV log needs vx, vy (m/s)"
+                " and omega (rad/s)",
+                path=path,
+                where="line 1",
+            )
+        if len(present) < len(_COMMAND_COLUMNS):
+            missing = [c for c in _COMMAND_COLUMNS if c not in seen]
+            raise LogReadError(
+                f"missing command column(s) {', '.join(missing)}; a command needs vx, vy and"
+                " omega (write 0 for an axis the robot does not use)",
+                path=path,
+                where="line 1",
+            )
+        wheel_names = robot.wheel_names
+        wheel_columns = [n for n in names if n.startswith(("steer_", "drive_"))]
+        unknown = [n for n in wheel_columns if n.split("_", 1)[1] not in wheel_names]
+        if unknown:
+            raise LogReadError(
+                f"column(s) {', '.join(unknown)} name wheels the robot does not have; the robot's"
+                f" wheels are {', '.join(wheel_names)} and the file's wheel columns are"
+                f" {', '.join(wheel_columns)}; rename the columns or use the robot description"
+                " the log was recorded with",
+                path=path,
+                where="line 1",
+            )
+        self.t = seen["t"]
+        self.command = tuple(seen[c] for c in _COMMAND_COLUMNS)
+        self.steer = tuple(seen.get(f"steer_{w}", -1) for w in wheel_names)
+        self.drive = tuple(seen.get(f"drive_{w}", -1) for w in wheel_names)
+        self.wheel_cells = tuple(i for i in self.steer + self.drive if i >= 0)
+        self.wheels_present = tuple(
+            w
+            for w, s, d in zip(wheel_names, self.steer, self.drive, strict=True)
+            if s >= 0 or d >= 0
+        )
+        known = {"t", *_COMMAND_COLUMNS, *wheel_columns}
+        self.ignored = tuple(n for n in names if n not in known)
+
+
+class CsvLogReader:
+    """Streams a CSV log (see the module docstring for the columns and the errors).
+
+    Args:
+        path: the CSV file.
+        robot: gives the wheel names that steer_/drive_ columns may use, and their order.
+        strict: a skipped row (only ``t``) is an error instead of a warning.
+        notes: extra notes for :meth:`info` (e.g. from format detection).
+
+    Raises:
+        LogReadError: the file cannot be read or its header is unusable.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        robot: Robot,
+        *,
+        strict: bool = False,
+        notes: Sequence[str] = (),
+    ) -> None:
+        self.path = Path(path)
+        self.format: LogFormat = "csv"
+        self.command_topic = "columns"
+        self.command_type = "vx,vy,omega"
+        self.warnings: list[str] = []
+        self.robot = robot
+        self._strict = strict
+        self._notes = list(notes)
+        with self._open() as handle:
+            header = self._header(handle)
+        self._layout = _Layout(header, robot, self.path)
+        self.has_wheel_states = bool(self._layout.wheel_cells)
+
+    def _open(self) -> TextIO:
+        try:
+            return self.path.open(encoding="utf-8-sig", newline="")
+        except OSError as err:
+            raise LogReadError(f"cannot open the file: {err.strerror}", path=self.path) from err
+
+    def _header(self, handle: TextIO) -> list[str]:
+        for _, row in self._rows(handle):
+            return row
+        raise LogReadError(
+            "the file is empty; a CSV log needs a header row (t, vx, vy, omega, ...)",
+            path=self.path,
+        )
+
+    def _rows(self, handle: TextIO) -> Iterator[tuple[int, list[str]]]:
+        """(line number, cells) of the non-blank, non-comment rows; read errors raise."""
+        reader = csv.reader(handle)
+        line = 0
+        try:
+            for row in reader:
+                line = reader.line_num
+                if not row or (len(row) == 1 and not row[0].strip()):
+                    continue
+                if row[0].lstrip().startswith("#"):
+                    continue
+                yield line, row
+        except UnicodeDecodeError as err:
+            raise LogReadError(
+                f"not UTF-8 text ({err.reason}); save the CSV as UTF-8",
+                path=self.path,
+                where=f"after line {line}",
+            ) from err
+        except csv.Error as err:
+            raise LogReadError(
+                f"not valid CSV ({err})", path=self.path, where=f"line {line + 1}"
+            ) from err
+
+    def samples(self) -> Iterator[Sample]:
+        """Stream the rows' commands and wheel states, in row order."""
+        self.warnings.clear()
+        only_t = 0
+        first_only_t = 0
+        for sample_or_skip in self._parse():
+            if isinstance(sample_or_skip, int):
+                if self._strict:
+                    raise LogReadError(
+                        "row has only t, no command or wheel value (strict mode; without it"
+                        " such rows are skipped with a warning)",
+                        path=self.path,
+                        where=f"line {sample_or_skip}",
+                    )
+                only_t += 1
+                first_only_t = first_only_t or sample_or_skip
+                continue
+            yield sample_or_skip
+        if only_t:
+            self.warnings.append(
+                f"{self.path.name}: skipped {only_t} rows with only t (first at line"
+                f" {first_only_t})"
+            )
+
+    def _parse(self) -> Iterator[Sample | int]:
+        """Samples, and the line number of each row that has only t."""
+        layout = self._layout
+        names = layout.names
+        width = len(names)
+        t_at = layout.t
+        vx_at, vy_at, omega_at = layout.command
+        steer_at, drive_at = layout.steer, layout.drive
+        wheel_cells = layout.wheel_cells
+        path = self.path
+        previous = -math.inf
+        nan = math.nan
+
+        def number(text: str, line: int, column: int) -> float:
+            try:
+                value = float(text)
+            except ValueError as err:
+                raise LogReadError(
+                    f"'{text.strip()}' is not a number",
+                    path=path,
+                    where=f"line {line}, column '{names[column]}'",
+                ) from err
+            if not math.isfinite(value):
+                raise LogReadError(
+                    f"value {text.strip()} is not finite; leave the cell empty when there is no"
+                    " sample",
+                    path=path,
+                    where=f"line {line}, column '{names[column]}'",
+                )
+            return value
+
+        with self._open() as handle:
+            rows = self._rows(handle)
+            next(rows)  # the header, checked in __init__
+            for line, row in rows:
+                if len(row) != width:
+                    raise LogReadError(
+                        f"the row has {len(row)} cells, the header {width} columns; every row"
+                        " needs one cell per column (empty cells are fine)",
+                        path=path,
+                        where=f"line {line}",
+                    )
+                cell = row[t_at]
+                if not cell.strip():
+                    raise LogReadError(
+                        "t is empty; every row needs its time in s",
+                        path=path,
+                        where=f"line {line}, column 't'",
+                    )
+                t = number(cell, line, t_at)
+                if t < previous:
+                    raise LogReadError(
+                        f"t = {t!r} s is earlier than the row before ({previous!r} s); sort the"
+                        " rows by t",
+                        path=path,
+                        where=f"line {line}, column 't'",
+                    )
+                previous = t
+                vx, vy, omega = row[vx_at].strip(), row[vy_at].strip(), row[omega_at].strip()
+                produced = False
+                if vx or vy or omega:
+                    for text, column in ((vx, vx_at), (vy, vy_at), (omega, omega_at)):
+                        if not text:
+                            raise LogReadError(
+                                "the row has a command but this cell is empty; give vx, vy and"
+                                " omega together",
+                                path=path,
+                                where=f"line {line}, column '{names[column]}'",
+                            )
+                    yield CommandSample(
+                        t,
+                        number(vx, line, vx_at),
+                        number(vy, line, vy_at),
+                        number(omega, line, omega_at),
+                    )
+                    produced = True
+                if wheel_cells and any(row[i].strip() for i in wheel_cells):
+                    steer = tuple(
+                        number(row[i], line, i) if i >= 0 and row[i].strip() else nan
+                        for i in steer_at
+                    )
+                    drive = tuple(
+                        number(row[i], line, i) if i >= 0 and row[i].strip() else nan
+                        for i in drive_at
+                    )
+                    yield WheelSample(t, steer, drive)
+                    produced = True
+                if not produced:
+                    yield line
+
+    def info(self) -> LogInfo:
+        """Counts and time ranges of the commands and wheel states (reads the whole file)."""
+        counts = {"cmd": 0, "wheel": 0}
+        firsts: dict[str, float] = {}
+        lasts: dict[str, float] = {}
+        for sample in self._parse():
+            if isinstance(sample, int):
+                continue
+            kind = "cmd" if isinstance(sample, CommandSample) else "wheel"
+            counts[kind] += 1
+            firsts.setdefault(kind, sample.t)
+            lasts[kind] = sample.t
+        layout = self._layout
+        topics = [
+            TopicInfo(
+                name="vx,vy,omega",
+                message_type="command columns",
+                encoding="csv",
+                count=counts["cmd"],
+                first_time=firsts.get("cmd"),
+                last_time=lasts.get("cmd"),
+            )
+        ]
+        if layout.wheel_cells:
+            topics.append(
+                TopicInfo(
+                    name="steer_*,drive_*",
+                    message_type="wheel columns",
+                    encoding="csv",
+                    count=counts["wheel"],
+                    first_time=firsts.get("wheel"),
+                    last_time=lasts.get("wheel"),
+                )
+            )
+        notes = list(self._notes)
+        if layout.ignored:
+            notes.append(f"ignored columns: {', '.join(n or '(unnamed)' for n in layout.ignored)}")
+        return LogInfo(
+            path=self.path,
+            format="csv",
+            topics=tuple(topics),
+            wheel_names=layout.wheels_present,
+            start_time=min(firsts.values()) if firsts else None,
+            end_time=max(lasts.values()) if lasts else None,
+            notes=tuple(notes),
+        )

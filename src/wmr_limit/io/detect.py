@@ -1,0 +1,208 @@
+"""Pick the reader for a log by its content, not its name.
+
+* a folder with ``metadata.yaml``: a rosbag2 bag (:class:`~wmr_limit.io.mcap_ros2.McapRos2Reader`);
+* a file starting with the MCAP magic bytes ``\\x89MCAP0\\r\\n``: MCAP, read as JSON
+  (:class:`~wmr_limit.io.mcap_json.McapJsonReader`) when its channels are the ``wmr_limit``
+  JSON types (or the command topic is JSON-encoded), else as ROS 2 CDR;
+* UTF-8 text whose header row has a ``t`` column: CSV (:class:`~wmr_limit.io.csv_log.CsvLogReader`).
+
+A name that disagrees with the content (a CSV called ``.mcap``) is read by its content, with
+a note in :meth:`~wmr_limit.io.base.LogReader.info`.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Literal
+
+from mcap.records import Channel, Schema
+
+from wmr_limit.errors import LogReadError
+from wmr_limit.io._mcap_scan import MAGIC, FileScan, McapFile, Problems
+from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
+from wmr_limit.io.base import LogReader
+from wmr_limit.io.csv_log import CsvLogReader
+from wmr_limit.io.mcap_json import McapJsonReader
+from wmr_limit.io.mcap_ros2 import McapRos2Reader, rosbag2_files
+from wmr_limit.robot import Robot
+
+__all__ = ["detect_format", "open_log"]
+
+_SNIFF_BYTES = 64 * 1024
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+_WHAT_TO_PASS = (
+    "pass an .mcap file, a rosbag2 folder or a CSV log with a header row t, vx, vy, omega"
+)
+
+Kind = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+
+
+def open_log(
+    path: Path | str,
+    robot: Robot,
+    *,
+    cmd_topic: str | None = None,
+    state_topic: str | None = None,
+    strict: bool = False,
+    validate_crc: bool = False,
+) -> LogReader:
+    """Open a log with the reader its content calls for.
+
+    Args:
+        path: an MCAP file, a rosbag2 folder or a CSV file.
+        robot: the robot description (wheel names and joint names).
+        cmd_topic: command topic for MCAP logs (default ``/cmd_vel`` for ROS 2,
+            ``/wmr/cmd`` for JSON); ignored, with a note, for CSV.
+        state_topic: wheel-state topic for MCAP logs (default ``/joint_states`` or
+            ``/wmr/wheels``); ignored, with a note, for CSV.
+        strict: raise instead of recovering from truncation, corrupt chunks or skipped data.
+        validate_crc: an MCAP chunk CRC mismatch is an error (else a warning).
+
+    Raises:
+        LogReadError: the path is missing, empty, not a log, or the log lacks what the
+            reader needs; the message says what to pass instead.
+    """
+    path = Path(path)
+    kind, notes = detect_format(path, cmd_topic=cmd_topic, validate_crc=validate_crc)
+    if kind == "csv":
+        ignored = [
+            name for name, v in (("cmd_topic", cmd_topic), ("state_topic", state_topic)) if v
+        ]
+        if ignored:
+            notes.append(f"{' and '.join(ignored)} ignored: a CSV log has columns, not topics")
+        return CsvLogReader(path, robot, strict=strict, notes=notes)
+    reader_type = McapJsonReader if kind == "mcap-json" else McapRos2Reader
+    return reader_type(
+        path,
+        robot,
+        cmd_topic=cmd_topic,
+        state_topic=state_topic,
+        strict=strict,
+        validate_crc=validate_crc,
+        notes=notes,
+    )
+
+
+def detect_format(
+    path: Path | str, *, cmd_topic: str | None = None, validate_crc: bool = False
+) -> tuple[Kind, list[str]]:
+    """Which reader ``path`` needs, and notes (e.g. a suffix that disagrees with the content).
+
+    Raises:
+        LogReadError: as :func:`open_log`.
+    """
+    path = Path(path)
+    if path.is_dir():
+        rosbag2_files(path)  # raises with what to do when it is not a usable bag
+        return "rosbag2", []
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(_SNIFF_BYTES)
+    except FileNotFoundError as err:
+        raise LogReadError(
+            f"no such file or folder; check the path ({_WHAT_TO_PASS})", path=path
+        ) from err
+    except OSError as err:
+        raise LogReadError(f"cannot read: {err.strerror}", path=path) from err
+    suffix = path.suffix.lower()
+    if not head:
+        raise LogReadError(f"the file is empty; {_WHAT_TO_PASS}", path=path)
+    if head.startswith(MAGIC) or (len(head) < len(MAGIC) and MAGIC.startswith(head)):
+        notes = [] if suffix == ".mcap" else [f"named '{path.name}' but holds MCAP; read as MCAP"]
+        return _mcap_kind(path, cmd_topic, validate_crc), notes
+    if head.startswith(_SQLITE_MAGIC):
+        raise LogReadError(
+            "a SQLite file (rosbag2 .db3 storage?), which is not supported; convert the bag to"
+            " MCAP with 'ros2 bag convert' (storage_id: mcap)",
+            path=path,
+        )
+    if head.startswith(_ZSTD_MAGIC):
+        raise LogReadError(
+            "a zstd-compressed file; decompress it first (zstd -d) and pass the result",
+            path=path,
+        )
+    text = _as_text(head)
+    if text is None:
+        named = (
+            " (named .mcap, but it does not start with the MCAP magic bytes)"
+            if suffix == ".mcap"
+            else ""
+        )
+        raise LogReadError(f"not a log wmr-limit can read{named}; {_WHAT_TO_PASS}", path=path)
+    header = _first_row(text)
+    if path.name == "metadata.yaml" and "t" not in header:
+        raise LogReadError(
+            f"this is a rosbag2 bag's metadata; pass the bag folder ({path.parent}) instead",
+            path=path,
+        )
+    if "t" not in header:
+        shown = ", ".join(header[:8]) or "nothing"
+        raise LogReadError(
+            f"text, but not a CSV log: its first row ({shown}) has no 't' column; {_WHAT_TO_PASS}",
+            path=path,
+            where="line 1",
+        )
+    notes = [] if suffix == ".csv" else [f"named '{path.name}' but holds CSV text; read as CSV"]
+    return "csv", notes
+
+
+def _as_text(head: bytes) -> str | None:
+    if b"\x00" in head:
+        return None
+    try:
+        return head.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        # A multi-byte character cut by the sniff limit is still text.
+        if len(head) == _SNIFF_BYTES and err.start >= len(head) - 3:
+            return head[: err.start].decode("utf-8-sig")
+        return None
+
+
+def _first_row(text: str) -> list[str]:
+    lines = [
+        line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")
+    ]
+    if not lines:
+        return []
+    try:
+        return [cell.strip() for cell in next(csv.reader([lines[0]]))]
+    except (csv.Error, StopIteration):
+        return []
+
+
+def _mcap_kind(path: Path, cmd_topic: str | None, validate_crc: bool) -> Kind:
+    """JSON or ROS 2, from the channels (the summary's, else the first ones in the file)."""
+    decided: list[Kind] = []
+    any_json = False
+
+    def judge(channel: Channel, schema: Schema | None) -> None:
+        nonlocal any_json
+        if decided:
+            return
+        encoding = channel.message_encoding
+        any_json = any_json or encoding == "json"
+        if cmd_topic is not None:
+            if channel.topic == cmd_topic:
+                decided.append("mcap-json" if encoding == "json" else "mcap-ros2")
+            return
+        name = schema.name if schema is not None else ""
+        if name in (CHASSIS_COMMAND, WHEEL_STATES) or (
+            channel.topic == "/wmr/cmd" and encoding == "json"
+        ):
+            decided.append("mcap-json")
+        elif encoding == "cdr":
+            decided.append("mcap-ros2")
+
+    mcap = McapFile(path).load()
+    if mcap.summary is not None:
+        for channel in mcap.summary.channels.values():
+            judge(channel, mcap.summary.schemas.get(channel.schema_id))
+    else:
+        scan = FileScan(mcap, Problems(path, [], strict=False), validate_crc=validate_crc)
+        for _ in scan.messages((), stop=lambda: bool(decided), on_channel=judge):
+            pass
+    if decided:
+        return decided[0]
+    return "mcap-json" if any_json else "mcap-ros2"

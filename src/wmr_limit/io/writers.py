@@ -1,0 +1,551 @@
+"""Writers: input logs (sample logs, round-trip tests) and the limiter's command outputs.
+
+Every writer writes a temporary file beside the target and renames it only when complete
+(:func:`wmr_limit.io.atomic.atomic_path`), so an exception leaves no file under the name.
+
+Output is byte-for-byte deterministic for the same input: no wall-clock time anywhere, the
+MCAP header's profile and library strings are fixed (library ``"wmr-limit"``, no versions),
+the chunk size is fixed, floats are written as Python's shortest round-trip ``repr``.  Input
+logs are written with uncompressed chunks by default, because a compressor's output may
+change between its versions and the committed sample logs must regenerate exactly; the
+limiter outputs use zstd.
+
+Log times are ``round(t * 1e9)`` ns, so t must be >= 0 s for MCAP; a reader gives back t to
+within 0.5 ns.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import IO, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_ros2.writer import Writer as Ros2Writer
+
+from wmr_limit.io._msgdefs import (
+    CHASSIS_COMMAND,
+    CHASSIS_COMMAND_SCHEMA,
+    JOINT_STATE,
+    JOINT_STATE_MSGDEF,
+    LIBRARY,
+    LIMITER_DIAGNOSTICS,
+    LIMITER_DIAGNOSTICS_SCHEMA,
+    TWIST,
+    TWIST_MSGDEF,
+    TWIST_STAMPED,
+    TWIST_STAMPED_MSGDEF,
+    WHEEL_STATES,
+    WHEEL_STATES_SCHEMA,
+    normalize_ros_type,
+    schema_bytes,
+)
+from wmr_limit.io.atomic import atomic_path
+from wmr_limit.io.base import CommandSample, WheelSample
+from wmr_limit.robot import Robot
+
+__all__ = [
+    "DEFAULT_CHUNK_SIZE",
+    "DIAGNOSTICS_TOPIC",
+    "Compression",
+    "write_commands_csv",
+    "write_commands_mcap",
+    "write_log_csv",
+    "write_log_mcap_json",
+    "write_log_mcap_ros2",
+]
+
+#: Uncompressed bytes per MCAP chunk.  Small enough that a truncated file loses little.
+DEFAULT_CHUNK_SIZE = 64 * 1024
+#: The JSON channel of per-tick limiter diagnostics in :func:`write_commands_mcap`.
+DIAGNOSTICS_TOPIC = "/wmr/limiter"
+#: The frame of the written TwistStamped commands (REP 105).
+COMMAND_FRAME = "base_link"
+
+Compression = Literal["none", "zstd", "lz4"]
+_COMPRESSION = {
+    "none": CompressionType.NONE,
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+}
+_NANOSECONDS = 1_000_000_000
+_JSON_SEPARATORS = (",", ":")
+_CSV_BLOCK = 4096
+
+
+# -- input logs -------------------------------------------------------------------------------
+
+
+def write_log_csv(
+    path: Path | str,
+    robot: Robot,
+    commands: Sequence[CommandSample],
+    wheel_states: Sequence[WheelSample],
+) -> None:
+    """Write an input log as CSV (the format :class:`~wmr_limit.io.csv_log.CsvLogReader` reads).
+
+    Columns ``t, vx, vy, omega`` and, when there are wheel states, ``steer_<wheel>`` (rad)
+    then ``drive_<wheel>`` (rad/s) for every robot wheel.  Rows in time order; a command and
+    a wheel state at the same t share a row (command first when read back); NaN wheel values
+    are empty cells, and a wheel state with no value at all is not written.
+
+    Raises:
+        ValueError: times not finite or not non-decreasing, a non-finite command, or wheel
+            tuples whose length is not the robot's wheel count.
+    """
+    _check_inputs(robot, commands, wheel_states, mcap=False)
+    wheels = robot.wheel_names
+    header = ["t", "vx", "vy", "omega"]
+    if wheel_states:
+        header += [f"steer_{w}" for w in wheels] + [f"drive_{w}" for w in wheels]
+    blank_wheels = [""] * (2 * len(wheels)) if wheel_states else []
+    rows: list[str] = []
+    with atomic_path(path) as temporary, temporary.open("w", encoding="utf-8", newline="") as out:
+        out.write(",".join(header) + "\n")
+        i = j = 0
+        states = [s for s in wheel_states if not all(math.isnan(v) for v in (*s.steer, *s.drive))]
+        while i < len(commands) or j < len(states):
+            command = commands[i] if i < len(commands) else None
+            state = states[j] if j < len(states) else None
+            if command is not None and (state is None or command.t <= state.t):
+                cells = [repr(float(command.t)), *(_cell(v) for v in command[1:])]
+                i += 1
+                if state is not None and state.t == command.t:
+                    cells += [_cell(v) for v in (*state.steer, *state.drive)]
+                    j += 1
+                else:
+                    cells += blank_wheels
+            else:
+                assert state is not None
+                cells = [repr(float(state.t)), "", "", ""]
+                cells += [_cell(v) for v in (*state.steer, *state.drive)]
+                j += 1
+            rows.append(",".join(cells))
+            if len(rows) >= _CSV_BLOCK:
+                out.write("\n".join(rows) + "\n")
+                rows.clear()
+        if rows:
+            out.write("\n".join(rows) + "\n")
+
+
+def write_log_mcap_json(
+    path: Path | str,
+    robot: Robot,
+    commands: Sequence[CommandSample],
+    wheel_states: Sequence[WheelSample],
+    *,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    compression: Compression = "none",
+) -> None:
+    """Write an input log as MCAP with JSON channels (read by
+    :class:`~wmr_limit.io.mcap_json.McapJsonReader`).
+
+    ``/wmr/cmd`` (``wmr_limit.ChassisCommand``: vx, vy in m/s, omega in rad/s) and, when
+    there are wheel states, ``/wmr/wheels`` (``wmr_limit.WheelStates``: the robot's wheel
+    names, steer in rad, drive in rad/s, null for NaN); schemas are jsonschema.  Log time =
+    publish time = t; messages in time order, a command before a wheel state at the same t.
+
+    Raises:
+        ValueError: as :func:`write_log_csv`, or a negative t.
+    """
+    _check_inputs(robot, commands, wheel_states, mcap=True)
+    names = list(robot.wheel_names)
+    with _mcap_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
+        cmd_channel = _json_channel(writer, "/wmr/cmd", CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA)
+        wheel_channel = (
+            _json_channel(writer, "/wmr/wheels", WHEEL_STATES, WHEEL_STATES_SCHEMA)
+            if wheel_states
+            else 0
+        )
+        sequence = {cmd_channel: 0, wheel_channel: 0}
+        for sample in _merged(commands, wheel_states):
+            if isinstance(sample, CommandSample):
+                channel = cmd_channel
+                body: dict[str, Any] = {"vx": sample.vx, "vy": sample.vy, "omega": sample.omega}
+            else:
+                channel = wheel_channel
+                body = {
+                    "name": names,
+                    "steer": [_json_float(v) for v in sample.steer],
+                    "drive": [_json_float(v) for v in sample.drive],
+                }
+            stamp = _nanoseconds(sample.t)
+            writer.add_message(
+                channel_id=channel,
+                log_time=stamp,
+                data=_json_bytes(body),
+                publish_time=stamp,
+                sequence=sequence[channel],
+            )
+            sequence[channel] += 1
+
+
+def write_log_mcap_ros2(
+    path: Path | str,
+    robot: Robot,
+    commands: Sequence[CommandSample],
+    wheel_states: Sequence[WheelSample],
+    *,
+    cmd_topic: str = "/cmd_vel",
+    state_topic: str = "/joint_states",
+    stamped: bool = False,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    compression: Compression = "none",
+) -> None:
+    """Write an input log as a ROS 2 MCAP file (profile ``ros2``, CDR, ``ros2msg`` schemas).
+
+    Commands as ``geometry_msgs/msg/Twist`` (``TwistStamped`` with ``stamped``, header stamp
+    = t, frame ``base_link``) on ``cmd_topic``; wheel states as
+    ``sensor_msgs/msg/JointState`` on ``state_topic``, with every wheel's ``steer_joint``
+    then every ``drive_joint``.  Steering joints get position = steer (rad) and velocity =
+    its backward difference (rad/s, 0 for the first message); drive joints get velocity =
+    drive (rad/s) and position = its trapezoidal integral from 0 (rad), so that ROS tools see
+    complete joint states (the reader uses only steer positions and drive velocities).
+    Log time = publish time = header stamp = t.
+
+    Raises:
+        ValueError: as :func:`write_log_mcap_json`.
+    """
+    _check_inputs(robot, commands, wheel_states, mcap=True)
+    names = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
+    count = len(robot.wheels)
+    with _ros2_output(
+        path, chunk_size=chunk_size, compression=compression, profile="ros2"
+    ) as writer:
+        if stamped:
+            cmd_schema = writer.register_msgdef(TWIST_STAMPED, TWIST_STAMPED_MSGDEF)
+        else:
+            cmd_schema = writer.register_msgdef(TWIST, TWIST_MSGDEF)
+        state_schema = (
+            writer.register_msgdef(JOINT_STATE, JOINT_STATE_MSGDEF) if wheel_states else None
+        )
+        sequence = {cmd_topic: 0, state_topic: 0}
+        previous: WheelSample | None = None
+        angle = [0.0] * count
+        for sample in _merged(commands, wheel_states):
+            stamp = _nanoseconds(sample.t)
+            if isinstance(sample, CommandSample):
+                topic, schema = cmd_topic, cmd_schema
+                message = _twist_message(sample.vx, sample.vy, sample.omega, stamp, stamped)
+            else:
+                assert state_schema is not None
+                topic, schema = state_topic, state_schema
+                steer_rate = [0.0] * count
+                if previous is not None:
+                    dt = sample.t - previous.t
+                    for k in range(count):
+                        steer_rate[k] = (
+                            (sample.steer[k] - previous.steer[k]) / dt if dt > 0 else 0.0
+                        )
+                        step = 0.5 * (previous.drive[k] + sample.drive[k]) * dt
+                        if math.isfinite(step):
+                            angle[k] += step
+                drive_angle = [
+                    a if math.isfinite(d) else math.nan
+                    for a, d in zip(angle, sample.drive, strict=True)
+                ]
+                message = {
+                    "header": _header(stamp, ""),
+                    "name": names,
+                    "position": [*map(float, sample.steer), *drive_angle],
+                    "velocity": [*steer_rate, *map(float, sample.drive)],
+                    "effort": [],
+                }
+                previous = sample
+            writer.write_message(
+                topic, schema, message, log_time=stamp, publish_time=stamp, sequence=sequence[topic]
+            )
+            sequence[topic] += 1
+
+
+# -- limiter outputs --------------------------------------------------------------------------
+
+
+def write_commands_csv(path: Path | str, times: npt.ArrayLike, commands: npt.ArrayLike) -> None:
+    """Write the limited commands as CSV: ``t`` (s), ``vx``, ``vy`` (m/s), ``omega`` (rad/s).
+
+    Args:
+        path: the output file.
+        times: shape (n,), s.
+        commands: shape (n, 3): vx, vy, omega per tick.
+
+    Raises:
+        ValueError: the shapes do not match.
+    """
+    t, cmd = _as_columns(times, commands)
+    with atomic_path(path) as temporary, temporary.open("w", encoding="utf-8", newline="") as out:
+        out.write("t,vx,vy,omega\n")
+        for start in range(0, len(t), _CSV_BLOCK):
+            block_t = t[start : start + _CSV_BLOCK].tolist()
+            block = cmd[start : start + _CSV_BLOCK].tolist()
+            out.write(
+                "".join(
+                    f"{ti!r},{vx!r},{vy!r},{omega!r}\n"
+                    for ti, (vx, vy, omega) in zip(block_t, block, strict=True)
+                )
+            )
+
+
+def write_commands_mcap(
+    path: Path | str,
+    *,
+    encoding: str,
+    topic: str,
+    message_type: str,
+    times: npt.ArrayLike,
+    commands: npt.ArrayLike,
+    diagnostics: Iterable[dict[str, Any]],
+    compression: Compression = "zstd",
+    chunk_size: int = 1024 * 1024,
+) -> None:
+    """Write the limited commands, in the input's encoding, and per-tick diagnostics as MCAP.
+
+    Args:
+        path: the output file.
+        encoding: ``"ros2"``: CDR messages of ``message_type`` (``geometry_msgs/msg/Twist`` or
+            ``TwistStamped``, stamped with the tick time in frame ``base_link``);
+            ``"json"``: ``message_type`` must be ``wmr_limit.ChassisCommand``.
+        topic: the output topic, used as given (the CLI passes ``<command topic>_limited``,
+            or ``/wmr/cmd_limited`` for JSON input).
+        message_type: see ``encoding``.
+        times: shape (n,), s (>= 0); the log time of tick k.
+        commands: shape (n, 3): vx, vy (m/s), omega (rad/s).
+        diagnostics: one JSON-serialisable dict per tick (numpy scalars and arrays are
+            converted, non-finite floats become null), written to ``/wmr/limiter``
+            (``wmr_limit.LimiterDiagnostics``, JSON) at the same log time as the tick's
+            command; consumed lazily.  Empty: no diagnostics channel.
+        compression: MCAP chunk compression.
+        chunk_size: uncompressed bytes per chunk.
+
+    Raises:
+        ValueError: unknown encoding or message type, mismatched shapes, or a number of
+            diagnostics that is neither 0 nor n.
+    """
+    t, cmd = _as_columns(times, commands)
+    if encoding not in ("json", "ros2"):
+        raise ValueError(f"encoding must be 'json' or 'ros2', got {encoding!r}")
+    if encoding == "json" and message_type != CHASSIS_COMMAND:
+        raise ValueError(f"JSON commands are {CHASSIS_COMMAND}, got message_type {message_type!r}")
+    kind = normalize_ros_type(message_type)
+    if encoding == "ros2" and kind not in (TWIST, TWIST_STAMPED):
+        raise ValueError(f"ROS 2 commands must be {TWIST} or {TWIST_STAMPED}, got {message_type!r}")
+    stamped = kind == TWIST_STAMPED
+    stamps = [_nanoseconds(x) for x in t.tolist()]
+    end = object()
+    pending = iter(diagnostics)
+    with _ros2_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
+        mcap = writer.mcap
+        if encoding == "ros2":
+            schema = writer.register_msgdef(kind, TWIST_STAMPED_MSGDEF if stamped else TWIST_MSGDEF)
+            cmd_channel = 0
+        else:
+            cmd_channel = _json_channel(mcap, topic, CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA)
+        first = next(pending, end)
+        diag_channel = 0
+        if first is not end:
+            diag_channel = _json_channel(
+                mcap, DIAGNOSTICS_TOPIC, LIMITER_DIAGNOSTICS, LIMITER_DIAGNOSTICS_SCHEMA
+            )
+        for k, (stamp, (vx, vy, omega)) in enumerate(zip(stamps, cmd.tolist(), strict=True)):
+            if encoding == "ros2":
+                message = _twist_message(vx, vy, omega, stamp, stamped)
+                writer.write_message(
+                    topic, schema, message, log_time=stamp, publish_time=stamp, sequence=k
+                )
+            else:
+                data = _json_bytes({"vx": vx, "vy": vy, "omega": omega})
+                mcap.add_message(
+                    cmd_channel, log_time=stamp, data=data, publish_time=stamp, sequence=k
+                )
+            if diag_channel:
+                item = first if k == 0 else next(pending, end)
+                if item is end:
+                    raise ValueError(f"diagnostics has {k} entries for {len(stamps)} ticks")
+                mcap.add_message(
+                    diag_channel,
+                    log_time=stamp,
+                    data=_json_bytes(item),
+                    publish_time=stamp,
+                    sequence=k,
+                )
+        if diag_channel and next(pending, end) is not end:
+            raise ValueError(f"diagnostics has more entries than the {len(stamps)} ticks")
+        if not stamps and first is not end:
+            raise ValueError("diagnostics given for zero ticks")
+
+
+# -- helpers ----------------------------------------------------------------------------------
+
+
+class _Ros2McapWriter(Ros2Writer):
+    """``mcap_ros2.writer.Writer`` with a fixed MCAP header.
+
+    Its ``__init__`` starts the file with a library string naming the installed mcap and
+    mcap-ros2-support versions, so the bytes would change with them.  This sets up the same
+    state and starts the file with our fixed strings; ``register_msgdef`` and
+    ``write_message`` are the package's, unchanged.  (tests/io checks the header.)
+    """
+
+    def __init__(
+        self, output: IO[bytes], *, chunk_size: int, compression: CompressionType, profile: str
+    ) -> None:
+        self._writer = McapWriter(
+            output, chunk_size=chunk_size, compression=compression, enable_crcs=True
+        )
+        self._encoders = {}
+        self._channel_ids = {}
+        self._finished = False
+        self._writer.start(profile=profile, library=LIBRARY)
+
+    @property
+    def mcap(self) -> McapWriter:
+        """The underlying MCAP writer, for the JSON channels of mixed files."""
+        return self._writer
+
+
+@contextlib.contextmanager
+def _mcap_output(
+    path: Path | str, *, chunk_size: int, compression: Compression, profile: str
+) -> Iterator[McapWriter]:
+    with atomic_path(path) as temporary, temporary.open("wb") as stream:
+        writer = McapWriter(
+            stream, chunk_size=chunk_size, compression=_COMPRESSION[compression], enable_crcs=True
+        )
+        writer.start(profile=profile, library=LIBRARY)
+        yield writer
+        writer.finish()  # type: ignore[no-untyped-call]
+
+
+@contextlib.contextmanager
+def _ros2_output(
+    path: Path | str, *, chunk_size: int, compression: Compression, profile: str
+) -> Iterator[_Ros2McapWriter]:
+    with atomic_path(path) as temporary, temporary.open("wb") as stream:
+        writer = _Ros2McapWriter(
+            stream, chunk_size=chunk_size, compression=_COMPRESSION[compression], profile=profile
+        )
+        yield writer
+        writer.finish()  # type: ignore[no-untyped-call]
+
+
+def _json_channel(writer: McapWriter, topic: str, name: str, schema: dict[str, Any]) -> int:
+    schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema_bytes(schema))
+    channel_id: int = writer.register_channel(
+        topic=topic, message_encoding="json", schema_id=schema_id
+    )
+    return channel_id
+
+
+def _twist_message(vx: float, vy: float, omega: float, stamp: int, stamped: bool) -> dict[str, Any]:
+    twist = {
+        "linear": {"x": float(vx), "y": float(vy), "z": 0.0},
+        "angular": {"x": 0.0, "y": 0.0, "z": float(omega)},
+    }
+    if stamped:
+        return {"header": _header(stamp, COMMAND_FRAME), "twist": twist}
+    return twist
+
+
+def _header(stamp: int, frame_id: str) -> dict[str, Any]:
+    return {
+        "stamp": {"sec": stamp // _NANOSECONDS, "nanosec": stamp % _NANOSECONDS},
+        "frame_id": frame_id,
+    }
+
+
+def _nanoseconds(t: float) -> int:
+    if not t >= 0.0 or not math.isfinite(t):
+        raise ValueError(f"MCAP log times must be finite and >= 0 s, got t = {t!r}")
+    return round(t * _NANOSECONDS)
+
+
+def _merged(
+    commands: Sequence[CommandSample], states: Sequence[WheelSample]
+) -> Iterator[CommandSample | WheelSample]:
+    """Both streams in time order; a command first when the times are equal."""
+    i = j = 0
+    while i < len(commands) or j < len(states):
+        if j >= len(states) or (i < len(commands) and commands[i].t <= states[j].t):
+            yield commands[i]
+            i += 1
+        else:
+            yield states[j]
+            j += 1
+
+
+def _check_inputs(
+    robot: Robot,
+    commands: Sequence[CommandSample],
+    states: Sequence[WheelSample],
+    *,
+    mcap: bool,
+) -> None:
+    _check_times("commands", [c.t for c in commands], mcap=mcap)
+    _check_times("wheel_states", [s.t for s in states], mcap=mcap)
+    count = len(robot.wheels)
+    for k, command in enumerate(commands):
+        if not all(math.isfinite(v) for v in command[1:]):
+            raise ValueError(f"commands[{k}] = {tuple(command)}: command values must be finite")
+    for k, state in enumerate(states):
+        if len(state.steer) != count or len(state.drive) != count:
+            raise ValueError(
+                f"wheel_states[{k}] has {len(state.steer)} steer and {len(state.drive)} drive"
+                f" values; the robot has {count} wheels"
+            )
+
+
+def _check_times(label: str, times: Sequence[float], *, mcap: bool) -> None:
+    previous = -math.inf
+    for k, t in enumerate(times):
+        if not math.isfinite(t) or t < previous:
+            raise ValueError(f"{label}[{k}].t = {t!r}: times must be finite and non-decreasing")
+        if mcap and t < 0:
+            raise ValueError(f"{label}[{k}].t = {t!r}: MCAP log times must be >= 0 s")
+        previous = t
+
+
+def _as_columns(
+    times: npt.ArrayLike, commands: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    cmd = np.asarray(commands, dtype=np.float64)
+    if cmd.ndim != 2 or cmd.shape[1] != 3 or cmd.shape[0] != t.shape[0]:
+        raise ValueError(f"commands must have shape ({t.shape[0]}, 3), got {cmd.shape}")
+    return t, cmd
+
+
+def _cell(value: float) -> str:
+    return "" if math.isnan(value) else repr(float(value))
+
+
+def _json_float(value: float) -> float | None:
+    return None if math.isnan(value) else float(value)
+
+
+def _json_bytes(value: Any) -> bytes:
+    """Compact JSON; numpy values become Python ones, non-finite floats null."""
+    try:
+        text = json.dumps(value, separators=_JSON_SEPARATORS, allow_nan=False)
+    except (ValueError, TypeError):
+        text = json.dumps(_plain(value), separators=_JSON_SEPARATORS, allow_nan=False)
+    return text.encode("utf-8")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return _plain(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

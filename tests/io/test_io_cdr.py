@@ -1,0 +1,163 @@
+"""The struct CDR decoders agree with mcap_ros2's decoder on messages rosbags serialises."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+from iohelpers import JOINT_STATE_DEF, JOINTS, ROBOT, TWIST_DEF
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.typesys import Stores, get_typestore
+
+from wmr_limit.io import _cdr
+from wmr_limit.io._msgdefs import JOINT_STATE_MSGDEF, TWIST_MSGDEF, TWIST_STAMPED_MSGDEF
+from wmr_limit.io.base import CommandSample, WheelSample
+
+TS = get_typestore(Stores.ROS2_HUMBLE)
+FACTORY = DecoderFactory()
+_ids = iter(range(1, 1000))
+
+
+def generic(type_name: str) -> object:
+    msgdef = TS.generate_msgdef(type_name, ros_version=2)[0]
+    schema = Schema(id=next(_ids), name=type_name, encoding="ros2msg", data=msgdef.encode())
+    decoder = FACTORY.decoder_for("cdr", schema)
+    assert decoder is not None
+    return decoder
+
+
+JS, TWS = "sensor_msgs/msg/JointState", "geometry_msgs/msg/TwistStamped"
+DECODE_JS = generic(JS)
+DECODE_TWS = generic(TWS)
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+names = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=12)
+
+
+def header(frame: str, sec: int) -> object:
+    return TS.types["std_msgs/msg/Header"](
+        stamp=TS.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=7), frame_id=frame
+    )
+
+
+def same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+@given(
+    frame=names,
+    joint_names=st.lists(names, max_size=6),
+    data=st.data(),
+)
+def test_joint_state(frame: str, joint_names: list[str], data: st.DataObject) -> None:
+    n = len(joint_names)
+    position = data.draw(st.one_of(st.just([]), st.lists(floats, min_size=n, max_size=n)))
+    velocity = data.draw(st.one_of(st.just([]), st.lists(floats, min_size=n, max_size=n)))
+    effort = data.draw(st.lists(floats, max_size=3))
+    message = TS.types[JS](
+        header=header(frame, 3),
+        name=joint_names,
+        position=np.array(position, dtype=np.float64),
+        velocity=np.array(velocity, dtype=np.float64),
+        effort=np.array(effort, dtype=np.float64),
+    )
+    raw = bytes(TS.serialize_cdr(message, JS, little_endian=True))
+    assert raw[:2] == _cdr.LITTLE_ENDIAN_CDR
+    got_names, got_position, got_velocity = _cdr.joint_state(raw)
+    reference = DECODE_JS(raw)  # type: ignore[operator]
+    assert list(got_names) == list(reference.name) == joint_names
+    assert len(got_position) == len(reference.position) == len(position)
+    assert all(same(a, b) for a, b in zip(got_position, reference.position, strict=True))
+    assert all(same(a, b) for a, b in zip(got_velocity, reference.velocity, strict=True))
+
+
+@given(frame=names, values=st.lists(floats, min_size=6, max_size=6))
+def test_twist_stamped_and_twist(frame: str, values: list[float]) -> None:
+    vector = TS.types["geometry_msgs/msg/Vector3"]
+    body = TS.types["geometry_msgs/msg/Twist"](
+        linear=vector(x=values[0], y=values[1], z=values[2]),
+        angular=vector(x=values[3], y=values[4], z=values[5]),
+    )
+    stamped = TS.types[TWS](header=header(frame, -2), twist=body)
+    raw = bytes(TS.serialize_cdr(stamped, TWS, little_endian=True))
+    reference = DECODE_TWS(raw).twist  # type: ignore[operator]
+    expected = (reference.linear.x, reference.linear.y, reference.angular.z)
+    got = _cdr.twist_stamped(raw)
+    assert all(same(a, b) for a, b in zip(got, expected, strict=True))
+    plain = bytes(TS.serialize_cdr(body, "geometry_msgs/msg/Twist", little_endian=True))
+    assert all(same(a, b) for a, b in zip(_cdr.twist(plain), expected, strict=True))
+
+
+def test_standard_layout() -> None:
+    for name in ("geometry_msgs/msg/Twist", TWS, JS):
+        assert _cdr.standard_layout(name, TS.generate_msgdef(name, ros_version=2)[0])
+    assert _cdr.standard_layout("geometry_msgs/msg/Twist", TWIST_MSGDEF)
+    assert _cdr.standard_layout("geometry_msgs/msg/Twist", TWIST_DEF)
+    assert _cdr.standard_layout(TWS, TWIST_STAMPED_MSGDEF)
+    assert _cdr.standard_layout(JS, JOINT_STATE_MSGDEF)
+    assert _cdr.standard_layout(JS, JOINT_STATE_DEF)
+    commented = "# a comment\n" + JOINT_STATE_MSGDEF.replace(
+        "string[] name\n", "string[] name  # joint names\nuint8 KIND=3\n"
+    )
+    assert _cdr.standard_layout(JS, commented)
+    # Any change of layout sends the message to the generic decoder.
+    assert not _cdr.standard_layout(
+        JS, JOINT_STATE_MSGDEF.replace("float64[] velocity", "float32[] velocity")
+    )
+    assert not _cdr.standard_layout(
+        JS, JOINT_STATE_MSGDEF.replace("string frame_id", "string frame")
+    )
+    assert not _cdr.standard_layout(
+        "geometry_msgs/msg/Twist", TWIST_MSGDEF.replace("float64 z", "float64 z\nfloat64 w")
+    )
+    assert not _cdr.standard_layout("geometry_msgs/msg/Pose", TWIST_MSGDEF)
+
+
+def test_reader_falls_back_for_big_endian_payloads(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from wmr_limit.io.detect import open_log
+
+    vector = TS.types["geometry_msgs/msg/Vector3"]
+    path = tmp_path / "be.mcap"
+    joints = list(JOINTS)
+    with path.open("wb") as handle:
+        writer = Writer(handle)
+        writer.start(profile="ros2")
+        ids = {}
+        for topic, type_name in (("/cmd_vel", TWS), ("/joint_states", JS)):
+            msgdef = TS.generate_msgdef(type_name, ros_version=2)[0].encode()
+            schema = writer.register_schema(type_name, "ros2msg", msgdef)
+            ids[topic] = writer.register_channel(topic, "cdr", schema)
+        for k in range(3):
+            body = TS.types["geometry_msgs/msg/Twist"](
+                linear=vector(x=1.0 + k, y=-0.5, z=0.0), angular=vector(x=0.0, y=0.0, z=0.25)
+            )
+            for topic, message, type_name in (
+                ("/cmd_vel", TS.types[TWS](header=header("odom", k), twist=body), TWS),
+                (
+                    "/joint_states",
+                    TS.types[JS](
+                        header=header("", k),
+                        name=joints,
+                        position=np.arange(8, dtype=np.float64) + k,
+                        velocity=-np.arange(8, dtype=np.float64),
+                        effort=np.array([], dtype=np.float64),
+                    ),
+                    JS,
+                ),
+            ):
+                raw = bytes(TS.serialize_cdr(message, type_name, little_endian=k != 1))
+                writer.add_message(ids[topic], log_time=k * 1000, data=raw, publish_time=0)
+        writer.finish()
+    samples = list(open_log(path, ROBOT).samples())
+    assert [s.t for s in samples] == [0.0, 0.0, 1e-6, 1e-6, 2e-6, 2e-6]
+    for k in range(3):
+        command, state = samples[2 * k], samples[2 * k + 1]
+        assert command == CommandSample(k * 1e-6, 1.0 + k, -0.5, 0.25)
+        assert state == WheelSample(
+            k * 1e-6, tuple(float(i + k) for i in range(4)), (-4.0, -5.0, -6.0, -7.0)
+        )
