@@ -423,3 +423,22 @@ def test_save_figure_unwritable_folder_is_an_output_error(tmp_path: Path) -> Non
     region, _ = turning_step(Twist(0.5, 0.0, 0.8))
     with pytest.raises(OutputError, match="cannot create output file"):
         save_figure(region_figure(ROBOT, region), blocker / "fig.png")
+
+
+def test_compare_figure_has_one_rate_axes_per_method_and_the_paths() -> None:
+    from wmr_limit.plotting import compare_figure
+
+    trace = synthetic_trace()
+    for name in ROBOT.wheel_names:
+        trace[f"steer_set_{name}"] = trace[f"steer_{name}"]
+    fig = compare_figure({"paper": trace, "none": trace}, ROBOT)
+    axes = axes_by_gid(fig)
+    assert {"rate:paper", "rate:none", "paths"} <= set(axes)
+    (line,) = lines_with(axes["rate:paper"], "rate:paper")
+    angles = np.vstack([trace[f"steer_set_{w}"].to_numpy() for w in ROBOT.wheel_names])
+    expected = np.max(np.abs(np.diff(angles, axis=1, prepend=angles[:, :1]) / ROBOT.period), axis=0)
+    assert_allclose(np.asarray(line.get_ydata(), dtype=float), expected, atol=1e-9)
+    (limit,) = lines_with(axes["rate:none"], "limit")
+    assert_allclose(np.asarray(limit.get_ydata(), dtype=float), RATE)
+    assert len(lines_with(axes["paths"], "path:none")) == 1
+    assert len(lines_with(axes["paths"], "path:desired")) == 1

@@ -154,6 +154,6 @@ def test_stats_keys_match_the_documented_schema() -> None:
         assert key in stats
     assert set(stats["violations"]) == {"desired", "limited"}
     assert set(stats["slip_rms"]) == {"unlimited", "limited"}
-    assert set(stats["command_deviation_rms"]) == {"vx", "vy", "omega"}
+    assert set(stats["command_deviation_rms"]) == {"vx", "vy", "omega", "scaled"}
     assert set(stats["limiter_us"]) == {"p50", "p99", "max"}
     assert set(stats["per_wheel"]) == set(ROBOT.wheel_names)

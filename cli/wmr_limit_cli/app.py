@@ -160,6 +160,14 @@ JobsOption = Annotated[
     ),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")]
+MethodOption = Annotated[
+    str,
+    typer.Option(
+        "--method",
+        "-m",
+        help="Limiting method: paper (the paper's), setpoint (FRC setpoint generator), per-wheel, axis, none.",
+    ),
+]
 TimeoutOption = Annotated[
     float, typer.Option("--timeout", help="A command older than this many s counts as zero.")
 ]
@@ -192,7 +200,9 @@ def expand_logs(items: Sequence[str]) -> list[Path]:
     return logs
 
 
-def _replay_options(period: float | None, state: str, servo: str, timeout: float) -> ReplayOptions:
+def _replay_options(
+    period: float | None, state: str, servo: str, timeout: float, method: str = "paper"
+) -> ReplayOptions:
     if state not in ("sim", "log"):
         raise WmrLimitError(f"--state must be 'sim' or 'log', got '{state}'")
     if servo not in ("ideal", "limited"):
@@ -203,6 +213,7 @@ def _replay_options(period: float | None, state: str, servo: str, timeout: float
         servo=ServoConfig(kind=servo),  # type: ignore[arg-type]
         command_timeout=timeout,
         limiter=LimiterOptions(),
+        method=method,
     )
     options.validate()
     return options
@@ -303,6 +314,7 @@ def replay(
     cmd_topic: CmdTopicOption = None,
     state_topic: StateTopicOption = None,
     servo: ServoOption = "limited",
+    method: MethodOption = "paper",
     timeout: TimeoutOption = 0.5,
     force: Annotated[
         bool,
@@ -323,7 +335,7 @@ def replay(
     try:
         paths = expand_logs(logs)
         robot_model = resolve_robot(robot)
-        options = _replay_options(period, state, servo, timeout)
+        options = _replay_options(period, state, servo, timeout, method)
         requests = [
             LogRequest(p, robot_model, options, cmd_topic, state_topic, strict, validate_crc)
             for p in paths
@@ -426,6 +438,7 @@ def stats(
     cmd_topic: CmdTopicOption = None,
     state_topic: StateTopicOption = None,
     servo: ServoOption = "limited",
+    method: MethodOption = "paper",
     strict: StrictOption = False,
     validate_crc: CrcOption = False,
     jobs: JobsOption = None,
@@ -441,7 +454,7 @@ def stats(
     try:
         paths = expand_stats_items(items)
         robot_model = resolve_robot(robot)
-        options = _replay_options(period, state, servo, 0.5)
+        options = _replay_options(period, state, servo, 0.5, method)
     except WmrLimitError as err:
         raise fail(str(err)) from err
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
@@ -571,6 +584,128 @@ def plot(
     except WmrLimitError as err:
         raise fail(str(err)) from err
     typer.echo(f"wrote {target}")
+
+
+class _CompareJob:
+    """Picklable work item for --jobs: replay log i with every method."""
+
+    def __init__(self, requests: list[LogRequest], methods: list[str], keep_traces: bool):
+        self.requests = requests
+        self.methods = methods
+        self.keep_traces = keep_traces
+
+    def __call__(self, i: int) -> list[tuple[str, dict[str, Any], Any]]:
+        from dataclasses import replace
+
+        from wmr_limit.run import trace_frame
+
+        out = []
+        for method in self.methods:
+            request = self.requests[i]
+            request = replace(request, options=replace(request.options, method=method))
+            _, result, stats = replay_request(request)
+            out.append((method, stats, trace_frame(result) if self.keep_traces else None))
+        return out
+
+
+@app.command()
+def compare(
+    logs: Annotated[
+        list[str],
+        typer.Argument(
+            help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs.", show_default=False
+        ),
+    ],
+    methods: Annotated[
+        str,
+        typer.Option(
+            "--methods",
+            help="Comma-separated methods to compare (paper, setpoint, per-wheel, axis, none).",
+        ),
+    ] = "paper,setpoint,per-wheel,axis,none",
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "--output",
+            "-o",
+            help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log.",
+            show_default=False,
+        ),
+    ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print the statistics as JSON (log -> method -> stats).")
+    ] = False,
+    as_markdown: Annotated[
+        bool, typer.Option("--markdown", help="Print a Markdown table.")
+    ] = False,
+    robot: RobotOption = None,
+    state: StateOption = "sim",
+    period: PeriodOption = None,
+    cmd_topic: CmdTopicOption = None,
+    state_topic: StateTopicOption = None,
+    servo: ServoOption = "limited",
+    jobs: JobsOption = None,
+) -> None:
+    """Run several limiting methods on the same logs and print one table: violations,
+    modified ticks, command deviation, slip, path deviation, time per tick.
+
+    Example: wmr-limit compare sample_logs/fig9.mcap --methods paper,setpoint,per-wheel -o compare.png
+    """
+    from wmr_limit.methods import METHODS
+    from wmr_limit.report import COMPARE_COLUMNS, compare_rows, format_table
+
+    if as_json and as_markdown:
+        raise fail("choose one of --json and --markdown")
+    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    unknown = [m for m in chosen if m not in METHODS]
+    if unknown or not chosen:
+        raise fail(
+            f"--methods: unknown method(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(METHODS)}"
+        )
+    try:
+        paths = expand_logs(logs)
+        robot_model = resolve_robot(robot)
+        options = _replay_options(period, state, servo, 0.5)
+    except WmrLimitError as err:
+        raise fail(str(err)) from err
+    requests = [LogRequest(p, robot_model, options, cmd_topic, state_topic) for p in paths]
+    runs: list[tuple[str, str, dict[str, Any]]] = []
+    traces: dict[str, Any] = {}
+    errors = 0
+    job = _CompareJob(requests, chosen, keep_traces=output is not None)
+    try:
+        with _terminate_as_interrupt():
+            for i, outcome in _run_all(job, len(paths), jobs):
+                if isinstance(outcome, WmrLimitError):
+                    typer.echo(f"wmr-limit: error: {outcome}", err=True)
+                    errors += 1
+                    continue
+                for method, method_stats, trace in outcome:
+                    runs.append((str(paths[i]), method, method_stats))
+                    if i == 0 and trace is not None:
+                        traces[method] = trace
+    except KeyboardInterrupt:
+        typer.echo("wmr-limit: interrupted", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    if as_json:
+        document: dict[str, dict[str, Any]] = {}
+        for label, method, method_stats in runs:
+            document.setdefault(label, {})[method] = method_stats
+        typer.echo(json.dumps(document, indent=2))
+    elif runs:
+        typer.echo(format_table(COMPARE_COLUMNS, compare_rows(runs), markdown=as_markdown))
+    if output is not None and traces:
+        from wmr_limit import plotting
+
+        try:
+            plotting.save_figure(
+                plotting.compare_figure(traces, robot_model, title=str(paths[0])), output
+            )
+        except WmrLimitError as err:
+            raise fail(str(err)) from err
+        typer.echo(f"wrote {output}", err=as_json)
+    if errors:
+        raise typer.Exit(EXIT_INPUT)
 
 
 @app.command()

@@ -38,7 +38,7 @@ from wmr_limit.limiter import StepResult
 from wmr_limit.region import BorderCircle, Region, RegionPiece
 from wmr_limit.robot import Robot
 
-__all__ = ["FIGURE_FORMATS", "fig9", "region_figure", "save_figure"]
+__all__ = ["FIGURE_FORMATS", "compare_figure", "fig9", "region_figure", "save_figure"]
 
 FloatArray = NDArray[np.float64]
 Point = tuple[float, float]
@@ -675,6 +675,84 @@ def region_figure(
 
 
 # -- output -------------------------------------------------------------------------------------
+
+
+def compare_figure(
+    traces: dict[str, pd.DataFrame], robot: Robot, *, title: str | None = None
+) -> Figure:
+    """Limiting methods side by side on one log: steering rate over time and the paths.
+
+    Args:
+        traces: method name -> replay trace of that method (same log, same robot).
+        robot: the robot (wheel names, steering limits).
+        title: the figure's title.
+
+    Returns:
+        A figure with one axes per method (gid ``rate:<method>``) showing the largest
+        |steering rate| over the wheels of the set values the method sends (first
+        differences over T), with the rate limit dashed, and one axes (gid ``paths``) with the
+        desired path and every method's limited path (gid ``path:<method>``).
+    """
+    if not traces:
+        raise ValueError("compare_figure needs at least one trace")
+    names = robot.wheel_names
+    count = len(traces)
+    fig = Figure(figsize=(14.0, max(4.0, 1.9 * count + 1.0)), layout="constrained")
+    grid = fig.add_gridspec(count, 2, width_ratios=(1.6, 1.0))
+    rate_limit = min(w.limits.steer_rate for w in robot.wheels)
+    first: Axes | None = None
+    colors = _wheel_colors(count)
+    paths = fig.add_subplot(grid[:, 1])
+    paths.set_gid("paths")
+    paths.set_label("paths")
+    paths.set_title("driven paths (limited pipeline)", fontsize=10)
+    reference = next(iter(traces.values()))
+    paths.plot(
+        _column(reference, "x_des"),
+        _column(reference, "y_des"),
+        gid="path:desired",
+        label="desired",
+        **_PATH_STYLE["desired"],
+    )  # type: ignore[arg-type]
+    peak = 0.0
+    rate_axes = []
+    for row, ((method, trace), color) in enumerate(zip(traces.items(), colors, strict=True)):
+        _require(trace, ["t", "x", "y", *(f"steer_set_{w}" for w in names)])
+        t = _column(trace, "t")
+        rates = np.vstack([_differences(t, _column(trace, f"steer_set_{w}"))[0] for w in names])
+        largest = np.max(np.abs(rates), axis=0) if rates.size else rates
+        peak = max(peak, float(np.nanmax(largest)) if largest.size else 0.0)
+        ax = fig.add_subplot(grid[row, 0], sharex=first)
+        first = first if first is not None else ax
+        rate_axes.append(ax)
+        ax.set_gid(f"rate:{method}")
+        ax.set_label(f"rate:{method}")
+        ax.plot(t, largest, color=color, linewidth=1.0, gid=f"rate:{method}")
+        ax.axhline(rate_limit, color="tab:red", linestyle="--", linewidth=1.0, gid="limit")
+        ax.set_title(f"{method}: largest |steering rate| of the set values", fontsize=10)
+        ax.set_ylabel("rad/s")
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+        if row == count - 1:
+            ax.set_xlabel("t (s)")
+        else:
+            ax.tick_params(labelbottom=False)
+        paths.plot(
+            _column(trace, "x"),
+            _column(trace, "y"),
+            color=color,
+            linewidth=1.4,
+            label=method,
+            gid=f"path:{method}",
+        )
+    for ax in rate_axes:
+        ax.set_ylim(0.0, max(peak, rate_limit) * 1.05)
+    paths.set_aspect("equal", adjustable="datalim")
+    paths.set_xlabel("x (m)")
+    paths.set_ylabel("y (m)")
+    paths.grid(True, linewidth=0.4, alpha=0.5)
+    paths.legend(loc="best", fontsize=8)
+    fig.suptitle(title or f"{robot.name}: limiting methods compared")
+    return fig
 
 
 def save_figure(fig: Figure, path: Path) -> None:

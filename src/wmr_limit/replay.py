@@ -34,7 +34,8 @@ from numpy.typing import NDArray
 from wmr_limit.errors import LogReadError, WmrLimitError
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, odometry
-from wmr_limit.limiter import Limiter, LimiterOptions, WheelState
+from wmr_limit.limiter import LimiterOptions, WheelState
+from wmr_limit.methods import METHODS, AxisLimits, make_limiter
 from wmr_limit.robot import Robot
 from wmr_limit.servo import Servo, ServoConfig
 
@@ -59,6 +60,9 @@ class ReplayOptions:
         command_timeout: s; an older command counts as zero.
         state_timeout: s; an older measured state counts as a gap.
         limiter: the limiter's options.
+        method: which limiter the limited pipeline uses (:data:`wmr_limit.methods.METHODS`;
+            ``"paper"`` is the paper's).
+        axis_limits: the ``axis`` method's limits (None: its defaults).
     """
 
     period: float | None = None
@@ -67,6 +71,8 @@ class ReplayOptions:
     command_timeout: float = 0.5
     state_timeout: float = 0.5
     limiter: LimiterOptions = field(default_factory=LimiterOptions)
+    method: str = "paper"
+    axis_limits: AxisLimits | None = None
 
     def validate(self) -> None:
         if self.period is not None and not (math.isfinite(self.period) and self.period > 0):
@@ -77,6 +83,12 @@ class ReplayOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise WmrLimitError(f"{name} must be a positive number of seconds, got {value}")
+        if self.method not in METHODS:
+            raise WmrLimitError(
+                f"--method must be one of {', '.join(METHODS)}, got {self.method!r}"
+            )
+        if self.axis_limits is not None:
+            self.axis_limits.validate()
         self.servo.validate()
         self.limiter.validate()
 
@@ -288,7 +300,9 @@ def replay(
     else:
         counts["state_gap_ticks"] = count
 
-    limiter = Limiter(robot, options.limiter)
+    limiter = make_limiter(
+        options.method, robot, options=options.limiter, axis_limits=options.axis_limits
+    )
     servo_lim = Servo(robot, options.servo, initial)
     servo_unl = Servo(robot, options.servo, initial)
 
@@ -440,7 +454,7 @@ def replay(
 
     counts["servo_saturated_ticks_limited"] = saturated_lim
     counts["servo_saturated_ticks_unlimited"] = saturated_unl
-    for case in ("feasible", "standstill", "scaled", "edge", "vertex", "least_violating"):
+    for case in sorted(set(cases)):
         counts[f"case_{case}"] = cases.count(case)
     for flag, number in sorted(flags_seen.items()):
         counts[f"flag_{flag}"] = number

@@ -131,18 +131,20 @@ def summary(label: str, stats: dict[str, Any], out: str | None = None) -> str:
 
 
 _COLUMNS = (
-    ("log", None),
-    ("ticks", "ticks"),
-    ("infeasible %", "infeasible_pct"),
-    ("modified %", "modified_pct"),
-    ("viol. desired", "viol_des"),
-    ("viol. limited", "viol_lim"),
-    ("rate max lim (rad/s)", "rate_lim"),
-    ("accel max lim (rad/s^2)", "accel_lim"),
-    ("slip RMS unl/lim (m/s)", "slip"),
-    ("path dev. max lim (m)", "path"),
-    ("status", "status"),
+    "log",
+    "ticks",
+    "infeas. %",
+    "modif. %",
+    "viol. des",
+    "viol. lim",
+    "rate max (rad/s)",
+    "accel max (rad/s^2)",
+    "slip unl (m/s)",
+    "slip lim (m/s)",
+    "path dev. (m)",
+    "status",
 )
+"""Table columns; maxima, slip and path deviation of the limited pipeline unless 'unl'."""
 
 
 def _row(label: str, stats: dict[str, Any], failures: Sequence[GateFailure]) -> list[str]:
@@ -156,7 +158,8 @@ def _row(label: str, stats: dict[str, Any], failures: Sequence[GateFailure]) -> 
         str(stats["violations"]["limited"]),
         _num(stats["steer_rate_max"]["limited"]),
         _num(stats["steer_accel_max"]["limited"]),
-        f"{_num(stats['slip_rms']['unlimited'])}/{_num(stats['slip_rms']['limited'])}",
+        _num(stats["slip_rms"]["unlimited"]),
+        _num(stats["slip_rms"]["limited"]),
         _num(stats["path_deviation_max_m"]["limited"]),
         "FAIL" if failures else "ok",
     ]
@@ -201,7 +204,7 @@ def text_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]
     if len(rows) > 1:
         failed = [f for _, _, fs in rows for f in fs]
         body.append(_row("total", total_stats([s for _, s, _ in rows]), failed))
-    header = [name for name, _ in _COLUMNS]
+    header = list(_COLUMNS)
     widths = [max(len(header[i]), *(len(r[i]) for r in body)) for i in range(len(header))]
     lines = [
         "  ".join(
@@ -225,7 +228,7 @@ def markdown_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailur
     if len(rows) > 1:
         failed = [f for _, _, fs in rows for f in fs]
         body.append(_row("**total**", total_stats([s for _, s, _ in rows]), failed))
-    header = [name for name, _ in _COLUMNS]
+    header = list(_COLUMNS)
     lines = [
         "| " + " | ".join(header) + " |",
         "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
@@ -267,3 +270,59 @@ def junit_xml(
         + "\n".join(cases)
         + "\n</testsuite>\n"
     )
+
+
+COMPARE_COLUMNS = (
+    "log",
+    "method",
+    "viol. lim",
+    "modif. %",
+    "cmd dev. (m/s)",
+    "slip lim (m/s)",
+    "path dev. (m)",
+    "rate max (rad/s)",
+    "us/tick p50",
+)
+
+
+def compare_rows(runs: Sequence[tuple[str, str, dict[str, Any]]]) -> list[list[str]]:
+    """Rows of the ``compare`` table from (log, method, stats)."""
+    rows = []
+    for label, method, stats in runs:
+        ticks = stats["ticks"]
+        rows.append(
+            [
+                label,
+                method,
+                str(stats["violations"]["limited"]),
+                f"{100.0 * stats['modified_ticks'] / ticks:.1f}" if ticks else "-",
+                _num(stats["command_deviation_rms"]["scaled"]),
+                _num(stats["slip_rms"]["limited"]),
+                _num(stats["path_deviation_max_m"]["limited"]),
+                _num(stats["steer_rate_max"]["limited"]),
+                _num(stats["limiter_us"]["p50"], 1),
+            ]
+        )
+    return rows
+
+
+def format_table(
+    header: Sequence[str], rows: Sequence[Sequence[str]], *, markdown: bool = False
+) -> str:
+    """A plain-text or Markdown table; the first column left-aligned, the rest right."""
+    if markdown:
+        lines = [
+            "| " + " | ".join(header) + " |",
+            "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
+        ]
+        lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(header[i]), *(len(r[i]) for r in rows)) for i in range(len(header))]
+
+    def line(cells: Sequence[str]) -> str:
+        return "  ".join(
+            c.ljust(w) if i < 2 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        )
+
+    return "\n".join([line(header), *(line(r) for r in rows)])

@@ -101,6 +101,7 @@ def compute_stats(result: ReplayResult) -> dict[str, Any]:
         "duration_s": ticks * period,
         "period_s": period,
         "state_source": result.options.state_source,
+        "method": result.options.method,
         "servo": result.options.servo.kind,
         "limits": limits,
         "infeasible_ticks": int(np.count_nonzero(~feasible)),
@@ -121,11 +122,28 @@ def compute_stats(result: ReplayResult) -> dict[str, Any]:
             k: float(v[-1]) if v.size else 0.0 for k, v in deviation.items()
         },
         "command_deviation_rms": {
-            axis: _rms(
-                np.asarray(cols[f"{axis}_opt"], dtype=np.float64)
-                - np.asarray(cols[f"{axis}_des"], dtype=np.float64)
-            )
-            for axis in ("vx", "vy", "omega")
+            **{
+                axis: _rms(
+                    np.asarray(cols[f"{axis}_opt"], dtype=np.float64)
+                    - np.asarray(cols[f"{axis}_des"], dtype=np.float64)
+                )
+                for axis in ("vx", "vy", "omega")
+            },
+            # The three in one figure, omega weighted by the robot's length scale L (m/s).
+            "scaled": _rms(
+                np.sqrt(
+                    sum(
+                        np.square(
+                            (
+                                np.asarray(cols[f"{axis}_opt"], dtype=np.float64)
+                                - np.asarray(cols[f"{axis}_des"], dtype=np.float64)
+                            )
+                            * (robot.length_scale if axis == "omega" else 1.0)
+                        )
+                        for axis in ("vx", "vy", "omega")
+                    )
+                )
+            ),
         },
         "limiter_us": {
             "p50": float(np.percentile(limiter_us, 50)) if ticks else 0.0,

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
 runner = CliRunner()
 
-COMMANDS = ("replay", "stats", "plot", "info", "robot", "sample")
+COMMANDS = ("replay", "stats", "plot", "compare", "info", "robot", "sample")
 
 
 def invoke(*args: str | Path):  # type: ignore[no-untyped-def]
@@ -274,3 +274,39 @@ def test_sample_reproduces_the_committed_files(tmp_path: Path) -> None:
     for name in ("fig9.mcap", "fig9_ros2.mcap", "fig9.csv"):
         assert (tmp_path / name).read_bytes() == (SAMPLES / name).read_bytes(), name
         assert (SAMPLES / name).stat().st_size < 1_000_000
+
+
+def test_compare_prints_one_row_per_method_and_draws(tmp_path: Path) -> None:
+    target = tmp_path / "cmp.png"
+    result = invoke(
+        "compare", SAMPLES / "fig9.csv", "--methods", "paper,setpoint,none", "-o", target
+    )
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    rows = {line.split()[1]: line.split() for line in lines[1:4]}
+    assert set(rows) == {"paper", "setpoint", "none"}
+    assert rows["paper"][2] == "0"  # no limited violations
+    assert int(rows["none"][2]) > 0  # passing the desired through breaks the limits
+    assert target.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_compare_json_and_unknown_method() -> None:
+    result = invoke("compare", SAMPLES / "fig9.csv", "--methods", "paper,per-wheel", "--json")
+    assert result.exit_code == 0, result.output
+    (per_log,) = json.loads(result.stdout).values()
+    assert set(per_log) == {"paper", "per-wheel"}
+    assert per_log["per-wheel"]["slip_rms"]["limited"] > per_log["paper"]["slip_rms"]["limited"]
+    result = invoke("compare", SAMPLES / "fig9.csv", "--methods", "paper,magic")
+    assert result.exit_code == 2
+    assert "magic" in one_line_error(result)
+
+
+def test_replay_and_stats_take_a_method(tmp_path: Path) -> None:
+    result = invoke("stats", SAMPLES / "fig9.csv", "--method", "none", "--json")
+    assert result.exit_code == 1  # the default gate: no limited violations
+    assert "limited violations" in result.stderr
+    result = invoke(
+        "replay", SAMPLES / "fig9.csv", "--method", "setpoint", "--out", tmp_path / "s", "-q"
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "s" / "stats.json").read_text())["method"] == "setpoint"
