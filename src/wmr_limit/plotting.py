@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -56,7 +56,7 @@ _METADATA: dict[str, dict[str, str | None]] = {
     "pdf": {"CreationDate": None, "ModDate": None},
 }
 
-_PATH_STYLE = {
+_PATH_STYLE: dict[str, dict[str, Any]] = {
     "desired": {"color": "black", "linestyle": "--", "linewidth": 1.1, "zorder": 4},
     "unlimited": {"color": "tab:red", "linestyle": "-", "linewidth": 2.4, "alpha": 0.6},
     "limited": {"color": "tab:blue", "linestyle": "-", "linewidth": 1.6, "zorder": 3},
@@ -275,7 +275,7 @@ def fig9(
             deviation = np.hypot(x - x_des, y - y_des)
             if np.isfinite(deviation).any():
                 label += f" (max. deviation {float(np.nanmax(deviation)):.3f} m)"
-        path_ax.plot(x, y, label=label, gid=f"path:{key}", **_PATH_STYLE[key])  # type: ignore[arg-type]
+        path_ax.plot(x, y, label=label, gid=f"path:{key}", **_PATH_STYLE[key])
     path_ax.set_aspect("equal", adjustable="datalim")
     path_ax.set_xlabel("x (m)")
     path_ax.set_ylabel("y (m)")
@@ -713,7 +713,7 @@ def compare_figure(
         gid="path:desired",
         label="desired",
         **_PATH_STYLE["desired"],
-    )  # type: ignore[arg-type]
+    )
     peak = 0.0
     rate_axes = []
     for row, ((method, trace), color) in enumerate(zip(traces.items(), colors, strict=True)):
