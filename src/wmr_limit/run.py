@@ -168,26 +168,38 @@ def write_trace_csv(path: Path, result: ReplayResult, chunk: int = 20_000) -> No
             out.write("\n")
 
 
-def _diagnostics(result: ReplayResult) -> Iterator[dict[str, Any]]:
+def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
+    """The ``/wmr/limiter`` message of every tick, as JSON bytes.
+
+    Formatted directly (``repr`` of a finite float is valid JSON; non-finite ones become
+    null): ``json.dumps`` per tick was a tenth of a long replay's time.
+    """
     cols = result.columns
-    names = result.robot.wheel_names
-    lo = result.wheel_matrix("steer_lo").tolist()
-    hi = result.wheel_matrix("steer_hi").tolist()
-    steer_set = result.wheel_matrix("steer_set").tolist()
+    names = json.dumps(list(result.robot.wheel_names))
+    wheel_arrays = [result.wheel_matrix(p).tolist() for p in ("steer_lo", "steer_hi", "steer_set")]
+    scalars = [
+        np.asarray(cols[c]).tolist() for c in ("t", "icr_distance", "violation", "limiter_us")
+    ]
+    feasible = np.asarray(cols["feasible"]).tolist()
+    modified = np.asarray(cols["modified"]).tolist()
+    cases = [json.dumps(str(c)) for c in np.asarray(cols["case"]).tolist()]
+
+    def number(x: float) -> str:
+        return repr(x) if math.isfinite(x) else "null"
+
+    def numbers(xs: list[float]) -> str:
+        return "[" + ",".join(map(number, xs)) + "]"
+
     for k in range(result.ticks):
-        yield {
-            "t": float(cols["t"][k]),
-            "feasible": bool(cols["feasible"][k]),
-            "modified": bool(cols["modified"][k]),
-            "case": str(cols["case"][k]),
-            "icr_distance": float(cols["icr_distance"][k]),
-            "violation": float(cols["violation"][k]),
-            "limiter_us": float(cols["limiter_us"][k]),
-            "wheels": list(names),
-            "steer_lo": lo[k],
-            "steer_hi": hi[k],
-            "steer_set": steer_set[k],
-        }
+        t, distance, violation, micros = (s[k] for s in scalars)
+        lo, hi, steer_set = (w[k] for w in wheel_arrays)
+        yield (
+            f'{{"t":{number(t)},"feasible":{"true" if feasible[k] else "false"},'
+            f'"modified":{"true" if modified[k] else "false"},"case":{cases[k]},'
+            f'"icr_distance":{number(distance)},"violation":{number(violation)},'
+            f'"limiter_us":{number(micros)},"wheels":{names},"steer_lo":{numbers(lo)},'
+            f'"steer_hi":{numbers(hi)},"steer_set":{numbers(steer_set)}}}'
+        ).encode()
 
 
 def write_run(

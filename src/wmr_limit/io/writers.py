@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import struct
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any, Literal
@@ -300,7 +301,7 @@ def write_commands_mcap(
     message_type: str,
     times: npt.ArrayLike,
     commands: npt.ArrayLike,
-    diagnostics: Iterable[dict[str, Any]],
+    diagnostics: Iterable[dict[str, Any] | bytes],
     compression: Compression = "zstd",
     chunk_size: int = 1024 * 1024,
 ) -> None:
@@ -317,7 +318,8 @@ def write_commands_mcap(
         times: shape (n,), s (>= 0); the log time of tick k.
         commands: shape (n, 3): vx, vy (m/s), omega (rad/s).
         diagnostics: one JSON-serialisable dict per tick (numpy scalars and arrays are
-            converted, non-finite floats become null), written to ``/wmr/limiter``
+            converted, non-finite floats become null), or its JSON encoded as bytes; written
+            to ``/wmr/limiter``
             (``wmr_limit.LimiterDiagnostics``, JSON) at the same log time as the tick's
             command; consumed lazily.  Empty: no diagnostics channel.
         compression: MCAP chunk compression.
@@ -343,7 +345,11 @@ def write_commands_mcap(
         mcap = writer.mcap
         if encoding == "ros2":
             schema = writer.register_msgdef(kind, TWIST_STAMPED_MSGDEF if stamped else TWIST_MSGDEF)
-            cmd_channel = 0
+            # Encoded here rather than by mcap_ros2's dynamic encoder: a third of the replay's
+            # time went there. tests/io decodes these with mcap_ros2 to check the bytes.
+            cmd_channel = mcap.register_channel(
+                topic=topic, message_encoding="cdr", schema_id=schema.id
+            )
         else:
             cmd_channel = _json_channel(mcap, topic, CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA)
         first = next(pending, end)
@@ -354,15 +360,10 @@ def write_commands_mcap(
             )
         for k, (stamp, (vx, vy, omega)) in enumerate(zip(stamps, cmd.tolist(), strict=True)):
             if encoding == "ros2":
-                message = _twist_message(vx, vy, omega, stamp, stamped)
-                writer.write_message(
-                    topic, schema, message, log_time=stamp, publish_time=stamp, sequence=k
-                )
+                data = _twist_cdr(vx, vy, omega, stamp, stamped)
             else:
                 data = _json_bytes({"vx": vx, "vy": vy, "omega": omega})
-                mcap.add_message(
-                    cmd_channel, log_time=stamp, data=data, publish_time=stamp, sequence=k
-                )
+            mcap.add_message(cmd_channel, log_time=stamp, data=data, publish_time=stamp, sequence=k)
             if diag_channel:
                 item = first if k == 0 else next(pending, end)
                 if item is end:
@@ -370,7 +371,7 @@ def write_commands_mcap(
                 mcap.add_message(
                     diag_channel,
                     log_time=stamp,
-                    data=_json_bytes(item),
+                    data=item if isinstance(item, bytes) else _json_bytes(item),
                     publish_time=stamp,
                     sequence=k,
                 )
@@ -450,6 +451,21 @@ def _twist_message(vx: float, vy: float, omega: float, stamp: int, stamped: bool
     if stamped:
         return {"header": _header(stamp, COMMAND_FRAME), "twist": twist}
     return twist
+
+
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
+_TWIST_BODY = struct.Struct("<6d")
+_STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
+
+
+def _twist_cdr(vx: float, vy: float, omega: float, stamp: int, stamped: bool) -> bytes:
+    """CDR bytes of geometry_msgs/msg/Twist (or TwistStamped, frame ``base_link``)."""
+    body = _TWIST_BODY.pack(vx, vy, 0.0, 0.0, 0.0, omega)
+    if not stamped:
+        return _CDR_LE + body
+    frame = COMMAND_FRAME.encode("utf-8") + b"\x00"
+    head = _STAMP.pack(stamp // 1_000_000_000, stamp % 1_000_000_000, len(frame)) + frame
+    return _CDR_LE + head + b"\x00" * (-len(head) % 8) + body
 
 
 def _header(stamp: int, frame_id: str) -> dict[str, Any]:
