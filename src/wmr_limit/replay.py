@@ -331,8 +331,6 @@ def replay(
             "speed_unl",
         )
     }
-    feasible = np.zeros(count, dtype=np.bool_)
-    modified = np.zeros(count, dtype=np.bool_)
     saturated_lim = 0
     saturated_unl = 0
     cases: list[str] = []
@@ -343,57 +341,89 @@ def replay(
     reference_des = tuple(initial.steer)
     perf = time.perf_counter_ns
     report_every = 5000
-    a_vx, a_vy, a_om = (
-        cols_f["vx_opt"].append,
-        cols_f["vy_opt"].append,
-        cols_f["omega_opt"].append,
-    )
-    for k in range(count):
-        vx, vy, omega = desired[k]
-        command = Twist(float(vx), float(vy), float(omega))
-        if log_mode:
-            assert measured_steer is not None and measured_drive is not None
-            state = WheelState(
-                tuple(measured_steer[k]), tuple(measured_rate[k]), tuple(measured_drive[k])
+    # Plain lists and bound methods: this loop is the replay's hot path.
+    desired_rows = desired.tolist()
+    if log_mode:
+        assert measured_steer is not None and measured_drive is not None
+        log_states = [
+            WheelState(tuple(a), tuple(r), tuple(d))
+            for a, r, d in zip(
+                measured_steer.tolist(),
+                measured_rate.tolist(),
+                measured_drive.tolist(),
+                strict=True,
             )
-        else:
-            state = servo_lim.state
+        ]
+    append = {key: values.append for key, values in cols_f.items()}
+    extend = {key: values.extend for key, values in cols_f.items()}
+    put_vx, put_vy, put_omega = append["vx_opt"], append["vy_opt"], append["omega_opt"]
+    put_distance, put_violation, put_us = (
+        append["distance"],
+        append["violation"],
+        append["limiter_us"],
+    )
+    put_des, put_set, put_lo, put_hi = (
+        extend["steer_des"],
+        extend["steer_set"],
+        extend["steer_lo"],
+        extend["steer_hi"],
+    )
+    put_steer, put_rate, put_accel, put_drive_set, put_drive = (
+        extend["steer"],
+        extend["steer_rate"],
+        extend["steer_accel"],
+        extend["drive_set"],
+        extend["drive"],
+    )
+    put_unl, put_rate_unl, put_accel_unl, put_speed_unl = (
+        extend["steer_unl"],
+        extend["steer_rate_unl"],
+        extend["steer_accel_unl"],
+        extend["speed_unl"],
+    )
+    feasible_list: list[bool] = []
+    modified_list: list[bool] = []
+    step_limited, step_unlimited = servo_lim.step, servo_unl.step
+    sim_state = servo_lim.state
+    for k in range(count):
+        command = Twist(*desired_rows[k])
+        state = log_states[k] if log_mode else sim_state
         started = perf()
         result = limiter.step(command, state)
         elapsed = perf() - started
-        servo_lim.step(result.steer_set, result.wheel_speed_set)
+        sim_state = step_limited(result.steer_set, result.wheel_speed_set)
         saturated_lim += any(servo_lim.saturated)
         steer_des, speed_des = inverse_kinematics(robot, command, reference_des)
         reference_des = steer_des
-        servo_unl.step(steer_des, speed_des)
+        step_unlimited(steer_des, speed_des)
         saturated_unl += any(servo_unl.saturated)
 
         opt = result.command
-        a_vx(opt.vx)
-        a_vy(opt.vy)
-        a_om(opt.omega)
-        cols_f["distance"].append(result.distance)
-        cols_f["violation"].append(result.violation)
-        cols_f["limiter_us"].append(elapsed / 1000.0)
-        feasible[k] = result.feasible
-        modified[k] = result.modified
+        put_vx(opt.vx)
+        put_vy(opt.vy)
+        put_omega(opt.omega)
+        put_distance(result.distance)
+        put_violation(result.violation)
+        put_us(elapsed / 1000.0)
+        feasible_list.append(result.feasible)
+        modified_list.append(result.modified)
         cases.append(result.case)
         for flag in result.flags:
             flags_seen[flag] = flags_seen.get(flag, 0) + 1
-        cols_f["steer_des"].extend(steer_des)
-        cols_f["steer_set"].extend(result.steer_set)
+        put_des(steer_des)
+        put_set(result.steer_set)
         bounds = result.window_bounds
-        cols_f["steer_lo"].extend([b[0] for b in bounds])
-        cols_f["steer_hi"].extend([b[1] for b in bounds])
-        cols_f["steer"].extend(servo_lim.steer)
-        cols_f["steer_rate"].extend(servo_lim.steer_rate)
-        cols_f["steer_accel"].extend(servo_lim.steer_accel)
-        cols_f["drive_set"].extend(result.drive_set)
-        cols_f["drive"].extend(servo_lim.speed)
-        cols_f["steer_unl"].extend(servo_unl.steer)
-        cols_f["steer_rate_unl"].extend(servo_unl.steer_rate)
-        cols_f["steer_accel_unl"].extend(servo_unl.steer_accel)
-        cols_f["speed_unl"].extend(servo_unl.speed)
+        put_lo([b[0] for b in bounds])
+        put_hi([b[1] for b in bounds])
+        put_steer(servo_lim.steer)
+        put_rate(servo_lim.steer_rate)
+        put_accel(servo_lim.steer_accel)
+        put_drive_set(result.drive_set)
+        put_drive(servo_lim.speed)
+        put_unl(servo_unl.steer)
+        put_rate_unl(servo_unl.steer_rate)
+        put_accel_unl(servo_unl.steer_accel)
+        put_speed_unl(servo_unl.speed)
         if progress is not None and k % report_every == 0:
             progress(k, count)
     if progress is not None:
@@ -410,8 +440,8 @@ def replay(
         "vx_opt": np.frombuffer(cols_f["vx_opt"], dtype=np.float64),
         "vy_opt": np.frombuffer(cols_f["vy_opt"], dtype=np.float64),
         "omega_opt": np.frombuffer(cols_f["omega_opt"], dtype=np.float64),
-        "feasible": feasible,
-        "modified": modified,
+        "feasible": np.array(feasible_list, dtype=np.bool_),
+        "modified": np.array(modified_list, dtype=np.bool_),
         "case": np.array(cases, dtype=object),
         "icr_distance": np.frombuffer(cols_f["distance"], dtype=np.float64),
         "violation": np.frombuffer(cols_f["violation"], dtype=np.float64),

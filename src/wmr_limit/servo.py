@@ -133,22 +133,30 @@ class Servo:
         period = self._period
         ideal = self.config.kind == "ideal"
         lag = self._lag
+        steer, rates, accels, saturated = (
+            self.steer,
+            self.steer_rate,
+            self.steer_accel,
+            self.saturated,
+        )
         for i, target in enumerate(steer_set):
-            angle = self.steer[i]
-            rate = self.steer_rate[i]
+            angle = steer[i]
+            rate = rates[i]
             if lag != 1.0:
                 target = angle + (target - angle) * lag
             wanted = (target - angle) / period
             if ideal:
                 new_rate = wanted
-                self.saturated[i] = False
+                saturated[i] = False
+                steer[i] = target
             else:
                 step = self._accel_step[i]
                 limit = self._rate[i]
-                low, high = max(rate - step, -limit), min(rate + step, limit)
+                low = rate - step if rate - step > -limit else -limit
+                high = rate + step if rate + step < limit else limit
                 if low - 1e-12 <= wanted <= high + 1e-12:
                     new_rate = wanted  # reachable this tick: reached exactly
-                    self.saturated[i] = False
+                    saturated[i] = False
                 else:
                     # Out of reach: chase it at full rate, braking in time (v^2 = 2 a d).
                     error = target - angle
@@ -156,18 +164,19 @@ class Servo:
                         min(limit, math.sqrt(2.0 * step / period * abs(error))), error
                     )
                     new_rate = min(max(chase, low), high)
-                    self.saturated[i] = True
-            self.steer_accel[i] = (new_rate - rate) / period
-            self.steer_rate[i] = new_rate
-            self.steer[i] = target if ideal else angle + new_rate * period
+                    saturated[i] = True
+                steer[i] = angle + new_rate * period
+            accels[i] = (new_rate - rate) / period
+            rates[i] = new_rate
+        speeds = self.speed
         for i, target in enumerate(wheel_speed_set):
             if not ideal:
                 speed_step = self._speed_step[i]
                 if speed_step is not None:
-                    current = self.speed[i]
+                    current = speeds[i]
                     target = min(max(target, current - speed_step), current + speed_step)
                 speed_max = self._speed_max[i]
                 if speed_max is not None:
                     target = min(max(target, -speed_max), speed_max)
-            self.speed[i] = float(target)
+            speeds[i] = float(target)
         return self.state
