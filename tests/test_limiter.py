@@ -310,3 +310,21 @@ def test_desired_unit_icr_matches_kinematics() -> None:
     result = Limiter(ROBOT).step(Twist(1.0, 0.0, 0.5), WheelState.at_rest(4))
     assert result.desired_icr == pytest.approx(twist_to_unit(Twist(1.0, 0.0, 0.5), L))
     assert result.icr_point("desired") == pytest.approx((0.0, 2.0))
+
+
+@given(st.data(), robots(), twists)
+def test_fused_window_pass_matches_windows_then_steering(
+    data: st.DataObject, robot, desired
+) -> None:  # type: ignore[no-untyped-def]
+    """The hot path's single pass over the wheels gives what the two separate passes give."""
+    state = data.draw(st.one_of(consistent_states(robot), any_states(robot)))
+    u = twist_to_unit(desired, robot.length_scale)
+    assume(u is not None)
+    assert u is not None
+    limiter = Limiter(robot)
+    tolerance = limiter.options.tolerance
+    bounds = limiter._window_bounds(state)
+    assert limiter._windows_and_steering(state, u, tolerance) == (
+        bounds,
+        limiter._steering(u, bounds, tolerance),
+    )

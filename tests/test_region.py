@@ -162,3 +162,81 @@ def test_icr_on_a_wheel_is_admitted_by_that_wheel() -> None:
     apex = icr_to_unit((0.5, 0.5), 1.0)
     assert admits_all(cons, apex)
     assert not admits_all(cons, icr_to_unit((0.6, 0.5), 1.0))
+
+
+def closest_eager(
+    constraints: tuple[WheelConstraint, ...], target: tuple[float, float, float]
+) -> tuple[tuple[float, float, float], float, str] | None:
+    """The closest-point search as first written: every candidate tested as it is found.
+
+    :func:`closest_feasible` defers the tests of crossings (a heap) and must give the same
+    answer to the last bit, ties included.
+    """
+    normals = [c.normal(side) for c in constraints if not c.free for side in ("lo", "hi")]
+
+    def dot(a, b):  # type: ignore[no-untyped-def]
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    def normalized(a):  # type: ignore[no-untyped-def]
+        norm = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        return None if norm < 1e-12 else (a[0] / norm, a[1] / norm, a[2] / norm)
+
+    offsets = [abs(dot(n, target)) for n in normals]
+    best, best_cos, kind, seen = None, -1.0, "edge", []
+    for index in sorted(range(len(normals)), key=offsets.__getitem__):
+        cos_circle = math.sqrt(max(0.0, 1.0 - offsets[index] ** 2))
+        if cos_circle <= best_cos:
+            break
+        n = normals[index]
+        along = dot(n, target)
+        projection = normalized(tuple(t - along * c for t, c in zip(target, n, strict=True)))
+        if projection is not None and admits_all(constraints, projection):
+            best, best_cos, kind = projection, cos_circle, "edge"
+        else:
+            for o in seen:
+                cross = (
+                    n[1] * o[2] - n[2] * o[1],
+                    n[2] * o[0] - n[0] * o[2],
+                    n[0] * o[1] - n[1] * o[0],
+                )
+                vertex = normalized(cross)
+                if vertex is None:
+                    continue
+                cosine = abs(dot(vertex, target))
+                if cosine > best_cos and admits_all(constraints, vertex):
+                    best, best_cos, kind = vertex, cosine, "vertex"
+        seen.append(n)
+    if best is None:
+        return (target, 0.0, "edge") if not normals else None
+    if dot(best, target) < 0:
+        best = (-best[0], -best[1], -best[2])
+    return best, math.acos(min(1.0, best_cos)), kind
+
+
+@st.composite
+def symmetric_constraint_sets(draw: st.DrawFn) -> tuple[WheelConstraint, ...]:
+    """Four wheels on a rectangle with mirrored windows: exact ties between candidates."""
+    a, b = draw(st.floats(0.2, 1.0)), draw(st.floats(0.2, 1.0))
+    scale = math.hypot(a, b)
+    centre = draw(st.sampled_from([0.0, math.pi / 2, 0.3]))
+    half = draw(st.sampled_from([1e-9, 0.0393, 0.0785]))
+    return tuple(
+        WheelConstraint.make(sx * a / scale, sy * b / scale, centre - half, centre + half)
+        for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))
+    )
+
+
+@given(
+    st.one_of(
+        constraint_sets(consistent=True),
+        constraint_sets(consistent=False),
+        symmetric_constraint_sets(),
+    ),
+    st.one_of(
+        unit_vectors(),
+        st.sampled_from([(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)]),
+    ),
+)
+def test_closest_matches_the_eager_search_to_the_last_bit(constraints, target) -> None:  # type: ignore[no-untyped-def]
+    assume(not admits_all(constraints, target))
+    assert closest_feasible(constraints, target) == closest_eager(constraints, target)

@@ -33,8 +33,10 @@ dropped and reported in ``flags`` as ``bounds_conflict``.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
+from math import atan2, cos, hypot, sin, sqrt
 from typing import Literal, NamedTuple
 
 from wmr_limit.errors import LimiterError
@@ -45,6 +47,8 @@ from wmr_limit.region import (
     Region,
     Vec3,
     WheelConstraint,
+    _nearest,
+    _Wheel,
     closest_feasible,
     max_violation,
     region_fast,
@@ -217,6 +221,8 @@ class Limiter:
         self._steer_limits = tuple(
             (w.limits.steer_rate, w.limits.steer_accel * period) for w in robot.wheels
         )
+        self._max_rates = tuple(rmax for rmax, _ in self._steer_limits)
+        self._rate_steps = tuple(step for _, step in self._steer_limits)
         self._has_wheel_bounds = any(
             w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
             for w in robot.wheels
@@ -276,10 +282,12 @@ class Limiter:
                         " every value must be finite"
                     )
 
-    def _window_bounds(self, state: WheelState) -> list[tuple[float, float, float, float, float]]:
+    def _window_bounds(
+        self, state: WheelState
+    ) -> tuple[tuple[float, float, float, float, float], ...]:
         period = self._period
         if self.options.window_model != "corrected":
-            return [
+            return tuple(
                 astuple_window(
                     steering_window(
                         float(angle),
@@ -293,10 +301,10 @@ class Limiter:
                 for angle, rate, (rmax, step) in zip(
                     state.steer, state.steer_rate, self._steer_limits, strict=True
                 )
-            ]
+            )
         bounds = []
-        for angle, rate, (rmax, step) in zip(
-            state.steer, state.steer_rate, self._steer_limits, strict=True
+        for angle, rate, rmax, step in zip(
+            state.steer, state.steer_rate, self._max_rates, self._rate_steps, strict=True
         ):
             # Eq. 11-13 with Eq. 12 corrected; see wmr_limit.limits.steering_window.
             rate_lo = rate - step
@@ -310,7 +318,7 @@ class Limiter:
             bounds.append(
                 (angle + rate_lo * period, angle + rate_hi * period, rate_lo, rate_hi, float(angle))
             )
-        return bounds
+        return tuple(bounds)
 
     def _constraints(
         self, bounds: Sequence[tuple[float, float, float, float, float]]
@@ -322,6 +330,30 @@ class Limiter:
             WheelConstraint.make(dx, dy, b[0] - slack, b[1] + slack)
             for (dx, dy), b in zip(self._offsets, bounds, strict=True)
         )
+
+    def _borders(
+        self, bounds: Sequence[tuple[float, float, float, float, float]]
+    ) -> tuple[list[_Wheel], list[Vec3]]:
+        """The constrained wheels of :meth:`_constraints` as plain tuples, and their border
+        normals (lo, hi per wheel): the input of the closest-point search, without objects."""
+        slack = self.options.tolerance
+        wheels: list[_Wheel] = []
+        normals: list[Vec3] = []
+        for (dx, dy), b in zip(self._offsets, bounds, strict=True):
+            lo = b[0] - slack
+            hi = b[1] + slack
+            if hi - lo >= _PI:
+                continue  # admits every ICR
+            c_lo, s_lo, c_hi, s_hi = cos(lo), sin(lo), cos(hi), sin(hi)
+            wheels.append((dx, dy, lo, hi, c_lo, s_lo, c_hi, s_hi))
+            # WheelConstraint.normal, inlined: (-sin, cos, z) / |.|, z = cos dx + sin dy.
+            z = c_lo * dx + s_lo * dy
+            norm = sqrt(1.0 + z * z)
+            normals.append((-s_lo / norm, c_lo / norm, z / norm))
+            z = c_hi * dx + s_hi * dy
+            norm = sqrt(1.0 + z * z)
+            normals.append((-s_hi / norm, c_hi / norm, z / norm))
+        return wheels, normals
 
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
         n = self._count
@@ -341,15 +373,14 @@ class Limiter:
             raise LimiterError(f"desired command {tuple(desired)} is not finite")
         options = self.options
         scale = self._scale
-        period = self._period
         tolerance = options.tolerance
-        bounds = self._window_bounds(state)
-        flags: list[str] = []
 
         wz = omega_des * scale
         size = math.sqrt(vx_des * vx_des + vy_des * vy_des + wz * wz)
         if size < _STANDSTILL:
             # Hold the angles, braking the steering rate as hard as the window allows.
+            bounds = self._window_bounds(state)
+            period = self._period
             steer = tuple(b[4] + min(max(0.0, b[2]), b[3]) * period for b in bounds)
             zero = (0.0,) * n
             command = Twist(0.0, 0.0, 0.0)
@@ -365,7 +396,7 @@ class Limiter:
                 None,
                 0.0,
                 0.0,
-                tuple(bounds),
+                bounds,
                 steer,
                 zero,
                 zero,
@@ -374,18 +405,23 @@ class Limiter:
             )
         target: Vec3 = (vx_des / size, vy_des / size, wz / size)
 
-        headings, gains, inside = self._headings(target, bounds, tolerance)
+        # The cheap check (Eq. 14-15), with the set values for the target on the way.
+        if options.window_model == "corrected":
+            bounds, steering = self._windows_and_steering(state, target, tolerance)
+        else:
+            bounds = self._window_bounds(state)
+            steering = self._steering(target, bounds, tolerance)
         case: Case
         violation = 0.0
-        if inside:
+        if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            constraints = self._constraints(bounds)
-            found = closest_feasible(constraints, target, tolerance)
+            wheels, normals = self._borders(bounds)
+            found = _nearest(wheels, normals, target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:
-                chosen, violation = _least_violating(constraints, target, options)
+                chosen, violation = _least_violating(self._constraints(bounds), target, options)
                 distance = math.acos(
                     min(
                         1.0,
@@ -393,22 +429,10 @@ class Limiter:
                     )
                 )
                 case = "least_violating"
-            headings, gains, _ = self._headings(chosen, bounds, tolerance)
-
-        # Steering set values (Eq. 6 and 8): of phi and phi + pi the one in the window.
-        steer_set = []
-        signs = []
-        for heading, b in zip(headings, bounds, strict=True):
-            lo, hi = b[0], b[1]
-            if heading is None:
-                if "icr_on_wheel" not in flags:
-                    flags.append("icr_on_wheel")
-                steer_set.append(b[4] + min(max(0.0, b[2]), b[3]) * period)
-                signs.append(1.0)
-                continue
-            angle = heading + _PI * round((0.5 * (lo + hi) - heading) / _PI)
-            steer_set.append(lo if angle < lo else hi if angle > hi else angle)
-            signs.append(1.0 if math.cos(angle - heading) > 0 else -1.0)
+            steering = self._steering(chosen, bounds, None)
+            assert steering is not None  # without a tolerance every wheel is steered
+        steer_set, gains, on_wheel = steering
+        flags = ["icr_on_wheel"] if on_wheel else []
 
         # Magnitude: the wanted size of the command on the chosen ICR, then its bounds.
         if case == "feasible":
@@ -421,9 +445,10 @@ class Limiter:
             wanted = math.hypot(vx_des, vy_des) / math.hypot(chosen[0], chosen[1])
         else:
             wanted = vx_des * chosen[0] + vy_des * chosen[1] + wz * chosen[2]
-        intervals = self._wheel_intervals(gains, signs, drive) if self._has_wheel_bounds else []
-        feasible = case == "feasible" and all(
-            b_lo - 1e-12 <= wanted <= b_hi + 1e-12 for _, b_lo, b_hi in intervals
+        intervals = self._wheel_intervals(gains, drive) if self._has_wheel_bounds else []
+        feasible = case == "feasible" and (
+            not intervals
+            or all(b_lo - 1e-12 <= wanted <= b_hi + 1e-12 for _, b_lo, b_hi in intervals)
         )
         if case == "feasible" and not feasible:
             case = "scaled"
@@ -454,7 +479,7 @@ class Limiter:
             )
             if command.omega * omega_des < 0:
                 flags.append("through_infinity")
-        speeds = tuple(sign * gain * magnitude for sign, gain in zip(signs, gains, strict=True))
+        speeds = tuple([gain * magnitude for gain in gains])
         return StepResult(
             command,
             desired,
@@ -466,53 +491,128 @@ class Limiter:
             chosen,
             distance,
             violation,
-            tuple(bounds),
+            bounds,
             tuple(steer_set),
             speeds,
-            tuple(s / r for s, r in zip(speeds, self._radii, strict=True)),
+            tuple(map(operator.truediv, speeds, self._radii)),
             scale,
             self.robot.reference_point,
         )
 
-    def _headings(
+    def _steering(
         self,
         u: Vec3,
         bounds: Sequence[tuple[float, float, float, float, float]],
-        tolerance: float,
-    ) -> tuple[list[float | None], list[float], bool]:
-        """Per wheel: heading of its velocity for ICR ``u`` (None at the ICR), its speed per
-        unit command size, and whether every heading lies in its window (Eq. 14-15)."""
+        tolerance: float | None,
+    ) -> tuple[list[float], list[float], bool] | None:
+        """Steering set values and wheel speeds for ICR ``u`` (Eq. 5-8).
+
+        Per wheel: the set value (of phi and phi + pi the one nearest the window's centre,
+        clamped into the window) and the signed wheel speed per unit command size; and
+        whether some wheel sits at the ICR (it holds its angle, braking).  With a
+        ``tolerance``, None as soon as a wheel's heading misses its window by more (Eq. 14-15,
+        the cheap check).
+        """
         ux, uy, uw = u
-        headings: list[float | None] = []
+        period = self._period
+        steer_set = []
         gains = []
-        inside = True
-        for (dx, dy), b in zip(self._offsets, bounds, strict=True):
+        on_wheel = False
+        for (dx, dy), (lo, hi, rate_lo, rate_hi, base) in zip(self._offsets, bounds, strict=True):
             vx = ux - uw * dy
             vy = uy + uw * dx
-            gain = math.hypot(vx, vy)
+            gain = hypot(vx, vy)
             if gain < _AT_ICR:
+                on_wheel = True
+                steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
                 gains.append(0.0)
-                headings.append(None)
                 continue
-            gains.append(gain)
-            heading = math.atan2(vy, vx)
-            headings.append(heading)
-            width = b[1] - b[0]
-            if inside and width < _PI:
-                offset = (heading - b[0]) % _PI
+            heading = atan2(vy, vx)
+            if tolerance is not None:
+                width = hi - lo
+                if width < _PI:
+                    offset = (heading - lo) % _PI
+                    if width + tolerance < offset < _PI - tolerance:
+                        return None
+            turns = round((0.5 * (lo + hi) - heading) / _PI)
+            nearest = heading + _PI * turns
+            steer_set.append(lo if nearest < lo else hi if nearest > hi else nearest)
+            # A half turn more or less drives the wheel the other way (Eq. 8).
+            gains.append(-gain if turns & 1 else gain)
+        return steer_set, gains, on_wheel
+
+    def _windows_and_steering(
+        self, state: WheelState, u: Vec3, tolerance: float
+    ) -> tuple[
+        tuple[tuple[float, float, float, float, float], ...],
+        tuple[list[float], list[float], bool] | None,
+    ]:
+        """``_window_bounds(state)`` and ``_steering(u, bounds, tolerance)`` in one pass over
+        the wheels, for the corrected window model: all the per-wheel work of a feasible tick.
+        The same expressions as those two methods, so the same numbers to the last bit."""
+        ux, uy, uw = u
+        period = self._period
+        bounds = []
+        steer_set: list[float] = []
+        gains: list[float] = []
+        on_wheel = False
+        admitted = True
+        for angle, rate, rmax, step, (dx, dy) in zip(
+            state.steer,
+            state.steer_rate,
+            self._max_rates,
+            self._rate_steps,
+            self._offsets,
+            strict=True,
+        ):
+            # The window (Eq. 11-13), as in _window_bounds.
+            rate_lo = rate - step
+            if rate_lo < -rmax:
+                rate_lo = -rmax
+            rate_hi = rate + step
+            if rate_hi > rmax:
+                rate_hi = rmax
+            if rate_lo > rate_hi:
+                rate_lo = rate_hi = rate - step if rate > 0 else rate + step
+            lo = angle + rate_lo * period
+            hi = angle + rate_hi * period
+            base = float(angle)
+            bounds.append((lo, hi, rate_lo, rate_hi, base))
+            if not admitted:
+                continue  # only the windows are still needed
+            # The heading and the set value (Eq. 5-8, 14-15), as in _steering.
+            vx = ux - uw * dy
+            vy = uy + uw * dx
+            gain = hypot(vx, vy)
+            if gain < _AT_ICR:
+                on_wheel = True
+                steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
+                gains.append(0.0)
+                continue
+            heading = atan2(vy, vx)
+            width = hi - lo
+            if width < _PI:
+                offset = (heading - lo) % _PI
                 if width + tolerance < offset < _PI - tolerance:
-                    inside = False
-        return headings, gains, inside
+                    admitted = False
+                    continue
+            turns = round((0.5 * (lo + hi) - heading) / _PI)
+            nearest = heading + _PI * turns
+            steer_set.append(lo if nearest < lo else hi if nearest > hi else nearest)
+            gains.append(-gain if turns & 1 else gain)
+        return tuple(bounds), ((steer_set, gains, on_wheel) if admitted else None)
 
     def _wheel_intervals(
-        self, gains: Sequence[float], signs: Sequence[float], drive: Sequence[float] | None
+        self, gains: Sequence[float], drive: Sequence[float] | None
     ) -> list[tuple[str, float, float]]:
         """The command sizes each wheel's speed and acceleration bound allows (Eq. 15, 2nd
-        line): with the ICR fixed every wheel speed is linear in the size."""
+        line): with the ICR fixed every wheel speed is linear in the size (``gains``, signed,
+        see :meth:`_steering`)."""
         intervals: list[tuple[str, float, float]] = []
         period = self._period
         for i, wheel in enumerate(self.robot.wheels):
-            gain = gains[i]
+            slope = gains[i]
+            gain = abs(slope)
             if gain < _AT_ICR:
                 continue
             limits = wheel.limits
@@ -521,7 +621,6 @@ class Limiter:
                 intervals.append(("wheel_speed", -reach, reach))
             if limits.wheel_accel is not None and drive is not None:
                 current = float(drive[i]) * self._radii[i]
-                slope = signs[i] * gain
                 a = (current - limits.wheel_accel * period) / slope
                 b = (current + limits.wheel_accel * period) / slope
                 intervals.append(("wheel_accel", min(a, b), max(a, b)))

@@ -33,6 +33,8 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from heapq import heappop, heappush
+from math import sqrt
 from typing import Literal, NamedTuple
 
 __all__ = [
@@ -111,13 +113,6 @@ def _cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _normalized(a: Vec3) -> Vec3 | None:
-    norm = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    if norm < _TINY:
-        return None
-    return (a[0] / norm, a[1] / norm, a[2] / norm)
-
-
 def admits(c: WheelConstraint, u: Vec3, tolerance: float = FEASIBILITY_TOLERANCE) -> bool:
     """Eq. 15 for one wheel: does the wheel admit the homogeneous ICR ``u``?"""
     return admits_all((c,), u, tolerance)
@@ -130,17 +125,28 @@ def admits_all(
 
     ``tolerance`` is the sine of the angle by which a wheel may miss its window.
     """
+    return _admits(constraints, u, tolerance)
+
+
+_Wheel = tuple[float, float, float, float, float, float, float, float]
+"""A :class:`WheelConstraint`'s fields as a plain tuple (the hot path builds these)."""
+
+
+def _admits(wheels: Sequence[_Wheel], u: Vec3, tolerance: float) -> bool:
+    """:func:`admits_all` on plain tuples ``(dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi)``."""
     ux, uy, uw = u
-    for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in constraints:
+    for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in wheels:
         if hi - lo >= _PI:
             continue
         vx = ux - uw * dy
         vy = uy + uw * dx
+        g_lo = cos_lo * vy - sin_lo * vx
+        g_hi = cos_hi * vy - sin_hi * vx
+        if g_lo * g_hi <= 0.0:
+            continue  # inside the double wedge: admitted whatever the slack
         # Within about 1e-12 of the wheel (the singular point) its heading is rounding noise
         # and any steering angle serves; hence the absolute part of the slack.
         slack = tolerance * math.hypot(vx, vy) + _TINY
-        g_lo = cos_lo * vy - sin_lo * vx
-        g_hi = cos_hi * vy - sin_hi * vx
         if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
             return False
     return True
@@ -438,42 +444,91 @@ def closest_feasible(
         region ("vertex", Fig. 6b); None when no ICR is admitted by every wheel.  A ``target``
         that is admitted comes back itself (callers test that first).
     """
+    wheels: list[_Wheel] = []
     normals: list[Vec3] = []
     for c in constraints:
         if not c.free:
+            wheels.append(c)
             normals.append(c.normal("lo"))
             normals.append(c.normal("hi"))
-    offsets = [abs(_dot(n, target)) for n in normals]
+    return _nearest(wheels, normals, target, tolerance)
+
+
+def _nearest(
+    wheels: Sequence[_Wheel], normals: Sequence[Vec3], target: Vec3, tolerance: float
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`closest_feasible` for the constrained wheels as plain tuples (see
+    :func:`_admits`) and their border normals (lo, hi per wheel, in that order).
+
+    The candidates are the projections onto the circles and the crossings of two circles.
+    Circles are visited nearest first; a circle's crossings with the circles visited before
+    are candidates when its projection is not admitted.  The answer is the nearest admitted
+    candidate (the first visited on a tie); the search ends at a circle no nearer than it.
+
+    Crossings wait in a heap, nearest first, and are tested only when they could end the
+    search (the next circle is no nearer than they are) or be the answer, not as they are
+    found: most are never tested.  That gives the same answer, to the last bit, as testing
+    every candidate in visiting order, but with a fraction of the admission tests.
+    """
+    tx, ty, tw = target
+    along = [n[0] * tx + n[1] * ty + n[2] * tw for n in normals]
+    offsets = [abs(a) for a in along]
     order = sorted(range(len(normals)), key=offsets.__getitem__)
     best: Vec3 | None = None
     best_cos = -1.0
+    best_seq = 0  # visiting order of the best candidate, for ties
     kind: Literal["edge", "vertex"] = "edge"
     seen: list[Vec3] = []
+    pending: list[tuple[float, int, float, float, float]] = []  # (-cosine, seq, crossing)
+    seq = 0
     for index in order:
         sine = offsets[index]
-        cos_circle = math.sqrt(max(0.0, 1.0 - sine * sine))
+        square = 1.0 - sine * sine
+        cos_circle = sqrt(square if square > 0.0 else 0.0)
         if cos_circle <= best_cos:
             break
-        n = normals[index]
-        along = _dot(n, target)
-        projection = _normalized(
-            (target[0] - along * n[0], target[1] - along * n[1], target[2] - along * n[2])
-        )
-        if projection is not None and admits_all(constraints, projection, tolerance):
-            best, best_cos, kind = projection, cos_circle, "edge"
+        # A waiting crossing at least as near as this circle ends the search if admitted.
+        while pending and -pending[0][0] >= cos_circle:
+            negative, number, v0, v1, v2 = heappop(pending)
+            if _admits(wheels, (v0, v1, v2), tolerance):
+                best, best_cos, best_seq, kind = (v0, v1, v2), -negative, number, "vertex"
+                break
+        if cos_circle <= best_cos:
+            break
+        n0, n1, n2 = n = normals[index]
+        seq += 1
+        # The projection onto the circle: the target less its component along the normal.
+        a = along[index]
+        p0, p1, p2 = tx - a * n0, ty - a * n1, tw - a * n2
+        norm = sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        projection = (p0 / norm, p1 / norm, p2 / norm) if norm >= _TINY else None
+        if projection is not None and _admits(wheels, projection, tolerance):
+            best, best_cos, best_seq, kind = projection, cos_circle, seq, "edge"
         else:
-            for other in seen:
-                vertex = _normalized(_cross(n, other))
-                if vertex is None:
+            for o0, o1, o2 in seen:
+                # The crossing of the two circles: the normalised cross product n x other.
+                x0 = n1 * o2 - n2 * o1
+                x1 = n2 * o0 - n0 * o2
+                x2 = n0 * o1 - n1 * o0
+                norm = sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+                if norm < _TINY:
                     continue
-                cosine = abs(_dot(vertex, target))
-                if cosine > best_cos and admits_all(constraints, vertex, tolerance):
-                    best, best_cos, kind = vertex, cosine, "vertex"
+                v0, v1, v2 = x0 / norm, x1 / norm, x2 / norm
+                cosine = abs(v0 * tx + v1 * ty + v2 * tw)
+                seq += 1
+                if cosine > best_cos:
+                    heappush(pending, (-cosine, seq, v0, v1, v2))
         seen.append(n)
+    # Crossings nearer than the best (or as near and visited earlier) decide the answer.
+    while pending and (-pending[0][0], -pending[0][1]) > (best_cos, -best_seq):
+        negative, number, v0, v1, v2 = heappop(pending)
+        if _admits(wheels, (v0, v1, v2), tolerance):
+            best, best_cos, kind = (v0, v1, v2), -negative, "vertex"
+            break
     if best is None:
         if not normals:
             return target, 0.0, "edge"
         return None
-    if _dot(best, target) < 0:
+    if best[0] * tx + best[1] * ty + best[2] * tw < 0:
         best = (-best[0], -best[1], -best[2])
     return best, math.acos(min(1.0, best_cos)), kind
