@@ -5,9 +5,10 @@
   environments (slow: they install from the package index).  The second one's inner test run
   skips this module, or it would never end.
 * Every ```console block's ``$ wmr-limit ...`` lines run in the repository root through
-  typer's CliRunner; each output line the README shows must be in the real output (lines with
-  timings, ``us per tick``, are skipped: they change from run to run), and the exit code must
-  be the one written as ``# exit N`` after the command (default 0).
+  typer's CliRunner; each output line the README shows must be in the real output (timings
+  change from run to run: a line with ``us per tick`` is skipped, and in a table with a
+  ``us/tick`` column that last number may differ), and the exit code must be the one written
+  as ``# exit N`` after the command (default 0).
 """
 
 from __future__ import annotations
@@ -130,9 +131,15 @@ def test_readme_example_output_is_real(
         CliRunner().invoke(app, shlex.split(earlier)[1:])
     result = CliRunner().invoke(app, words[1:])
     assert result.exit_code == code, result.output
+    printed = result.output.splitlines()
+    timed = any("us/tick" in line for line in shown)  # a compare table: its last column is a time
     for line in shown:
         if not line.strip() or "us per tick" in line:
             continue
-        assert line.rstrip() in result.output, (
-            f"README shows {line!r}; the command printed:\n{result.output}"
-        )
+        if line.rstrip() in result.output:
+            continue
+        if timed:
+            pattern = re.escape(line.rstrip().rsplit(" ", 1)[0]) + r"\s+[0-9.]+$"
+            if any(re.match(pattern, p) for p in printed):
+                continue
+        raise AssertionError(f"README shows {line!r}; the command printed:\n{result.output}")
