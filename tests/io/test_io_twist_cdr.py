@@ -13,7 +13,8 @@ values = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
 @pytest.mark.parametrize("stamped", [False, True])
-@given(vx=values, vy=values, omega=values, stamp=st.integers(0, 2**62))
+# builtin_interfaces/Time.sec is an int32: stamps up to 2^31 s (2038) are representable.
+@given(vx=values, vy=values, omega=values, stamp=st.integers(0, 2**31 * 10**9 - 1))
 def test_twist_cdr_matches_mcap_ros2(
     stamped: bool, vx: float, vy: float, omega: float, stamp: int
 ) -> None:
