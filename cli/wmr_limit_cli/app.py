@@ -483,6 +483,10 @@ def stats(
         typer.echo(markdown_table(rows))
     elif rows:
         typer.echo(text_table(rows))
+    if not as_json:  # with --json the warnings are in each log's statistics
+        for label, log_stats, _ in rows:
+            for warning in log_stats.get("warnings", []):
+                warn(f"{label}: {warning}")
     failures = [f.message(label) for label, _, fs in rows for f in fs]
     for message in failures:
         typer.echo(f"wmr-limit: threshold failed: {message}", err=True)

@@ -237,6 +237,9 @@ def _write_files(
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
     times = result.start_time + np.asarray(result.columns["t"], dtype=np.float64)
+    # MCAP log times are unsigned nanoseconds: a CSV log that starts before t = 0 is shifted
+    # to start at 0 there (commands.csv keeps the log's own clock); run.json says so.
+    mcap_offset = -min(0.0, float(times[0])) if times.size else 0.0
     commands = np.column_stack(
         [result.columns["vx_opt"], result.columns["vy_opt"], result.columns["omega_opt"]]
     ).astype(np.float64)
@@ -254,7 +257,7 @@ def _write_files(
         encoding=encoding,
         topic=topic,
         message_type=message_type,
-        times=times,
+        times=times + mcap_offset,
         commands=commands,
         diagnostics=_diagnostics(result),
     )
@@ -269,6 +272,7 @@ def _write_files(
         "robot": robot_to_toml(result.robot),
         "options": _options_dict(result.options),
         "warnings": list(result.warnings),
+        "commands_mcap_time_offset_s": mcap_offset,
         **(extra or {}),
         "status": "complete",
     }

@@ -154,7 +154,9 @@ class Servo:
                 limit = self._rate[i]
                 low = rate - step if rate - step > -limit else -limit
                 high = rate + step if rate + step < limit else limit
-                if low - 1e-12 <= wanted <= high + 1e-12:
+                # (target - angle) / T rounds to ~1e-12 rad/s at angles of some 100 rad
+                # (multi-turn steering): judge reachability with a 1e-9 rad/s slack.
+                if low - 1e-9 <= wanted <= high + 1e-9:
                     new_rate = wanted  # reachable this tick: reached exactly
                     saturated[i] = False
                 else:
