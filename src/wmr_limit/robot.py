@@ -13,6 +13,7 @@ naming the key and the fix; every constructor here validates.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -26,6 +27,15 @@ __all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot
 _LIMIT_KEYS = ("steer_rate", "steer_accel", "wheel_speed", "wheel_accel")
 _ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels")
 _WHEEL_KEYS = ("name", "position", "radius", "steer_joint", "drive_joint", *_LIMIT_KEYS)
+
+#: Plausible control periods, s: beyond them a value is a unit mix-up (ms for s) or a typo.
+MIN_PERIOD = 1e-6
+MAX_PERIOD = 10.0
+#: Largest |coordinate|, wheel radius and length_scale, m: a robot is not kilometres wide, and
+#: far larger lengths overflow the limiter's float arithmetic.
+MAX_LENGTH = 1e3
+# Wheel names become CSV columns (steer_<name>) and JSON fields: no commas, quotes or spaces.
+_WHEEL_NAME = re.compile(r"[\w.\-]+")
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +113,12 @@ class Robot:
     length_scale: float = field(default=0.0)
 
     def __post_init__(self) -> None:
-        if self.length_scale == 0.0 and self.wheels:
+        if (
+            self.length_scale == 0.0
+            and self.wheels
+            and all(len(w.position) == 2 for w in self.wheels)
+            and len(self.reference_point) == 2
+        ):
             px, py = self.reference_point
             scale = max(math.hypot(w.position[0] - px, w.position[1] - py) for w in self.wheels)
             object.__setattr__(self, "length_scale", scale)
@@ -121,30 +136,38 @@ class Robot:
                 path=path,
                 key="period",
             )
+        if not MIN_PERIOD <= self.period <= MAX_PERIOD:
+            raise ConfigError(
+                f"control period must be between {MIN_PERIOD:g} and {MAX_PERIOD:g} s, got"
+                f" {self.period!r}; give it in seconds (0.05 for 20 Hz)",
+                path=path,
+                key="period",
+            )
         if len(self.wheels) < 2:
             raise ConfigError(
                 f"a steered robot needs at least two [[wheels]], got {len(self.wheels)}",
                 path=path,
                 key="wheels",
             )
-        if not all(math.isfinite(c) for c in self.reference_point):
+        if not _is_point(self.reference_point):
             raise ConfigError(
-                f"must be two finite numbers [x, y] in m, got {list(self.reference_point)}",
+                f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
+                f" {list(self.reference_point)}",
                 path=path,
                 key="reference_point",
-            )
-        if not _is_positive_finite(self.length_scale):
-            raise ConfigError(
-                f"must be a positive length in m, got {self.length_scale!r}"
-                " (wheels all on the reference point?)",
-                path=path,
-                key="length_scale",
             )
         seen: dict[str, int] = {}
         for index, wheel in enumerate(self.wheels):
             key = f"wheels[{index}]"
             if not wheel.name or not isinstance(wheel.name, str):
                 raise ConfigError("every wheel needs a non-empty name", path=path, key=key)
+            if not _WHEEL_NAME.fullmatch(wheel.name):
+                raise ConfigError(
+                    f"wheel name {wheel.name!r} may hold only letters, digits, '_', '.'"
+                    " and '-' (it names the CSV columns steer_<name> and drive_<name>)",
+                    path=path,
+                    key=f"{key}.name",
+                )
             if wheel.name in seen:
                 raise ConfigError(
                     f"duplicate wheel name '{wheel.name}' (also wheels[{seen[wheel.name]}]);"
@@ -153,19 +176,37 @@ class Robot:
                     key=f"{key}.name",
                 )
             seen[wheel.name] = index
-            if len(wheel.position) != 2 or not all(math.isfinite(c) for c in wheel.position):
+            if not _is_point(wheel.position):
                 raise ConfigError(
-                    f"must be two finite numbers [x, y] in m, got {list(wheel.position)}",
+                    f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
+                    f" {list(wheel.position)}",
                     path=path,
                     key=f"{key}.position",
                 )
-            if not _is_positive_finite(wheel.radius):
+            if not (_is_positive_finite(wheel.radius) and wheel.radius <= MAX_LENGTH):
                 raise ConfigError(
-                    f"wheel radius must be a positive number of metres, got {wheel.radius!r}",
+                    f"wheel radius must be a positive number of metres (at most {MAX_LENGTH:g}),"
+                    f" got {wheel.radius!r}",
                     path=path,
                     key=f"{key}.radius",
                 )
+            for joint_key in ("steer_joint", "drive_joint"):
+                joint = getattr(wheel, joint_key)
+                if not isinstance(joint, str) or not joint or not joint.isprintable():
+                    raise ConfigError(
+                        f"must be a non-empty string of printable characters, got {joint!r}",
+                        path=path,
+                        key=f"{key}.{joint_key}",
+                    )
             wheel.limits.validate(key=key, path=path)
+        if not (_is_positive_finite(self.length_scale) and self.length_scale <= MAX_LENGTH):
+            raise ConfigError(
+                f"must be a positive length in m (at most {MAX_LENGTH:g}), got"
+                f" {self.length_scale!r}"
+                + (" (wheels all on the reference point?)" if self.length_scale == 0 else ""),
+                path=path,
+                key="length_scale",
+            )
         for i, a in enumerate(self.wheels):
             for b in self.wheels[i + 1 :]:
                 if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
@@ -371,7 +412,7 @@ def _reject_unknown(
 ) -> None:
     for key in table:
         if key not in known:
-            full = f"{where}.{key}" if where else key
+            full = _shown(f"{where}.{key}" if where else key)
             raise ConfigError(
                 f"unknown key; known keys here are {', '.join(known)}", path=path, key=full
             )
@@ -401,5 +442,25 @@ def _pair(value: object, key: str, path: Path | None) -> tuple[float, float]:
     return (float(value[0]), float(value[1]))
 
 
+def _is_point(value: Sequence[float]) -> bool:
+    return len(value) == 2 and all(math.isfinite(c) and abs(c) <= MAX_LENGTH for c in value)
+
+
+def _shown(text: str) -> str:
+    """``text`` for a one-line message: control characters escaped."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
 def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string (quotes, backslashes and control characters escaped)."""
+    out = []
+    for c in text:
+        if c in ('"', "\\"):
+            out.append("\\" + c)
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04x}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'

@@ -25,12 +25,15 @@ from wmr_limit.io._mcap_scan import (
     collect_channels,
 )
 from wmr_limit.io.base import (
+    MAX_ABS_SPEED,
+    MAX_ABS_STEER,
     CommandSample,
     LogFormat,
     LogInfo,
     Sample,
     TopicInfo,
     WheelSample,
+    printable,
 )
 from wmr_limit.robot import Robot
 
@@ -73,7 +76,9 @@ def describe_topics(topics: TopicChannels) -> str:
     """``/a (type), /b (type)`` for an error message, or a note that there are none."""
     if not topics:
         return "no topics at all"
-    parts = [f"{topic} ({_type_name(*channels[0])})" for topic, channels in topics.items()]
+    parts = [
+        f"{printable(topic)} ({_type_name(*channels[0])})" for topic, channels in topics.items()
+    ]
     if len(parts) > _LISTED_TOPICS:
         rest = len(parts) - _LISTED_TOPICS
         parts = [*parts[:_LISTED_TOPICS], f"... and {rest} more"]
@@ -81,8 +86,9 @@ def describe_topics(topics: TopicChannels) -> str:
 
 
 def _type_name(channel: Channel, schema: Schema | None) -> str:
-    name = schema.name if schema is not None and schema.name else "no schema"
-    return f"{name}, {channel.message_encoding or 'no encoding'}"
+    name = printable(schema.name) if schema is not None and schema.name else "no schema"
+    encoding = printable(channel.message_encoding) if channel.message_encoding else "no encoding"
+    return f"{name}, {encoding}"
 
 
 class _Skips:
@@ -93,6 +99,7 @@ class _Skips:
         self.counts: dict[tuple[str, str], list[float]] = {}
 
     def add(self, topic: str, reason: str, log_time: int, offset: int) -> None:
+        reason = printable(reason, 200)
         where = f"{topic} at t={log_time / _NANOSECONDS:.9g} s (record at byte {offset})"
         if self.problems.strict:
             self.problems.report(f"message skipped: {reason}", where=where)
@@ -263,32 +270,40 @@ class McapReaderBase:
         option: str,
         accepts: Callable[[Channel, Schema | None], bool],
     ) -> LogReadError:
-        fitting = [t for t, chs in self._topics.items() if accepts(*chs[0])]
-        hint = (
-            f"topics of that type: {', '.join(fitting)}; pass {option} (or"
-            f" --{option.replace('_', '-')})"
-            if fitting
-            else f"the log has no topic of that type (it has: {describe_topics(self._topics)})"
-        )
+        fitting = [printable(t) for t, chs in self._topics.items() if accepts(*chs[0])]
+        topic = printable(channel.topic)
+        if topic in fitting:
+            # Another channel record of this topic (the summary's, another file's) fits.
+            hint = (
+                "other records of this topic carry the expected type, so the log is damaged or"
+                " mixes types on one topic; re-copy or re-record it"
+            )
+        elif fitting:
+            hint = (
+                f"topics of that type: {', '.join(fitting)}; pass {option} (or"
+                f" --{option.replace('_', '-')})"
+            )
+        else:
+            hint = f"the log has no topic of that type (it has: {describe_topics(self._topics)})"
         return LogReadError(
-            f"{role} topic '{channel.topic}' carries {_type_name(channel, schema)}, expected"
+            f"{role} topic '{topic}' carries {_type_name(channel, schema)}, expected"
             f" {expected}; {hint}",
             path=self.path,
-            where=f"topic {channel.topic}",
+            where=f"topic {topic}",
         )
 
     def _missing_topic(
         self, role: str, topic: str, option: str, topics: TopicChannels
     ) -> LogReadError:
         accepts = self._is_command if role == "command" else self._is_state
-        fitting = [t for t, chs in topics.items() if accepts(*chs[0])]
+        fitting = [printable(t) for t, chs in topics.items() if accepts(*chs[0])]
         flag = option.replace("_", "-")
         hint = f"; pass {option} (or --{flag}) to choose one of {', '.join(fitting)}"
         truncated = any((f.summary_note or "").startswith("no footer") for f in self._files)
         cut = "; the file has no footer (truncated?)" if truncated and not topics else ""
         return LogReadError(
-            f"no {role} topic '{topic}' in the log; it has {describe_topics(topics)}{cut}"
-            + (hint if fitting else ""),
+            f"no {role} topic '{printable(topic)}' in the log; it has"
+            f" {describe_topics(topics)}{cut}" + (hint if fitting else ""),
             path=self.path,
         )
 
@@ -314,6 +329,12 @@ class McapReaderBase:
         last_cmd = last_state = -1
         isfinite = math.isfinite
         isinf = math.isinf
+        max_speed, max_steer = MAX_ABS_SPEED, MAX_ABS_STEER
+        absurd_command = f"command value beyond +-{MAX_ABS_SPEED:g} (m/s, rad/s)"
+        absurd_state = (
+            f"wheel value beyond +-{MAX_ABS_STEER:g} rad (steer) or +-{MAX_ABS_SPEED:g} rad/s"
+            " (drive)"
+        )
         for file_index, mcap in enumerate(self._files):
             if not mcap.path.is_file():
                 raise LogReadError("the file is missing; check the rosbag2 folder", path=mcap.path)
@@ -336,6 +357,13 @@ class McapReaderBase:
                         continue
                     if not (isfinite(vx) and isfinite(vy) and isfinite(omega)):
                         skips.add(cmd_topic, "non-finite command value", log_time, offset)
+                        continue
+                    if not (
+                        -max_speed <= vx <= max_speed
+                        and -max_speed <= vy <= max_speed
+                        and -max_speed <= omega <= max_speed
+                    ):
+                        skips.add(cmd_topic, absurd_command, log_time, offset)
                         continue
                     if log_time < last_cmd:
                         skips.add(
@@ -367,6 +395,11 @@ class McapReaderBase:
                     if any(isinf(v) for v in steer) or any(isinf(v) for v in drive):
                         skips.add(state_topic, "infinite wheel value", log_time, offset)
                         continue
+                    if any(abs(v) > max_steer for v in steer) or any(
+                        abs(v) > max_speed for v in drive
+                    ):
+                        skips.add(state_topic, absurd_state, log_time, offset)
+                        continue
                     if log_time < last_state:
                         skips.add(
                             state_topic,
@@ -392,7 +425,8 @@ class McapReaderBase:
         if missing:
             raise LogReadError(
                 f"no {self._name_kind()} {', '.join(missing)} in the first {count} messages;"
-                f" {self._name_kind()} seen: {', '.join(seen) or 'none'}; {self._names_fix()}",
+                f" {self._name_kind()} seen: {printable(', '.join(seen), 400) or 'none'};"
+                f" {self._names_fix()}",
                 path=self.path,
                 where=f"topic {self.state_topic}",
             )

@@ -40,6 +40,7 @@ from mcap.stream_reader import get_chunk_data_stream
 from mcap.summary import Summary
 
 from wmr_limit.errors import LogReadError
+from wmr_limit.io.base import printable
 
 __all__ = [
     "MAGIC",
@@ -64,8 +65,19 @@ _MESSAGE_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset
 _READ_OPCODES = frozenset(
     {Opcode.CHUNK, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.DATA_END, Opcode.FOOTER}
 )
-# What a corrupt record can raise while the mcap package parses it.
-_PARSE_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, KeyError, IndexError)
+# What a corrupt record can raise while the mcap package parses it.  A damaged length field
+# can make a read ask for more bytes than an index can hold (OverflowError) or than there is
+# memory (MemoryError: the file object allocates the buffer before it reads).
+_PARSE_ERRORS = (
+    McapError,
+    struct.error,
+    UnicodeDecodeError,
+    ValueError,
+    KeyError,
+    IndexError,
+    OverflowError,
+    MemoryError,
+)
 
 
 class RawMessage(NamedTuple):
@@ -176,11 +188,18 @@ def _read_summary(handle: io.BufferedReader, size: int) -> tuple[Summary | None,
     opcode, length = _RECORD_HEAD.unpack_from(tail)
     if tail[-len(MAGIC) :] != MAGIC or opcode != Opcode.FOOTER or length != _FOOTER_BODY.size:
         return None, "no footer (the file is truncated or still being written)"
-    summary_start = _FOOTER_BODY.unpack_from(tail, _RECORD_HEAD.size)[0]
+    summary_start, _, summary_crc = _FOOTER_BODY.unpack_from(tail, _RECORD_HEAD.size)
     if summary_start == 0:
         return None, "no summary section; the file was scanned"
-    if summary_start >= size:
+    footer_start = size - len(MAGIC) - _FOOTER_RECORD
+    if summary_start >= size or summary_start > footer_start:
         return None, "the footer points past the end of the file; the file was scanned"
+    if summary_crc:
+        # The CRC covers the summary section and the footer up to (not including) the CRC.
+        handle.seek(summary_start)
+        covered = handle.read(footer_start + _FOOTER_RECORD - 4 - summary_start)
+        if zlib.crc32(covered) != summary_crc:
+            return None, "the summary section's CRC does not match (damaged); the file was scanned"
     try:
         handle.seek(0)
         summary = make_reader(handle).get_summary()
@@ -195,7 +214,7 @@ def _message_index_times(handle: io.BufferedReader, offset: int) -> list[int]:
     if len(head) < _RECORD_HEAD.size:
         return []
     opcode, length = _RECORD_HEAD.unpack(head)
-    if opcode != Opcode.MESSAGE_INDEX:
+    if opcode != Opcode.MESSAGE_INDEX or length > os.fstat(handle.fileno()).st_size - offset:
         return []
     body = handle.read(length)
     _, entries = _MESSAGE_INDEX_HEAD.unpack_from(body)
@@ -372,8 +391,8 @@ class FileScan:
             self._corrupt(f"the {where}", offset)
         if chunk.compression not in KNOWN_COMPRESSIONS:
             raise LogReadError(
-                f"chunk compression '{chunk.compression}' is not supported (zstd, lz4 or none);"
-                " re-encode the file with one of those (e.g. with the mcap CLI)",
+                f"chunk compression '{printable(chunk.compression)}' is not supported (zstd, lz4"
+                " or none); re-encode the file with one of those (e.g. with the mcap CLI)",
                 path=self.path,
                 where=where,
             )
@@ -382,15 +401,17 @@ class FileScan:
             data = stream.read(length) if length else b""
         except Exception as err:  # zstandard and lz4 raise their own error types
             self.problems.report(
-                f"cannot decompress the chunk ({chunk.compression}: {err}); its messages are"
-                " lost, the rest of the file is read",
+                f"cannot decompress the chunk ({chunk.compression}: {printable(err, 200)}); its"
+                " messages are lost, the rest of the file is read",
                 path=self.path,
                 where=where,
             )
             return
+        verified = False
         if chunk.uncompressed_crc:
             crc = zlib.crc32(data)
-            if crc != chunk.uncompressed_crc:
+            verified = crc == chunk.uncompressed_crc
+            if not verified:
                 message = (
                     f"CRC mismatch (stored {chunk.uncompressed_crc:#010x}, computed"
                     f" {crc:#010x}): the chunk is corrupt"
@@ -407,13 +428,33 @@ class FileScan:
                     path=self.path,
                     where=where,
                 )
-        yield from self._inner_records(data, offset, topics, whole=True)
+        # Unverified data (no CRC, or a mismatch) may hold a damaged log time: one far-future
+        # stamp would stretch the replay over days and push every later message out of order.
+        # The chunk record states its messages' time range; messages outside it are dropped.
+        time_range = (
+            None
+            if verified or chunk.message_start_time > chunk.message_end_time
+            else (chunk.message_start_time, chunk.message_end_time)
+        )
+        yield from self._inner_records(data, offset, topics, whole=True, time_range=time_range)
 
     def _inner_records(
-        self, data: bytes, offset: int, topics: Container[str] | None, *, whole: bool
+        self,
+        data: bytes,
+        offset: int,
+        topics: Container[str] | None,
+        *,
+        whole: bool,
+        time_range: tuple[int, int] | None = None,
     ) -> list[RawMessage]:
-        """Parse a chunk's records (``whole``) or one top-level message record's body."""
+        """Parse a chunk's records (``whole``) or one top-level message record's body.
+
+        Messages whose log time is outside ``time_range`` (ns, inclusive) are skipped and
+        reported once for the chunk.
+        """
         found: list[RawMessage] = []
+        outside = 0
+        low, high = time_range if time_range is not None else (0, 0)
         tally = self.tally
         channels = self.channels
         schemas = self.schemas
@@ -435,6 +476,9 @@ class FileScan:
                     continue
                 channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, start)
                 self.message_count += 1
+                if time_range is not None and not low <= log_time <= high:
+                    outside += 1
+                    continue
                 channel = channels.get(channel_id)
                 if channel is None:
                     if not self._orphans:
@@ -456,6 +500,13 @@ class FileScan:
                     )
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 self._definition(opcode, data[start:end], offset)
+        if outside:
+            self.problems.report(
+                f"skipped {outside} messages whose log time lies outside the chunk's time range"
+                f" ({low / 1e9:.9g} to {high / 1e9:.9g} s): the chunk is damaged",
+                path=self.path,
+                where=f"chunk at byte {offset}",
+            )
         if any(a.log_time > b.log_time for a, b in itertools.pairwise(found)):
             found.sort(key=lambda m: m.log_time)
         return found

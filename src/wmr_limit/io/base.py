@@ -8,6 +8,14 @@ NaN where a message carried no value for that wheel.
 Readers collect recoverable problems (a truncated file, skipped rows) as human-readable
 strings in :attr:`LogReader.warnings` while they stream, and raise
 :class:`~wmr_limit.errors.LogReadError` for anything that stops them.
+
+Every value a reader yields is finite (NaN only for "no value" of a wheel) and within the
+bounds below.  They are not physical limits: a command of 1e9 m/s is absurd, but it is what
+the log says, and it is replayed as given (the statistics show it).  Beyond them the replay's
+float64 arithmetic would overflow (speeds) or resolve steering steps too coarsely to judge
+them (angles), so such a value can only be damage or a unit mix-up: MCAP readers skip its
+message with a counted warning (an error under ``strict``), as they skip non-finite ones; the
+CSV reader, which refuses non-finite cells, refuses it too.
 """
 
 from __future__ import annotations
@@ -18,6 +26,9 @@ from pathlib import Path
 from typing import Literal, NamedTuple, Protocol
 
 __all__ = [
+    "MAX_ABS_SPEED",
+    "MAX_ABS_STEER",
+    "MAX_ABS_TIME",
     "CommandSample",
     "LogFormat",
     "LogInfo",
@@ -25,7 +36,18 @@ __all__ = [
     "Sample",
     "TopicInfo",
     "WheelSample",
+    "printable",
 ]
+
+#: Largest |vx|, |vy| (m/s), |omega| (rad/s) of a command and |drive| (rad/s) of a wheel:
+#: far beyond any robot, far below where squares and products in the replay overflow (~1e150).
+MAX_ABS_SPEED = 1e20
+#: Largest |steering angle|, rad (about 160 turns).  Near it a float64 angle still resolves
+#: steps finely enough (ulp 1.1e-13 rad) for accelerations to be judged to the statistics'
+#: 1e-6 rad/s^2 at 1 kHz; far beyond it, it does not.
+MAX_ABS_STEER = 1e3
+#: Largest |t|, s, of a CSV row (MCAP log times are at most 1.8e10 s by their format).
+MAX_ABS_TIME = 1e11
 
 LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
 
@@ -87,6 +109,21 @@ class LogInfo:
         if self.start_time is None or self.end_time is None:
             return 0.0
         return self.end_time - self.start_time
+
+
+def printable(value: object, limit: int = 80) -> str:
+    """``value`` as text fit for a one-line message: control characters (a newline in a topic,
+    joint or column name, a tab in a CSV cell) escaped, and cut to about ``limit`` characters.
+
+    Messages quote names and cells from the file; a damaged or hostile file must not be able to
+    break the CLI's promise of one error line.
+    """
+    text = str(value)
+    if not text.isprintable():
+        text = "".join(
+            c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text
+        )
+    return text if len(text) <= limit else text[: max(limit - 3, 0)] + "..."
 
 
 class LogReader(Protocol):

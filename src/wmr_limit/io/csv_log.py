@@ -21,8 +21,10 @@ Rows
 Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
     no ``t`` column, missing command columns, duplicate columns, steer_/drive_ columns for
     wheels the robot does not have, a row with a different number of cells than the header,
-    a cell that is not a number, NaN or infinite values (leave the cell empty instead), a
-    command with only some of vx, vy, omega, and time going backwards.
+    a cell that is not a number, NaN or infinite values (leave the cell empty instead), values
+    beyond the bounds of :mod:`wmr_limit.io.base` (|t| > 1e11 s, |vx|, |vy|, |omega|,
+    |drive| > 1e20, |steer| > 1000 rad: a unit mix-up or a damaged file), a command
+    with only some of vx, vy, omega, and time going backwards.
 """
 
 from __future__ import annotations
@@ -35,12 +37,16 @@ from typing import TextIO
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io.base import (
+    MAX_ABS_SPEED,
+    MAX_ABS_STEER,
+    MAX_ABS_TIME,
     CommandSample,
     LogFormat,
     LogInfo,
     Sample,
     TopicInfo,
     WheelSample,
+    printable,
 )
 from wmr_limit.robot import Robot
 
@@ -55,28 +61,31 @@ class _Layout:
     def __init__(self, header: Sequence[str], robot: Robot, path: Path) -> None:
         names = [name.strip() for name in header]
         self.names = names
+        #: The names as messages show them (control characters escaped).
+        self.shown = [printable(name) for name in names]
         seen: dict[str, int] = {}
         for index, name in enumerate(names):
             if name and name in seen:
                 raise LogReadError(
-                    f"column '{name}' appears twice (columns {seen[name] + 1} and {index + 1});"
-                    " give every column its own name",
+                    f"column '{self.shown[index]}' appears twice (columns {seen[name] + 1} and"
+                    f" {index + 1}); give every column its own name",
                     path=path,
                     where="line 1",
                 )
             seen[name] = index
         if "t" not in seen:
             raise LogReadError(
-                f"no 't' column in the header (found: {', '.join(names) or 'nothing'}); the first"
-                " row must name the columns, with t in seconds, vx, vy and omega",
+                f"no 't' column in the header (found:"
+                f" {printable(', '.join(names), 200) or 'nothing'}); the first row must name the"
+                " columns, with t in seconds, vx, vy and omega",
                 path=path,
                 where="line 1",
             )
         present = [c for c in _COMMAND_COLUMNS if c in seen]
         if not present:
             raise LogReadError(
-                f"no command columns (found: {', '.join(names)}); a CSV log needs vx, vy (m/s)"
-                " and omega (rad/s)",
+                f"no command columns (found: {printable(', '.join(names), 200)}); a CSV log needs"
+                " vx, vy (m/s) and omega (rad/s)",
                 path=path,
                 where="line 1",
             )
@@ -93,10 +102,10 @@ class _Layout:
         unknown = [n for n in wheel_columns if n.split("_", 1)[1] not in wheel_names]
         if unknown:
             raise LogReadError(
-                f"column(s) {', '.join(unknown)} name wheels the robot does not have; the robot's"
-                f" wheels are {', '.join(wheel_names)} and the file's wheel columns are"
-                f" {', '.join(wheel_columns)}; rename the columns or use the robot description"
-                " the log was recorded with",
+                f"column(s) {printable(', '.join(unknown), 200)} name wheels the robot does not"
+                f" have; the robot's wheels are {', '.join(wheel_names)} and the file's wheel"
+                f" columns are {printable(', '.join(wheel_columns), 200)}; rename the columns or"
+                " use the robot description the log was recorded with",
                 path=path,
                 where="line 1",
             )
@@ -212,7 +221,7 @@ class CsvLogReader:
     def _parse(self) -> Iterator[Sample | int]:
         """Samples, and the line number of each row that has only t."""
         layout = self._layout
-        names = layout.names
+        names = layout.shown
         width = len(names)
         t_at = layout.t
         vx_at, vy_at, omega_at = layout.command
@@ -222,19 +231,18 @@ class CsvLogReader:
         previous = -math.inf
         nan = math.nan
 
-        def number(text: str, line: int, column: int) -> float:
+        def number(text: str, line: int, column: int, bound: float = MAX_ABS_SPEED) -> float:
             try:
                 value = float(text)
             except ValueError as err:
                 raise LogReadError(
-                    f"'{text.strip()}' is not a number",
+                    f"'{printable(text.strip())}' is not a number",
                     path=path,
                     where=f"line {line}, column '{names[column]}'",
                 ) from err
-            if not math.isfinite(value):
+            if not -bound <= value <= bound:
                 raise LogReadError(
-                    f"value {text.strip()} is not finite; leave the cell empty when there is no"
-                    " sample",
+                    _out_of_bounds(text, value, bound),
                     path=path,
                     where=f"line {line}, column '{names[column]}'",
                 )
@@ -258,7 +266,7 @@ class CsvLogReader:
                         path=path,
                         where=f"line {line}, column 't'",
                     )
-                t = number(cell, line, t_at)
+                t = number(cell, line, t_at, MAX_ABS_TIME)
                 if t < previous:
                     raise LogReadError(
                         f"t = {t!r} s is earlier than the row before ({previous!r} s); sort the"
@@ -287,7 +295,7 @@ class CsvLogReader:
                     produced = True
                 if wheel_cells and any(row[i].strip() for i in wheel_cells):
                     steer = tuple(
-                        number(row[i], line, i) if i >= 0 and row[i].strip() else nan
+                        number(row[i], line, i, MAX_ABS_STEER) if i >= 0 and row[i].strip() else nan
                         for i in steer_at
                     )
                     drive = tuple(
@@ -345,3 +353,21 @@ class CsvLogReader:
             end_time=max(lasts.values()) if lasts else None,
             notes=tuple(notes),
         )
+
+
+def _out_of_bounds(text: str, value: float, bound: float) -> str:
+    """The message for a cell that is NaN, infinite or beyond its bound."""
+    shown = printable(text.strip())
+    if not math.isfinite(value):
+        return f"value {shown} is not finite; leave the cell empty when there is no sample"
+    if bound == MAX_ABS_TIME:
+        return f"t = {shown} is beyond +-{bound:g} s; give t in seconds (a time in ns or ms?)"
+    if bound == MAX_ABS_STEER:
+        return (
+            f"steering angle {shown} is beyond +-{bound:g} rad; give angles in rad (a unit"
+            " mix-up or a damaged file?)"
+        )
+    return (
+        f"value {shown} is beyond +-{bound:g} (m/s, rad/s); give speeds in SI units (a unit"
+        " mix-up or a damaged file?)"
+    )

@@ -21,7 +21,7 @@ from mcap.records import Channel, Schema
 from wmr_limit.errors import LogReadError
 from wmr_limit.io._mcap_scan import MAGIC, FileScan, McapFile, Problems
 from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
-from wmr_limit.io.base import LogReader
+from wmr_limit.io.base import LogReader, printable
 from wmr_limit.io.csv_log import CsvLogReader
 from wmr_limit.io.mcap_json import McapJsonReader
 from wmr_limit.io.mcap_ros2 import McapRos2Reader, rosbag2_files
@@ -125,6 +125,15 @@ def detect_format(
         )
     text = _as_text(head)
     if text is None:
+        if b"\x00" not in head and "t" in _first_row(head.decode("latin-1")):
+            try:
+                head.decode("utf-8-sig")
+            except UnicodeDecodeError as err:
+                raise LogReadError(
+                    f"a CSV log, but not UTF-8 text (byte {err.start} is {head[err.start]:#04x});"
+                    " save the CSV as UTF-8",
+                    path=path,
+                ) from err
         named = (
             " (named .mcap, but it does not start with the MCAP magic bytes)"
             if suffix == ".mcap"
@@ -138,7 +147,7 @@ def detect_format(
             path=path,
         )
     if "t" not in header:
-        shown = ", ".join(header[:8]) or "nothing"
+        shown = printable(", ".join(header[:8]), 120) or "nothing"
         raise LogReadError(
             f"text, but not a CSV log: its first row ({shown}) has no 't' column; {_WHAT_TO_PASS}",
             path=path,

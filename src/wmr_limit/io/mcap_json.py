@@ -35,6 +35,7 @@ from wmr_limit.io._mcap_reader import (
     StateDecoder,
 )
 from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
+from wmr_limit.io.base import printable
 from wmr_limit.robot import Robot
 
 __all__ = ["McapJsonReader"]
@@ -137,9 +138,10 @@ class McapJsonReader(McapReaderBase):
             unknown = [str(n) for n in names if n not in index]
             if unknown:
                 raise BadMessageError(
-                    f"wheel name(s) {', '.join(unknown)} are not wheels of the robot ({wheels});"
-                    f" the message names {', '.join(map(str, names))}; use the robot"
-                    " description the log was recorded with"
+                    f"wheel name(s) {printable(', '.join(unknown), 200)} are not wheels of the"
+                    f" robot ({wheels}); the message names"
+                    f" {printable(', '.join(map(str, names)), 200)}; use the robot description"
+                    " the log was recorded with"
                 )
             steer_out = [math.nan] * count
             drive_out = [math.nan] * count

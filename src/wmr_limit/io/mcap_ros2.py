@@ -36,6 +36,8 @@ Recovery
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import re
 import struct
@@ -55,6 +57,7 @@ from wmr_limit.io._mcap_reader import (
     StateDecoder,
 )
 from wmr_limit.io._msgdefs import JOINT_STATE, TWIST, TWIST_STAMPED, normalize_ros_type
+from wmr_limit.io.base import printable
 from wmr_limit.robot import Robot
 
 __all__ = ["McapRos2Reader", "rosbag2_files"]
@@ -151,32 +154,38 @@ class McapRos2Reader(McapReaderBase):
     def _decoder(
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> Callable[[bytes], Any]:
+        where = f"topic {printable(channel.topic)}"
         if schema is None:
             raise LogReadError(
                 "the channel has no schema record, so its CDR payload cannot be decoded;"
                 " record the bag with message definitions (rosbag2 does by default)",
                 path=self.path,
-                where=f"topic {channel.topic}",
+                where=where,
             )
         # One factory per file: its decoder cache is keyed by schema id, and ids restart in
         # every file of a rosbag2 folder.
         factory = self._factories.setdefault(file_index, DecoderFactory())
         try:
-            decoder = factory.decoder_for(channel.message_encoding, schema)
+            # The vendored rosidl parser prints the offending line to stderr before it raises;
+            # the error below says it in one line.
+            with contextlib.redirect_stderr(io.StringIO()):
+                decoder = factory.decoder_for(channel.message_encoding, schema)
         except Exception as err:  # the vendored rosidl parser raises assorted errors
             raise LogReadError(
-                f"cannot parse the message definition of {schema.name} ({err}); the file's"
-                " schema record is damaged or not ros2msg text",
+                f"cannot parse the message definition of {printable(schema.name)}"
+                f" ({printable(err, 200)}); the file's schema record is damaged or not ros2msg"
+                " text",
                 path=self.path,
-                where=f"topic {channel.topic}",
+                where=where,
             ) from err
         if decoder is None:
             raise LogReadError(
-                f"cannot decode {schema.name} with schema encoding '{schema.encoding}' and"
-                f" message encoding '{channel.message_encoding}' (only ros2msg + cdr);"
-                " re-record with .msg definitions",
+                f"cannot decode {printable(schema.name)} with schema encoding"
+                f" '{printable(schema.encoding)}' and message encoding"
+                f" '{printable(channel.message_encoding)}' (only ros2msg + cdr); re-record with"
+                " .msg definitions",
                 path=self.path,
-                where=f"topic {channel.topic}",
+                where=where,
             )
         return decoder
 
