@@ -157,3 +157,16 @@ def test_stats_keys_match_the_documented_schema() -> None:
     assert set(stats["command_deviation_rms"]) == {"vx", "vy", "omega", "scaled"}
     assert set(stats["limiter_us"]) == {"p50", "p99", "max"}
     assert set(stats["per_wheel"]) == set(ROBOT.wheel_names)
+
+
+def test_an_hour_without_commands_is_taken_as_a_bad_timestamp() -> None:
+    samples = [CommandSample(0.0, 1, 0, 0), CommandSample(7200.0, 1, 0, 0)]
+    with pytest.raises(LogReadError, match=r"jump by 7.2e\+03 s after t=0.000000"):
+        replay(iter(samples), ROBOT, source="gap.mcap")
+
+
+def test_period_option_range_names_the_flag() -> None:
+    from wmr_limit.errors import WmrLimitError
+
+    with pytest.raises(WmrLimitError, match=r"--period must be between 1e-06 and 10 s"):
+        replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(period=1e-300))

@@ -48,6 +48,9 @@ ProgressCallback = Callable[[int, int], None]
 MAX_TICKS = 50_000_000
 """More ticks than this (about 6 days at 100 Hz) is taken as a bad timestamp, not a log."""
 
+MAX_COMMAND_GAP = 3600.0
+"""s; a longer stretch without any command is taken as a bad timestamp, not a pause."""
+
 
 @dataclass(frozen=True, slots=True)
 class ReplayOptions:
@@ -75,8 +78,13 @@ class ReplayOptions:
     axis_limits: AxisLimits | None = None
 
     def validate(self) -> None:
-        if self.period is not None and not (math.isfinite(self.period) and self.period > 0):
-            raise WmrLimitError(f"--period must be a positive number of seconds, got {self.period}")
+        if self.period is not None and not (
+            math.isfinite(self.period) and 1e-6 <= self.period <= 10.0
+        ):
+            raise WmrLimitError(
+                f"--period must be between 1e-06 and 10 s, got {self.period}; give it in"
+                " seconds (0.05 for 20 Hz)"
+            )
         if self.state_source not in ("sim", "log"):
             raise WmrLimitError(f"--state must be 'sim' or 'log', got {self.state_source!r}")
         for name in ("command_timeout", "state_timeout"):
@@ -271,6 +279,16 @@ def replay(
             f" t={float(data.command_times[-1]):.6f}; a timestamp is probably wrong",
             path=source,
         )
+    if data.command_times.size > 1:
+        gaps = np.diff(data.command_times)
+        worst = int(np.argmax(gaps))
+        if gaps[worst] > MAX_COMMAND_GAP:
+            raise LogReadError(
+                f"the commands jump by {gaps[worst]:.3g} s after t={data.command_times[worst]:.6f}"
+                f" (more than {MAX_COMMAND_GAP:.0f} s without a command); a timestamp is"
+                " probably wrong, or split the log there",
+                path=source,
+            )
     ticks = t0 + period * np.arange(count, dtype=np.float64)
 
     index = _hold(data.command_times, ticks)
