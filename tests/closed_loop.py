@@ -5,13 +5,14 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from wmr_limit.kinematics import Twist
-from wmr_limit.limiter import Limiter, StepResult, WheelState
+from wmr_limit.limiter import StepResult, WheelState
+from wmr_limit.methods import CommandLimiter
 
 
 def run_ideal(
-    limiter: Limiter, commands: Iterable[Twist], start: WheelState | None = None
+    limiter: CommandLimiter, commands: Iterable[Twist], start: WheelState | None = None
 ) -> list[StepResult]:
-    """Step ``limiter`` through ``commands``; the wheels reach each set value exactly."""
+    """Step ``limiter`` (any method) through ``commands``; the wheels reach each set value."""
     robot = limiter.robot
     state = start if start is not None else WheelState.at_rest(len(robot.wheels))
     results = []

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from closed_loop import run_ideal
 from strategies import any_states, consistent_states, robots, twists
 from wmr_limit.errors import ConfigError, LimiterError
 from wmr_limit.kinematics import Twist, inverse_kinematics, odometry, twist_to_unit
@@ -371,22 +372,7 @@ PATH = (
 )
 
 
-def run_closed(
-    limiter: CommandLimiter, commands: Iterable[Twist], start: WheelState | None = None
-) -> list[StepResult]:
-    """``tests/closed_loop.run_ideal`` for any method: the wheels reach each set value."""
-    robot = limiter.robot
-    state = start if start is not None else WheelState.at_rest(len(robot.wheels))
-    results = []
-    for command in commands:
-        result = limiter.step(command, state)
-        rates = tuple(
-            (new - old) / robot.period
-            for new, old in zip(result.steer_set, state.steer, strict=True)
-        )
-        state = WheelState(result.steer_set, rates, result.drive_set)
-        results.append(result)
-    return results
+run_closed = run_ideal
 
 
 def rates_and_accels(results: Sequence[StepResult]) -> tuple[np.ndarray, np.ndarray]:

@@ -45,6 +45,23 @@ FloatArray = NDArray[np.float64]
 StateSource = Literal["sim", "log"]
 ProgressCallback = Callable[[int, int], None]
 
+PER_WHEEL_COLUMNS = (
+    "steer_des",
+    "steer_set",
+    "steer_lo",
+    "steer_hi",
+    "steer",
+    "steer_rate",
+    "steer_accel",
+    "drive_set",
+    "drive",
+    "steer_unl",
+    "steer_rate_unl",
+    "steer_accel_unl",
+    "drive_unl",
+)
+"""The trace's per-wheel column groups (``<group>_<wheel>``), in file order."""
+
 MAX_TICKS = 50_000_000
 """More ticks than this (about 6 days at 100 Hz) is taken as a bad timestamp, not a log."""
 

@@ -37,7 +37,7 @@ from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
 from wmr_limit.region import Region
-from wmr_limit.replay import ReplayOptions, ReplayResult, replay
+from wmr_limit.replay import PER_WHEEL_COLUMNS, ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot, parse_robot, robot_to_toml
 from wmr_limit.stats import compute_stats
 
@@ -56,21 +56,7 @@ OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run
 
 STAGING_PREFIX = ".wmr-partial-"
 
-_PER_WHEEL = (
-    "steer_des",
-    "steer_set",
-    "steer_lo",
-    "steer_hi",
-    "steer",
-    "steer_rate",
-    "steer_accel",
-    "drive_set",
-    "drive",
-    "steer_unl",
-    "steer_rate_unl",
-    "steer_accel_unl",
-    "drive_unl",
-)
+_PER_WHEEL = PER_WHEEL_COLUMNS
 _TAIL = (
     "x", "y", "yaw", "x_des", "y_des", "yaw_des", "x_unl", "y_unl", "yaw_unl",
     "slip", "slip_unl", "limiter_us", "icr_distance", "violation",
