@@ -350,19 +350,8 @@ def replay(
             "distance",
             "violation",
             "limiter_us",
-            "steer_des",
-            "steer_set",
-            "steer_lo",
-            "steer_hi",
-            "steer",
-            "steer_rate",
-            "steer_accel",
-            "drive_set",
-            "drive",
-            "steer_unl",
-            "steer_rate_unl",
-            "steer_accel_unl",
-            "drive_unl",
+            # Per-wheel groups; the unlimited drive is kept as ground speed, in rad/s later.
+            *(c for c in PER_WHEEL_COLUMNS if c != "drive_unl"),
             "speed_unl",
         )
     }
