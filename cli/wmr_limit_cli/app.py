@@ -697,7 +697,7 @@ def compare(
             document.setdefault(label, {})[method] = method_stats
         typer.echo(json.dumps(document, indent=2))
     elif runs:
-        typer.echo(format_table(COMPARE_COLUMNS, compare_rows(runs), markdown=as_markdown))
+        typer.echo(format_table(COMPARE_COLUMNS, compare_rows(runs), markdown=as_markdown, left=2))
     if output is not None and traces:
         from wmr_limit import plotting
 

@@ -53,38 +53,19 @@ class GateFailure:
 
 def check_gates(stats: dict[str, Any], gate: Gate) -> list[GateFailure]:
     """The thresholds ``stats`` breaks."""
-    failures = []
-    if gate.max_infeasible_fraction is not None:
-        value = float(stats["infeasible_fraction"])
-        if value > gate.max_infeasible_fraction:
-            failures.append(
-                GateFailure(
-                    "infeasible fraction",
-                    value,
-                    gate.max_infeasible_fraction,
-                    "--max-infeasible-fraction",
-                )
-            )
-    if gate.max_limited_violations is not None:
-        value = int(stats["violations"]["limited"])
-        if value > gate.max_limited_violations:
-            failures.append(
-                GateFailure(
-                    "limited violations",
-                    value,
-                    gate.max_limited_violations,
-                    "--max-limited-violations",
-                )
-            )
-    if gate.max_path_deviation is not None:
-        value = float(stats["path_deviation_max_m"]["limited"])
-        if value > gate.max_path_deviation:
-            failures.append(
-                GateFailure(
-                    "path deviation (m)", value, gate.max_path_deviation, "--max-path-deviation"
-                )
-            )
-    return failures
+    checks = (
+        ("infeasible fraction", gate.max_infeasible_fraction, float(stats["infeasible_fraction"]),
+         "--max-infeasible-fraction"),
+        ("limited violations", gate.max_limited_violations, int(stats["violations"]["limited"]),
+         "--max-limited-violations"),
+        ("path deviation (m)", gate.max_path_deviation,
+         float(stats["path_deviation_max_m"]["limited"]), "--max-path-deviation"),
+    )  # fmt: skip
+    return [
+        GateFailure(name, value, threshold, option)
+        for name, threshold, value, option in checks
+        if threshold is not None and value > threshold
+    ]
 
 
 def _num(value: float | int | None, digits: int = 3) -> str:
@@ -198,47 +179,29 @@ def total_stats(all_stats: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def text_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
-    """A plain-text table, one row per log and a total when there are several."""
+def _body(
+    rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]], total_label: str
+) -> list[list[str]]:
+    """One row per log, and a total when there are several."""
     body = [_row(label, stats, failures) for label, stats, failures in rows]
     if len(rows) > 1:
         failed = [f for _, _, fs in rows for f in fs]
-        body.append(_row("total", total_stats([s for _, s, _ in rows]), failed))
-    header = list(_COLUMNS)
-    widths = [max(len(header[i]), *(len(r[i]) for r in body)) for i in range(len(header))]
-    lines = [
-        "  ".join(
-            h.ljust(w) if i == 0 else h.rjust(w)
-            for i, (h, w) in enumerate(zip(header, widths, strict=True))
-        )
-    ]
-    for r in body:
-        lines.append(
-            "  ".join(
-                c.ljust(w) if i == 0 else c.rjust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-        )
-    return "\n".join(lines)
+        body.append(_row(total_label, total_stats([s for _, s, _ in rows]), failed))
+    return body
+
+
+def text_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
+    """A plain-text table, one row per log and a total when there are several."""
+    return format_table(_COLUMNS, _body(rows, "total"))
 
 
 def markdown_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
     """The same table as Markdown (for CI job summaries)."""
-    body = [_row(label, stats, failures) for label, stats, failures in rows]
-    if len(rows) > 1:
-        failed = [f for _, _, fs in rows for f in fs]
-        body.append(_row("**total**", total_stats([s for _, s, _ in rows]), failed))
-    header = list(_COLUMNS)
-    lines = [
-        "| " + " | ".join(header) + " |",
-        "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|",
-    ]
-    for r in body:
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in r) + " |")
+    table = format_table(_COLUMNS, _body(rows, "**total**"), markdown=True)
     failures = [f.message(label) for label, _, fs in rows for f in fs]
     if failures:
-        lines += ["", *[f"- :x: {m}" for m in failures]]
-    return "\n".join(lines)
+        table += "\n\n" + "\n".join(f"- :x: {m}" for m in failures)
+    return table
 
 
 def junit_xml(
@@ -307,9 +270,9 @@ def compare_rows(runs: Sequence[tuple[str, str, dict[str, Any]]]) -> list[list[s
 
 
 def format_table(
-    header: Sequence[str], rows: Sequence[Sequence[str]], *, markdown: bool = False
+    header: Sequence[str], rows: Sequence[Sequence[str]], *, markdown: bool = False, left: int = 1
 ) -> str:
-    """A plain-text or Markdown table; the first column left-aligned, the rest right."""
+    """A plain-text or Markdown table; the first ``left`` columns left-aligned, the rest right."""
     if markdown:
         lines = [
             "| " + " | ".join(header) + " |",
@@ -321,7 +284,7 @@ def format_table(
 
     def line(cells: Sequence[str]) -> str:
         return "  ".join(
-            c.ljust(w) if i < 2 else c.rjust(w)
+            c.ljust(w) if i < left else c.rjust(w)
             for i, (c, w) in enumerate(zip(cells, widths, strict=True))
         )
 
