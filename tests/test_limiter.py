@@ -324,7 +324,25 @@ def test_fused_window_pass_matches_windows_then_steering(
     limiter = Limiter(robot)
     tolerance = limiter.options.tolerance
     bounds = limiter._window_bounds(state)
-    assert limiter._windows_and_steering(state, u, tolerance) == (
-        bounds,
-        limiter._steering(u, bounds, tolerance),
+    size = data.draw(st.floats(1e-6, 10.0))
+    fused_bounds, steering, speeds, drives = limiter._windows_and_steering(
+        state, u, tolerance, size
     )
+    assert (fused_bounds, steering) == (bounds, limiter._steering(u, bounds, tolerance))
+    if steering is not None:
+        # As _limit's general path forms them from the gains, bit for bit.
+        expected_speeds = [gain * size for gain in steering[1]]
+        assert speeds == expected_speeds
+        assert drives == [s / w.radius for s, w in zip(expected_speeds, robot.wheels, strict=True)]
+
+
+@given(st.data(), robots(), twists)
+def test_feasible_shortcut_matches_the_general_path(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
+    """A feasible tick returns early; the general path must give the same result, bit for bit."""
+    state = data.draw(st.one_of(consistent_states(robot), any_states(robot)))
+    fast = Limiter(robot)
+    general = Limiter(robot)
+    general._has_wheel_bounds = True  # no bound is set: only the shortcut is skipped
+    result = fast._limit(desired, state, None)
+    assert type(result) is StepResult
+    assert result == general._limit(desired, state, None)

@@ -32,9 +32,10 @@ dropped and reported in ``flags`` as ``bounds_conflict``.
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import atan2, cos, hypot, sin, sqrt
 from typing import Literal, NamedTuple
@@ -227,6 +228,14 @@ class Limiter:
             w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
             for w in robot.wheels
         )
+        # What the fused per-wheel pass reads, one tuple per wheel.
+        self._pass_constants = tuple(
+            (rmax, step, dx, dy, radius)
+            for rmax, step, (dx, dy), radius in zip(
+                self._max_rates, self._rate_steps, self._offsets, self._radii, strict=True
+            )
+        )
+        self._reference_point = robot.reference_point
         self._previous: Twist | None = None
 
     @property
@@ -332,13 +341,16 @@ class Limiter:
         )
 
     def _borders(
-        self, bounds: Sequence[tuple[float, float, float, float, float]]
-    ) -> tuple[list[_Wheel], list[Vec3]]:
-        """The constrained wheels of :meth:`_constraints` as plain tuples, and their border
-        normals (lo, hi per wheel): the input of the closest-point search, without objects."""
+        self, bounds: Sequence[tuple[float, float, float, float, float]], target: Vec3
+    ) -> tuple[list[_Wheel], list[Vec3], list[float]]:
+        """The constrained wheels of :meth:`_constraints` as plain tuples, their border
+        normals (lo, hi per wheel) and the normals' dot products with ``target``: the input
+        of the closest-point search, without objects."""
         slack = self.options.tolerance
+        tx, ty, tw = target
         wheels: list[_Wheel] = []
         normals: list[Vec3] = []
+        along: list[float] = []
         for (dx, dy), b in zip(self._offsets, bounds, strict=True):
             lo = b[0] - slack
             hi = b[1] + slack
@@ -349,11 +361,15 @@ class Limiter:
             # WheelConstraint.normal, inlined: (-sin, cos, z) / |.|, z = cos dx + sin dy.
             z = c_lo * dx + s_lo * dy
             norm = sqrt(1.0 + z * z)
-            normals.append((-s_lo / norm, c_lo / norm, z / norm))
+            n0, n1, n2 = -s_lo / norm, c_lo / norm, z / norm
+            normals.append((n0, n1, n2))
+            along.append(n0 * tx + n1 * ty + n2 * tw)
             z = c_hi * dx + s_hi * dy
             norm = sqrt(1.0 + z * z)
-            normals.append((-s_hi / norm, c_hi / norm, z / norm))
-        return wheels, normals
+            n0, n1, n2 = -s_hi / norm, c_hi / norm, z / norm
+            normals.append((n0, n1, n2))
+            along.append(n0 * tx + n1 * ty + n2 * tw)
+        return wheels, normals, along
 
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
         n = self._count
@@ -407,7 +423,32 @@ class Limiter:
 
         # The cheap check (Eq. 14-15), with the set values for the target on the way.
         if options.window_model == "corrected":
-            bounds, steering = self._windows_and_steering(state, target, tolerance)
+            bounds, steering, speeds, drives = self._windows_and_steering(
+                state, target, tolerance, size
+            )
+            if steering is not None and not self._has_wheel_bounds:
+                # Feasible, and no wheel bound to check: the desired command passes (the
+                # general path below gives the same result, with more steps).
+                return _new_result(
+                    (
+                        desired,
+                        desired,
+                        True,
+                        False,
+                        "feasible",
+                        ("icr_on_wheel",) if steering[2] else (),
+                        target,
+                        target,
+                        0.0,
+                        0.0,
+                        bounds,
+                        tuple(steering[0]),
+                        tuple(speeds),
+                        tuple(drives),
+                        scale,
+                        self._reference_point,
+                    )
+                )
         else:
             bounds = self._window_bounds(state)
             steering = self._steering(target, bounds, tolerance)
@@ -416,8 +457,7 @@ class Limiter:
         if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            wheels, normals = self._borders(bounds)
-            found = _nearest(wheels, normals, target, tolerance)
+            found = _nearest(*self._borders(bounds, target), target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:
@@ -474,29 +514,30 @@ class Limiter:
         if feasible:
             command = desired
         else:
-            command = Twist(
-                magnitude * chosen[0], magnitude * chosen[1], magnitude * chosen[2] / scale
-            )
-            if command.omega * omega_des < 0:
+            omega = magnitude * chosen[2] / scale
+            command = _new_twist((magnitude * chosen[0], magnitude * chosen[1], omega))
+            if omega * omega_des < 0:
                 flags.append("through_infinity")
-        speeds = tuple([gain * magnitude for gain in gains])
-        return StepResult(
-            command,
-            desired,
-            feasible,
-            not feasible,
-            case,
-            tuple(flags),
-            target,
-            chosen,
-            distance,
-            violation,
-            bounds,
-            tuple(steer_set),
-            speeds,
-            tuple(map(operator.truediv, speeds, self._radii)),
-            scale,
-            self.robot.reference_point,
+        wheel_speeds = tuple(map(magnitude.__mul__, gains))  # gain * magnitude, no frame
+        return _new_result(
+            (
+                command,
+                desired,
+                feasible,
+                not feasible,
+                case,
+                tuple(flags),
+                target,
+                chosen,
+                distance,
+                violation,
+                bounds,
+                tuple(steer_set),
+                wheel_speeds,
+                tuple(map(operator.truediv, wheel_speeds, self._radii)),
+                scale,
+                self._reference_point,
+            )
         )
 
     def _steering(
@@ -542,28 +583,29 @@ class Limiter:
         return steer_set, gains, on_wheel
 
     def _windows_and_steering(
-        self, state: WheelState, u: Vec3, tolerance: float
+        self, state: WheelState, u: Vec3, tolerance: float, size: float
     ) -> tuple[
         tuple[tuple[float, float, float, float, float], ...],
         tuple[list[float], list[float], bool] | None,
+        list[float],
+        list[float],
     ]:
         """``_window_bounds(state)`` and ``_steering(u, bounds, tolerance)`` in one pass over
         the wheels, for the corrected window model: all the per-wheel work of a feasible tick.
-        The same expressions as those two methods, so the same numbers to the last bit."""
+        The same expressions as those two methods, so the same numbers to the last bit.
+        Also the wheel speeds (m/s) and drive speeds (rad/s) of a command of ``size`` on
+        ``u``, as the general path computes them (``gain * size``, then ``/ radius``)."""
         ux, uy, uw = u
         period = self._period
         bounds = []
         steer_set: list[float] = []
         gains: list[float] = []
+        speeds: list[float] = []
+        drives: list[float] = []
         on_wheel = False
         admitted = True
-        for angle, rate, rmax, step, (dx, dy) in zip(
-            state.steer,
-            state.steer_rate,
-            self._max_rates,
-            self._rate_steps,
-            self._offsets,
-            strict=True,
+        for angle, rate, (rmax, step, dx, dy, radius) in zip(
+            state.steer, state.steer_rate, self._pass_constants, strict=True
         ):
             # The window (Eq. 11-13), as in _window_bounds.
             rate_lo = rate - step
@@ -588,6 +630,8 @@ class Limiter:
                 on_wheel = True
                 steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
                 gains.append(0.0)
+                speeds.append(0.0)
+                drives.append(0.0)
                 continue
             heading = atan2(vy, vx)
             width = hi - lo
@@ -599,8 +643,14 @@ class Limiter:
             turns = round((0.5 * (lo + hi) - heading) / _PI)
             nearest = heading + _PI * turns
             steer_set.append(lo if nearest < lo else hi if nearest > hi else nearest)
-            gains.append(-gain if turns & 1 else gain)
-        return tuple(bounds), ((steer_set, gains, on_wheel) if admitted else None)
+            if turns & 1:
+                gain = -gain
+            gains.append(gain)
+            speed = gain * size
+            speeds.append(speed)
+            drives.append(speed / radius)
+        steering = (steer_set, gains, on_wheel) if admitted else None
+        return tuple(bounds), steering, speeds, drives
 
     def _wheel_intervals(
         self, gains: Sequence[float], drive: Sequence[float] | None
@@ -625,6 +675,15 @@ class Limiter:
                 b = (current + limits.wheel_accel * period) / slope
                 intervals.append(("wheel_accel", min(a, b), max(a, b)))
         return intervals
+
+
+_new_twist: Callable[[tuple[float, float, float]], Twist] = functools.partial(tuple.__new__, Twist)
+"""``Twist`` from a tuple, without the Python-level ``__new__`` (the hot path)."""
+
+_new_result: Callable[[tuple[object, ...]], StepResult] = functools.partial(
+    tuple.__new__, StepResult
+)
+"""``StepResult`` from a tuple of its fields, without the Python-level ``__new__``."""
 
 
 def astuple_window(window: SteeringWindow) -> tuple[float, float, float, float, float]:

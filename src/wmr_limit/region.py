@@ -446,65 +446,101 @@ def closest_feasible(
     """
     wheels: list[_Wheel] = []
     normals: list[Vec3] = []
+    tx, ty, tw = target
     for c in constraints:
         if not c.free:
             wheels.append(c)
             normals.append(c.normal("lo"))
             normals.append(c.normal("hi"))
-    return _nearest(wheels, normals, target, tolerance)
+    along = [n[0] * tx + n[1] * ty + n[2] * tw for n in normals]
+    return _nearest(wheels, normals, along, target, tolerance)
 
 
 def _nearest(
-    wheels: Sequence[_Wheel], normals: Sequence[Vec3], target: Vec3, tolerance: float
+    wheels: Sequence[_Wheel],
+    normals: Sequence[Vec3],
+    along: Sequence[float],
+    target: Vec3,
+    tolerance: float,
 ) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
     """:func:`closest_feasible` for the constrained wheels as plain tuples (see
-    :func:`_admits`) and their border normals (lo, hi per wheel, in that order).
+    :func:`_admits`), their border normals (lo, hi per wheel, in that order) and the
+    normals' dot products with ``target`` (``along``, the sines of the distances).
 
-    The candidates are the projections onto the circles and the crossings of two circles.
-    Circles are visited nearest first; a circle's crossings with the circles visited before
-    are candidates when its projection is not admitted.  The answer is the nearest admitted
-    candidate (the first visited on a tie); the search ends at a circle no nearer than it.
-
-    Crossings wait in a heap, nearest first, and are tested only when they could end the
-    search (the next circle is no nearer than they are) or be the answer, not as they are
-    found: most are never tested.  That gives the same answer, to the last bit, as testing
-    every candidate in visiting order, but with a fraction of the admission tests.
+    The candidates are the projections onto the circles and the crossings of two circles;
+    the answer is the nearest admitted one (the first visited on a tie).  Circles are
+    visited nearest first: a circle's projection is tested, and when it is not admitted its
+    crossings with the circles visited before wait in a heap, nearest first.  A waiting
+    crossing is tested as soon as it is at least as near as the next circle (a crossing lies
+    on both its circles, so nothing unvisited is nearer).  The first admitted candidate in
+    that order is the answer; most crossings are never tested.  The candidates, their
+    order and the tests are those of testing every candidate in visiting order (a test in
+    tests/test_region.py checks that, to the last bit); one loop with one inlined admission
+    test keeps the hot path short.
     """
     tx, ty, tw = target
-    along = [n[0] * tx + n[1] * ty + n[2] * tw for n in normals]
     offsets = [abs(a) for a in along]
     order = sorted(range(len(normals)), key=offsets.__getitem__)
-    best: Vec3 | None = None
-    best_cos = -1.0
-    best_seq = 0  # visiting order of the best candidate, for ties
-    kind: Literal["edge", "vertex"] = "edge"
+    count = len(order)
     seen: list[Vec3] = []
     pending: list[tuple[float, int, float, float, float]] = []  # (-cosine, seq, crossing)
     seq = 0
-    for index in order:
-        sine = offsets[index]
+    position = 0  # circles visited
+    next_cos = -1.0  # cosine of the distance to the next circle to visit
+    if count:
+        sine = offsets[order[0]]
         square = 1.0 - sine * sine
-        cos_circle = sqrt(square if square > 0.0 else 0.0)
-        if cos_circle <= best_cos:
-            break
-        # A waiting crossing at least as near as this circle ends the search if admitted.
-        while pending and -pending[0][0] >= cos_circle:
-            negative, number, v0, v1, v2 = heappop(pending)
-            if _admits(wheels, (v0, v1, v2), tolerance):
-                best, best_cos, best_seq, kind = (v0, v1, v2), -negative, number, "vertex"
-                break
-        if cos_circle <= best_cos:
-            break
-        n0, n1, n2 = n = normals[index]
-        seq += 1
-        # The projection onto the circle: the target less its component along the normal.
-        a = along[index]
-        p0, p1, p2 = tx - a * n0, ty - a * n1, tw - a * n2
-        norm = sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        projection = (p0 / norm, p1 / norm, p2 / norm) if norm >= _TINY else None
-        if projection is not None and _admits(wheels, projection, tolerance):
-            best, best_cos, best_seq, kind = projection, cos_circle, seq, "edge"
+        next_cos = sqrt(square if square > 0.0 else 0.0)
+    cosine = 0.0
+    n0 = n1 = n2 = 0.0
+    n: Vec3 = (0.0, 0.0, 0.0)
+    while True:
+        if pending and (position == count or -pending[0][0] >= next_cos):
+            negative, _, u0, u1, u2 = heappop(pending)
+            cosine = -negative
+            vertex = True
+            admitted = True
+        elif position < count:
+            index = order[position]
+            position += 1
+            cosine = next_cos
+            if position < count:
+                sine = offsets[order[position]]
+                square = 1.0 - sine * sine
+                next_cos = sqrt(square if square > 0.0 else 0.0)
+            n0, n1, n2 = n = normals[index]
+            seq += 1
+            # The projection onto the circle: the target less its component along the normal.
+            a = along[index]
+            p0, p1, p2 = tx - a * n0, ty - a * n1, tw - a * n2
+            norm = sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+            vertex = False
+            admitted = norm >= _TINY
+            if admitted:
+                u0, u1, u2 = p0 / norm, p1 / norm, p2 / norm
         else:
+            break
+        if admitted:
+            # _admits, inlined (see there).
+            for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in wheels:
+                if hi - lo >= _PI:
+                    continue
+                vx = u0 - u2 * dy
+                vy = u1 + u2 * dx
+                g_lo = cos_lo * vy - sin_lo * vx
+                g_hi = cos_hi * vy - sin_hi * vx
+                if g_lo * g_hi <= 0.0:
+                    continue
+                slack = tolerance * math.hypot(vx, vy) + _TINY
+                if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
+                    admitted = False
+                    break
+            if admitted:
+                if u0 * tx + u1 * ty + u2 * tw < 0:
+                    u0, u1, u2 = -u0, -u1, -u2
+                kind: Literal["edge", "vertex"] = "vertex" if vertex else "edge"
+                return (u0, u1, u2), math.acos(min(1.0, cosine)), kind
+        if not vertex:
             for o0, o1, o2 in seen:
                 # The crossing of the two circles: the normalised cross product n x other.
                 x0 = n1 * o2 - n2 * o1
@@ -514,21 +550,9 @@ def _nearest(
                 if norm < _TINY:
                     continue
                 v0, v1, v2 = x0 / norm, x1 / norm, x2 / norm
-                cosine = abs(v0 * tx + v1 * ty + v2 * tw)
                 seq += 1
-                if cosine > best_cos:
-                    heappush(pending, (-cosine, seq, v0, v1, v2))
-        seen.append(n)
-    # Crossings nearer than the best (or as near and visited earlier) decide the answer.
-    while pending and (-pending[0][0], -pending[0][1]) > (best_cos, -best_seq):
-        negative, number, v0, v1, v2 = heappop(pending)
-        if _admits(wheels, (v0, v1, v2), tolerance):
-            best, best_cos, kind = (v0, v1, v2), -negative, "vertex"
-            break
-    if best is None:
-        if not normals:
-            return target, 0.0, "edge"
-        return None
-    if best[0] * tx + best[1] * ty + best[2] * tw < 0:
-        best = (-best[0], -best[1], -best[2])
-    return best, math.acos(min(1.0, best_cos)), kind
+                heappush(pending, (-abs(v0 * tx + v1 * ty + v2 * tw), seq, v0, v1, v2))
+            seen.append(n)
+    if not normals:
+        return target, 0.0, "edge"
+    return None
