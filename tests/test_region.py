@@ -13,6 +13,7 @@ from oracles import admitted, brute_closest, distances, local_grid
 from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
     WheelConstraint,
+    _nearest_by_candidates,
     admits_all,
     closest_feasible,
     max_violation,
@@ -164,6 +165,22 @@ def test_icr_on_a_wheel_is_admitted_by_that_wheel() -> None:
     assert not admits_all(cons, icr_to_unit((0.6, 0.5), 1.0))
 
 
+def search_input(
+    constraints: tuple[WheelConstraint, ...], target: tuple[float, float, float]
+) -> tuple[
+    list[WheelConstraint],
+    list[tuple[float, float, float]],
+    list[float],
+    tuple[float, float, float],
+    float,
+]:
+    """The arguments of the private searches, as closest_feasible builds them."""
+    wheels = [c for c in constraints if not c.free]
+    normals = [c.normal(side) for c in wheels for side in ("lo", "hi")]
+    along = [n[0] * target[0] + n[1] * target[1] + n[2] * target[2] for n in normals]
+    return wheels, normals, along, target, 1e-9
+
+
 def closest_eager(
     constraints: tuple[WheelConstraint, ...], target: tuple[float, float, float]
 ) -> tuple[tuple[float, float, float], float, str] | None:
@@ -237,6 +254,54 @@ def symmetric_constraint_sets(draw: st.DrawFn) -> tuple[WheelConstraint, ...]:
         st.sampled_from([(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)]),
     ),
 )
-def test_closest_matches_the_eager_search_to_the_last_bit(constraints, target) -> None:  # type: ignore[no-untyped-def]
+def test_candidate_search_matches_the_eager_search_to_the_last_bit(constraints, target) -> None:  # type: ignore[no-untyped-def]
     assume(not admits_all(constraints, target))
-    assert closest_feasible(constraints, target) == closest_eager(constraints, target)
+    assert _nearest_by_candidates(*search_input(constraints, target)) == closest_eager(
+        constraints, target
+    )
+
+
+@given(
+    st.one_of(
+        constraint_sets(consistent=True),
+        constraint_sets(consistent=False),
+        symmetric_constraint_sets(),
+    ),
+    st.one_of(
+        unit_vectors(),
+        st.sampled_from([(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)]),
+    ),
+)
+def test_circle_search_finds_the_eager_search_distance(constraints, target) -> None:  # type: ignore[no-untyped-def]
+    """The per-circle search (closest_feasible) against the eager candidate search.
+
+    Same verdict (a point or None), an admitted point, the same distance within 1e-8 rad:
+    crossings of nearly parallel borders (windows 1e-9 rad wide on a symmetric robot) are
+    ill-conditioned, about 1e-16 over the angle between them, and the two searches compute
+    them differently.  On exact ties the points may differ.
+    """
+    assume(not admits_all(constraints, target))
+    found = closest_feasible(constraints, target)
+    eager = closest_eager(constraints, target)
+    assert (found is None) == (eager is None)
+    if found is not None and eager is not None:
+        assert admits_all(constraints, found[0], 1e-9)
+        assert found[0][0] * target[0] + found[0][1] * target[1] + found[0][2] * target[2] >= 0
+        assert found[1] == pytest.approx(eager[1], abs=1e-8)
+
+
+def test_circle_search_falls_back_to_the_candidates_on_a_sliver() -> None:
+    """Windows 2e-9 rad wide on a symmetric robot leave a region that the exact signs of the
+    per-circle search lose; the candidate search, with the admission tolerance, finds it."""
+    half = 1e-9
+    a, b = 0.958149337294976, 0.2862688377053961
+    centre = math.pi / 2
+    constraints = tuple(
+        WheelConstraint.make(sx * a, sy * b, centre - half, centre + half)
+        for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))
+    )
+    target = (0.42858895906389965, 0.6896612922966491, 0.5836769706577765)
+    found = closest_feasible(constraints, target)
+    assert found == _nearest_by_candidates(*search_input(constraints, target))
+    assert found is not None
+    assert found[1] == pytest.approx(0.8097751184536908, abs=1e-9)

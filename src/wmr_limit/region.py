@@ -456,27 +456,24 @@ def closest_feasible(
     return _nearest(wheels, normals, along, target, tolerance)
 
 
-def _nearest(
+def _nearest_by_candidates(
     wheels: Sequence[_Wheel],
     normals: Sequence[Vec3],
     along: Sequence[float],
     target: Vec3,
     tolerance: float,
 ) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
-    """:func:`closest_feasible` for the constrained wheels as plain tuples (see
-    :func:`_admits`), their border normals (lo, hi per wheel, in that order) and the
-    normals' dot products with ``target`` (``along``, the sines of the distances).
+    """The candidate search: the fallback of :func:`_nearest`, same arguments and result.
 
     The candidates are the projections onto the circles and the crossings of two circles;
-    the answer is the nearest admitted one (the first visited on a tie).  Circles are
-    visited nearest first: a circle's projection is tested, and when it is not admitted its
-    crossings with the circles visited before wait in a heap, nearest first.  A waiting
-    crossing is tested as soon as it is at least as near as the next circle (a crossing lies
-    on both its circles, so nothing unvisited is nearer).  The first admitted candidate in
-    that order is the answer; most crossings are never tested.  The candidates, their
-    order and the tests are those of testing every candidate in visiting order (a test in
-    tests/test_region.py checks that, to the last bit); one loop with one inlined admission
-    test keeps the hot path short.
+    the answer is the nearest one that :func:`_admits` (with its tolerance) accepts, the
+    first visited on a tie.  Circles are visited nearest first: a circle's projection is
+    tested, and when it is not admitted its crossings with the circles visited before wait
+    in a heap, nearest first.  A waiting crossing is tested as soon as it is at least as
+    near as the next circle (a crossing lies on both its circles, so nothing unvisited is
+    nearer).  The first admitted candidate in that order is the answer; most crossings are
+    never tested.  The candidates, their order and the tests are those of testing every
+    candidate in visiting order (tests/test_region.py checks that, to the last bit).
     """
     tx, ty, tw = target
     offsets = [abs(a) for a in along]
@@ -556,3 +553,172 @@ def _nearest(
     if not normals:
         return target, 0.0, "edge"
     return None
+
+
+def _nearest(
+    wheels: Sequence[_Wheel],
+    normals: Sequence[Vec3],
+    along: Sequence[float],
+    target: Vec3,
+    tolerance: float,
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`closest_feasible` for the constrained wheels as plain tuples (see
+    :func:`_admits`), their border normals (lo, hi per wheel, in that order) and the
+    normals' dot products with ``target`` (``along``, the sines of the distances).
+
+    The region meets border circle i (wheel p) where every other wheel admits the point;
+    wheel p admits all of it.  Parametrise the circle from the foot of the perpendicular
+    from the target: ``u(s) = (t - a_i n_i) + s (n_i x t)``, ``s`` in R (``s = tan`` of the
+    angle from the foot, ``a_i = n_i . t``); the cosine of the angle to the target is
+    ``cos_i / sqrt(1 + s^2)``, ``cos_i = sqrt(1 - a_i^2)``, so nearer means smaller
+    ``|s|``.  Each border function of another wheel is linear along it,
+    ``n_j . u(s) = (a_j - a_i n_j . n_i) + s n_j . (n_i x t)``, so that wheel admits
+    (``g_lo g_hi <= 0``, Eq. 15) the ``s`` between its two roots, or outside them: the
+    roots are the circle's crossings with the wheel's borders.  The nearest point of the
+    region on circle i is the admitted ``s`` nearest 0: the foot itself (an "edge" point,
+    Fig. 6a) or an end of the admitted set, a crossing with another wheel's border (a
+    "vertex", Fig. 6b).
+
+    Circles are visited nearest first, and a circle no nearer than the best point so far
+    ends the search; on the others only ``|s|`` below the best point's counts, which often
+    empties the admitted set after one or two wheels.  No point is built until the answer is
+    known.  The admitted sets use exact signs; when no circle yields a point (an empty
+    region, or one so thin that rounding loses it, as with windows 1e-9 rad wide) the
+    candidate search :func:`_nearest_by_candidates`, with the admission tolerance, decides.
+    Both find the same nearest distance; crossings of nearly parallel borders are
+    ill-conditioned in either (about 1e-16 rad over the angle between them), so on exact
+    ties and in such cases the two may return different, equally near points.
+    """
+    tx, ty, tw = target
+    count = len(normals)
+    offsets = [abs(a) for a in along]
+    order = sorted(range(count), key=offsets.__getitem__)
+    pairs = [(k, normals[k], along[k], normals[k + 1], along[k + 1]) for k in range(0, count, 2)]
+    inf = math.inf
+    best_cos = 0.0
+    best_circle = -1  # the circle of the best point so far
+    best_other = -1  # the circle it crosses there, or -1 for the foot
+    for index in order:
+        sine = offsets[index]
+        square = 1.0 - sine * sine
+        if square <= 0.0:
+            break  # this circle and the rest are a quarter turn away: left to the fallback
+        cos_i = sqrt(square)
+        if cos_i <= best_cos:
+            break
+        n0, n1, n2 = normals[index]
+        a = along[index]
+        m0 = n1 * tw - n2 * ty  # n_i x t
+        m1 = n2 * tx - n0 * tw
+        m2 = n0 * ty - n1 * tx
+        # The admitted s so far: [lo_s, hi_s] less the open holes; lo_k, hi_k are the
+        # circles whose crossings bound it (-1: no crossing, the end of the search range).
+        lo_k = hi_k = -1
+        if best_circle < 0:
+            lo_s, hi_s = -inf, inf
+        else:
+            ratio = cos_i / best_cos
+            limit = sqrt(ratio * ratio - 1.0)  # |s| beyond this is no nearer than the best
+            lo_s, hi_s = -limit, limit
+        holes: list[tuple[float, float, int, int]] | None = None
+        own = index & ~1  # this wheel's lo circle
+        for k, (o0, o1, o2), a1, (q0, q1, q2), a2 in pairs:
+            if k == own:
+                continue
+            d1 = o0 * m0 + o1 * m1 + o2 * m2
+            num1 = a1 - a * (o0 * n0 + o1 * n1 + o2 * n2)
+            d2 = q0 * m0 + q1 * m1 + q2 * m2
+            num2 = a2 - a * (q0 * n0 + q1 * n1 + q2 * n2)
+            # Wheel k admits the s where (num1 + s d1) (num2 + s d2) <= 0.
+            if d1 != 0.0 and d2 != 0.0:
+                r1 = -num1 / d1
+                r2 = -num2 / d2
+                k1, k2 = k, k + 1
+                if r1 > r2:
+                    r1, r2, k1, k2 = r2, r1, k2, k1
+                if (d1 > 0.0) == (d2 > 0.0):  # between the roots
+                    if r1 > lo_s:
+                        lo_s, lo_k = r1, k1
+                    if r2 < hi_s:
+                        hi_s, hi_k = r2, k2
+                    if lo_s > hi_s:
+                        break
+                elif holes is None:  # outside them
+                    holes = [(r1, r2, k1, k2)]
+                else:
+                    holes.append((r1, r2, k1, k2))
+            elif d1 == 0.0 and d2 == 0.0:  # both borders cross it at s = infinity
+                if num1 * num2 > 0.0:
+                    lo_s, hi_s = inf, -inf
+                    break
+            else:  # one border crosses it at infinity: a half-line
+                if d1 == 0.0:
+                    constant, slope, root, k1 = num1, d2, -num2 / d2, k + 1
+                else:
+                    constant, slope, root, k1 = num2, d1, -num1 / d1, k
+                if constant == 0.0:
+                    continue
+                if (constant > 0.0) == (slope > 0.0):
+                    if root < hi_s:
+                        hi_s, hi_k = root, k1
+                elif root > lo_s:
+                    lo_s, lo_k = root, k1
+                if lo_s > hi_s:
+                    break
+        if lo_s > hi_s:
+            continue
+        # The admitted s nearest 0, and the circle crossed there (-1 at the foot, s = 0).
+        if lo_s <= 0.0 <= hi_s:
+            s, other = 0.0, -1
+        elif lo_s > 0.0:
+            s, other = lo_s, lo_k
+        else:
+            s, other = hi_s, hi_k
+        if holes is not None:
+            ends = [(s, other)]
+            for h1, h2, k1, k2 in holes:
+                if lo_s <= h1 <= hi_s:
+                    ends.append((h1, k1))
+                if lo_s <= h2 <= hi_s:
+                    ends.append((h2, k2))
+            ends.sort(key=lambda end: abs(end[0]))
+            for end in ends:
+                if not any(h1 < end[0] < h2 for h1, h2, _, _ in holes):
+                    s, other = end
+                    break
+            else:
+                continue
+        if s != 0.0 and other < 0:
+            continue  # the end of the search range: no nearer than the best
+        key = cos_i / sqrt(1.0 + s * s)
+        if key > best_cos:
+            best_cos, best_circle, best_other = key, index, other
+    if best_circle < 0:
+        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+    # The point itself, as the candidate search forms it: the projection onto the circle or
+    # the normalised cross product of the two normals.  Ill-conditioned crossings (nearly
+    # parallel borders, or a quarter turn away) are checked by the admission test.
+    n0, n1, n2 = normals[best_circle]
+    kind: Literal["edge", "vertex"]
+    if best_other < 0:
+        a = along[best_circle]
+        u0, u1, u2 = tx - a * n0, ty - a * n1, tw - a * n2
+        cosine = best_cos
+        kind = "edge"
+    else:
+        o0, o1, o2 = normals[best_other]
+        u0 = n1 * o2 - n2 * o1
+        u1 = n2 * o0 - n0 * o2
+        u2 = n0 * o1 - n1 * o0
+        kind = "vertex"
+    norm = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if norm < _TINY:
+        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+    u0, u1, u2 = u0 / norm, u1 / norm, u2 / norm
+    if kind == "vertex":
+        cosine = abs(u0 * tx + u1 * ty + u2 * tw)
+    if u0 * tx + u1 * ty + u2 * tw < 0:
+        u0, u1, u2 = -u0, -u1, -u2
+    if not _admits(wheels, (u0, u1, u2), tolerance):
+        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+    return (u0, u1, u2), math.acos(min(1.0, cosine)), kind
