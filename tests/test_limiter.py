@@ -16,7 +16,7 @@ from wmr_limit.errors import LimiterError
 from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
 from wmr_limit.limiter import Limiter, LimiterOptions, StepResult, WheelState, limit_command
 from wmr_limit.region import admits_all
-from wmr_limit.robot import paper_robot
+from wmr_limit.robot import Limits, Robot, Wheel, paper_robot
 
 ROBOT = paper_robot()
 L = ROBOT.length_scale
@@ -346,3 +346,27 @@ def test_feasible_shortcut_matches_the_general_path(data: st.DataObject, robot, 
     result = fast._limit(desired, state, None)
     assert type(result) is StepResult
     assert result == general._limit(desired, state, None)
+
+
+def test_slow_turn_next_to_a_wheel_passes_unchanged() -> None:
+    """A turn at 1.2e-7 rad/s about a point 1.2e-7 m from a wheel (found by hypothesis): the
+    wheel moves at 1.4e-14 m/s, but 1.2e-7 of the scaled command size, so both inverse
+    kinematics and the limiter steer it (one rule, kinematics.AT_ICR); its IK angle is then
+    admitted and the command passes."""
+    limits = Limits(steer_rate=1.0, steer_accel=1.0)
+    robot = Robot(
+        name="slow-turn",
+        period=0.01,
+        wheels=tuple(
+            Wheel(f"w{i}", position, 0.1, f"w{i}_steer", f"w{i}_drive", limits)
+            for i, position in enumerate(
+                [(0.0, 0.75), (0.0, 0.5), (0.0, 1.192092896e-07), (0.0, 1.0)]
+            )
+        ),
+    )
+    desired = Twist(0.0, 0.0, 1.192092896e-07)
+    angles, _ = inverse_kinematics(robot, desired, (0.0, 0.0, 1.0, 0.0))
+    assert angles[2] == pytest.approx(0.0, abs=1e-12)  # steered, not held at the reference 1.0
+    result = Limiter(robot).step(desired, WheelState(angles, (0.0,) * 4))
+    assert result.case == "feasible"
+    assert result.command == desired

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+import wmr_limit.region as region
 from oracles import admitted, brute_closest, distances, local_grid
 from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
@@ -290,18 +291,28 @@ def test_circle_search_finds_the_eager_search_distance(constraints, target) -> N
         assert found[1] == pytest.approx(eager[1], abs=1e-8)
 
 
-def test_circle_search_falls_back_to_the_candidates_on_a_sliver() -> None:
+def test_circle_search_falls_back_to_the_candidates_on_a_sliver(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """Windows 2e-9 rad wide on a symmetric robot leave a region that the exact signs of the
     per-circle search lose; the candidate search, with the admission tolerance, finds it."""
     half = 1e-9
-    a, b = 0.958149337294976, 0.2862688377053961
-    centre = math.pi / 2
+    a, b = 0.5993798125353471, 0.8004647651990013
     constraints = tuple(
-        WheelConstraint.make(sx * a, sy * b, centre - half, centre + half)
+        WheelConstraint.make(sx * a, sy * b, -half, half)
         for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))
     )
-    target = (0.42858895906389965, 0.6896612922966491, 0.5836769706577765)
+    target = (-0.2440386164406936, -0.9385575674253679, -0.2440386164406936)
+    fallback = region._nearest_by_candidates
+    answers: list[object] = []
+
+    def spy(*args):  # type: ignore[no-untyped-def]
+        answers.append(fallback(*args))
+        return answers[-1]
+
+    monkeypatch.setattr(region, "_nearest_by_candidates", spy)
     found = closest_feasible(constraints, target)
-    assert found == _nearest_by_candidates(*search_input(constraints, target))
+    assert answers == [found]
     assert found is not None
-    assert found[1] == pytest.approx(0.8097751184536908, abs=1e-9)
+    assert admits_all(constraints, found[0], 1e-9)
+    assert found[1] == pytest.approx(closest_eager(constraints, target)[1], abs=1e-12)  # type: ignore[index]

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from wmr_limit.robot import Robot
 
 __all__ = [
+    "AT_ICR",
     "Twist",
     "icr_point",
     "icr_to_unit",
@@ -107,6 +108,10 @@ def icr_to_unit(
     return (my / norm, -mx / norm, 1.0 / norm)
 
 
+AT_ICR = 1e-9
+"""Wheel speed per unit scaled command size below which a wheel counts as at the ICR."""
+
+
 def nearest_equivalent_angle(angle: float, reference: float) -> float:
     """Of ``angle + k pi`` the one nearest ``reference`` (Eq. 8: a wheel drives both ways)."""
     return angle + math.pi * round((reference - angle) / math.pi)
@@ -118,17 +123,21 @@ def inverse_kinematics(
     """Steering angles (rad) and wheel ground speeds (m/s) that realise ``twist`` (Eq. 5-8).
 
     Of ``phi`` and ``phi +- pi`` the angle nearest ``reference_angles[i]`` is chosen and the
-    wheel speed takes the matching sign (Eq. 8).  A wheel at the ICR (zero speed) keeps its
-    reference angle: any angle serves there.  Divide the speeds by the wheel radius for the
-    drive joints' angular speed (Eq. 7).
+    wheel speed takes the matching sign (Eq. 8).  A wheel at the ICR keeps its reference
+    angle: any angle serves there.  "At the ICR" is the limiter's rule: a wheel speed below
+    1e-9 of the scaled command size ``|(vx, vy, L omega)|`` (so a slow turn about a point
+    next to a wheel still steers that wheel, as the limiter expects).  Divide the speeds by
+    the wheel radius for the drive joints' angular speed (Eq. 7).
     """
     refs = reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
     angles = []
     speeds = []
+    scaled_omega = twist.omega * robot.length_scale
+    at_icr = AT_ICR * math.sqrt(twist.vx * twist.vx + twist.vy * twist.vy + scaled_omega**2)
     for index in range(len(robot.wheels)):
         vx, vy = wheel_velocity(robot, twist, index)
         speed = math.hypot(vx, vy)
-        if speed < 1e-12:
+        if speed < at_icr or speed == 0.0:
             angles.append(refs[index])
             speeds.append(0.0)
             continue

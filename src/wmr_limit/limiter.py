@@ -41,7 +41,7 @@ from math import atan2, cos, hypot, sin, sqrt
 from typing import Literal, NamedTuple
 
 from wmr_limit.errors import LimiterError
-from wmr_limit.kinematics import Twist, unit_to_icr_point
+from wmr_limit.kinematics import AT_ICR, Twist, unit_to_icr_point
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
@@ -50,7 +50,7 @@ from wmr_limit.region import (
     WheelConstraint,
     _nearest,
     _Wheel,
-    closest_feasible,
+    closest_by_candidates,
     max_violation,
     region_fast,
 )
@@ -75,7 +75,7 @@ Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_viol
 SpeedRule = Literal["project", "paper"]
 
 _STANDSTILL = 1e-12  # scaled twist size (m/s) below which a command counts as zero
-_AT_ICR = 1e-9  # wheel speed per unit command size below which a wheel counts as at the ICR
+_AT_ICR = AT_ICR  # wheel speed per unit command size below which a wheel is at the ICR
 _PI = math.pi
 
 
@@ -717,7 +717,8 @@ def _least_violating(
     lower = 0.0
     while upper - lower > options.violation_resolution:
         middle = 0.5 * (lower + upper)
-        found = closest_feasible(
+        # Half the steps find no ICR: the candidate search alone is the faster there.
+        found = closest_by_candidates(
             tuple(c.widened(middle) for c in constraints), target, options.tolerance
         )
         if found is None:

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 from typing import Literal, Protocol, cast, runtime_checkable
 
 from wmr_limit.errors import ConfigError, LimiterError
-from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
+from wmr_limit.kinematics import AT_ICR, Twist, inverse_kinematics, twist_to_unit
 from wmr_limit.limiter import Case, Limiter, LimiterOptions, StepResult, WheelState
 from wmr_limit.limits import SteeringWindow
 from wmr_limit.region import WheelConstraint, admits_all
@@ -79,7 +79,7 @@ METHODS: tuple[Method, ...] = ("paper", "setpoint", "per-wheel", "axis", "none")
 MethodCase = Literal["setpoint", "per_wheel", "axis", "none"]
 """The ``case`` of a :class:`StepResult` from a method other than ``paper``."""
 
-_AT_ICR = 1e-9  # wheel speed per unit scaled command size below which a wheel is at the ICR
+_AT_ICR = AT_ICR  # wheel speed per unit scaled command size below which a wheel is at the ICR
 _CLAMPED = 1e-7  # rad a set value must be moved into its window to count as ``clamped``
 _PI = math.pi
 _ZERO = Twist(0.0, 0.0, 0.0)

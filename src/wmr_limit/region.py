@@ -22,9 +22,10 @@ steering window ``[lo, hi]``.
   stays finite through infinity, so straight motion needs no special case and an ICR that
   switches sides far from the robot is led out through infinity (Fig. 7), while one that
   switches within about L of the reference point crosses directly.  :func:`closest_feasible`
-  finds it without building the region (projections onto the circles, then their
-  intersections, nearest first, with early exit); :meth:`Region.closest` projects onto the
-  region's pieces and clamps to their ends, as Fig. 6 draws it.
+  finds it without building the region (circles nearest first, and on each the admitted
+  point nearest the target by a one-dimensional search over the other wheels' crossings,
+  with early exit); :meth:`Region.closest` projects onto the region's pieces and clamps to
+  their ends, as Fig. 6 draws it.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ __all__ = [
     "admits",
     "admits_all",
     "border_circles",
+    "closest_by_candidates",
     "closest_feasible",
     "max_violation",
     "region_fast",
@@ -436,7 +438,8 @@ def closest_feasible(
 
     The nearest point of the region to an outside point is the projection onto one border
     circle or a crossing of two.  Circles are visited nearest first; a circle farther than the
-    best point found cannot hold a nearer one, which ends the search early.
+    best point found cannot hold a nearer one, which ends the search early (see
+    :func:`_nearest` for the search on each circle).
 
     Returns:
         ``(u, angle, kind)`` with ``u . target >= 0``, the angle in rad and ``kind`` saying
@@ -444,6 +447,28 @@ def closest_feasible(
         region ("vertex", Fig. 6b); None when no ICR is admitted by every wheel.  A ``target``
         that is admitted comes back itself (callers test that first).
     """
+    return _nearest(*_search_input(constraints, target), target, tolerance)
+
+
+def closest_by_candidates(
+    constraints: Sequence[WheelConstraint],
+    target: Vec3,
+    tolerance: float = FEASIBILITY_TOLERANCE,
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`closest_feasible` by the candidate search alone (:func:`_nearest_by_candidates`).
+
+    The same answer up to ties and rounding; faster than :func:`closest_feasible` when the
+    region is often empty (the bisection of the least-violating command), where the
+    per-circle search would find nothing and hand over to it anyway.
+    """
+    return _nearest_by_candidates(*_search_input(constraints, target), target, tolerance)
+
+
+def _search_input(
+    constraints: Sequence[WheelConstraint], target: Vec3
+) -> tuple[list[_Wheel], list[Vec3], list[float]]:
+    """The constrained wheels, their border normals (lo, hi) and the normals' dot products
+    with ``target``: what the searches take."""
     wheels: list[_Wheel] = []
     normals: list[Vec3] = []
     tx, ty, tw = target
@@ -453,7 +478,7 @@ def closest_feasible(
             normals.append(c.normal("lo"))
             normals.append(c.normal("hi"))
     along = [n[0] * tx + n[1] * ty + n[2] * tw for n in normals]
-    return _nearest(wheels, normals, along, target, tolerance)
+    return wheels, normals, along
 
 
 def _nearest_by_candidates(
@@ -572,7 +597,7 @@ def _nearest(
     angle from the foot, ``a_i = n_i . t``); the cosine of the angle to the target is
     ``cos_i / sqrt(1 + s^2)``, ``cos_i = sqrt(1 - a_i^2)``, so nearer means smaller
     ``|s|``.  Each border function of another wheel is linear along it,
-    ``n_j . u(s) = (a_j - a_i n_j . n_i) + s n_j . (n_i x t)``, so that wheel admits
+    ``n_j . u(s) = s n_j . (n_i x t) - n_j . (a_i n_i - t)``, so that wheel admits
     (``g_lo g_hi <= 0``, Eq. 15) the ``s`` between its two roots, or outside them: the
     roots are the circle's crossings with the wheel's borders.  The nearest point of the
     region on circle i is the admitted ``s`` nearest 0: the foot itself (an "edge" point,
@@ -593,7 +618,7 @@ def _nearest(
     count = len(normals)
     offsets = [abs(a) for a in along]
     order = sorted(range(count), key=offsets.__getitem__)
-    pairs = [(k, normals[k], along[k], normals[k + 1], along[k + 1]) for k in range(0, count, 2)]
+    pairs = [(k, normals[k], normals[k + 1]) for k in range(0, count, 2)]
     inf = math.inf
     best_cos = 0.0
     best_circle = -1  # the circle of the best point so far
@@ -611,6 +636,9 @@ def _nearest(
         m0 = n1 * tw - n2 * ty  # n_i x t
         m1 = n2 * tx - n0 * tw
         m2 = n0 * ty - n1 * tx
+        f0 = a * n0 - tx  # minus the foot, unnormalised: a_i n_i - t
+        f1 = a * n1 - ty
+        f2 = a * n2 - tw
         # The admitted s so far: [lo_s, hi_s] less the open holes; lo_k, hi_k are the
         # circles whose crossings bound it (-1: no crossing, the end of the search range).
         lo_k = hi_k = -1
@@ -622,17 +650,17 @@ def _nearest(
             lo_s, hi_s = -limit, limit
         holes: list[tuple[float, float, int, int]] | None = None
         own = index & ~1  # this wheel's lo circle
-        for k, (o0, o1, o2), a1, (q0, q1, q2), a2 in pairs:
+        for k, (o0, o1, o2), (q0, q1, q2) in pairs:
             if k == own:
                 continue
             d1 = o0 * m0 + o1 * m1 + o2 * m2
-            num1 = a1 - a * (o0 * n0 + o1 * n1 + o2 * n2)
+            e1 = o0 * f0 + o1 * f1 + o2 * f2
             d2 = q0 * m0 + q1 * m1 + q2 * m2
-            num2 = a2 - a * (q0 * n0 + q1 * n1 + q2 * n2)
-            # Wheel k admits the s where (num1 + s d1) (num2 + s d2) <= 0.
+            e2 = q0 * f0 + q1 * f1 + q2 * f2
+            # Wheel k admits the s where (s d1 - e1) (s d2 - e2) <= 0.
             if d1 != 0.0 and d2 != 0.0:
-                r1 = -num1 / d1
-                r2 = -num2 / d2
+                r1 = e1 / d1
+                r2 = e2 / d2
                 k1, k2 = k, k + 1
                 if r1 > r2:
                     r1, r2, k1, k2 = r2, r1, k2, k1
@@ -648,21 +676,21 @@ def _nearest(
                 else:
                     holes.append((r1, r2, k1, k2))
             elif d1 == 0.0 and d2 == 0.0:  # both borders cross it at s = infinity
-                if num1 * num2 > 0.0:
+                if e1 * e2 > 0.0:
                     lo_s, hi_s = inf, -inf
                     break
-            else:  # one border crosses it at infinity: a half-line
+            else:  # one border crosses it at infinity: e (s slope - e_root) >= 0, a half-line
                 if d1 == 0.0:
-                    constant, slope, root, k1 = num1, d2, -num2 / d2, k + 1
+                    constant, slope, root, k1 = e1, d2, e2 / d2, k + 1
                 else:
-                    constant, slope, root, k1 = num2, d1, -num1 / d1, k
+                    constant, slope, root, k1 = e2, d1, e1 / d1, k
                 if constant == 0.0:
                     continue
                 if (constant > 0.0) == (slope > 0.0):
-                    if root < hi_s:
-                        hi_s, hi_k = root, k1
-                elif root > lo_s:
-                    lo_s, lo_k = root, k1
+                    if root > lo_s:
+                        lo_s, lo_k = root, k1
+                elif root < hi_s:
+                    hi_s, hi_k = root, k1
                 if lo_s > hi_s:
                     break
         if lo_s > hi_s:
