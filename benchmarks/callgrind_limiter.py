@@ -2,9 +2,10 @@
 
 Run:  python benchmarks/callgrind_limiter.py [--ticks N] [--seed S]
 
-Wall-clock medians on a shared 2-core VM move by 5-30 % from run to run; instruction counts
-do not (the same code, inputs and interpreter give the same count to about 1 %, whatever
-else the machine does).  This script records the closed-loop problems of
+Wall-clock medians on a shared 2-core VM move by 5-60 % from run to run with the load of
+its neighbours; instruction counts do not depend on them (the same code, inputs and
+interpreter give counts within a few per cent; the garbage collector is off and, where
+``setarch`` exists, address randomisation too).  This script records the closed-loop problems of
 ``bench_limiter.py`` (same seed), then runs ``Limiter._limit`` on the first ``--ticks``
 feasible and infeasible ones under ``valgrind --tool=callgrind``, once with 1 pass and once
 with 5 passes over them, and prints (count_5 - count_1) / (4 passes * ticks): start-up,
@@ -15,8 +16,10 @@ about a minute.  A report, not a test: it always exits 0.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import pickle
+import platform
 import re
 import shutil
 import subprocess
@@ -71,6 +74,7 @@ def child(path: str, kind: str, passes: int) -> None:
         for desired, steer, rate, drive, previous in kinds[kind]
     ]
     limit = limiter._limit
+    gc.disable()  # collections would land in one run and not the other
     for _ in range(passes):
         for desired, state, previous in calls:
             limit(desired, state, previous)
@@ -80,6 +84,7 @@ def count(path: str, kind: str, passes: int) -> int:
     env = dict(os.environ, PYTHONHASHSEED="0")
     run = subprocess.run(
         [
+            *(["setarch", platform.machine(), "-R"] if shutil.which("setarch") else []),
             "valgrind",
             "--tool=callgrind",
             "--callgrind-out-file=/dev/null",
