@@ -1,6 +1,6 @@
 """Count the instructions the limiter runs per tick, under valgrind's callgrind.
 
-Run:  python benchmarks/callgrind_limiter.py [--ticks N] [--seed S]
+Run:  python benchmarks/callgrind_limiter.py [--ticks N] [--seed S] [--save F | --load F]
 
 Wall-clock medians on a shared 2-core VM move by 5-60 % from run to run with the load of
 its neighbours; instruction counts do not depend on them (the same code, inputs and
@@ -110,6 +110,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=900, help="ticks of each kind (900)")
     parser.add_argument("--seed", type=int, default=2026, help="path generator seed")
+    parser.add_argument(
+        "--save", type=Path, help="also write the recorded problems to this file (pickle)"
+    )
+    parser.add_argument(
+        "--load",
+        type=Path,
+        help="count on problems saved by --save instead of recording them: the same ticks for"
+        " two versions of the code (the recording runs the current limiter in the loop)",
+    )
     parser.add_argument("--child", nargs=3, metavar=("FILE", "KIND", "PASSES"), help="internal")
     args = parser.parse_args(argv)
     if args.child:
@@ -118,13 +127,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     if shutil.which("valgrind") is None:
         print("valgrind not found: apt install valgrind")
         return 0
-    kinds = record(args.ticks, args.seed)
+    if args.load is not None:
+        with args.load.open("rb") as f:
+            kinds = pickle.load(f)
+    else:
+        kinds = record(args.ticks, args.seed)
+    if args.save is not None:
+        with args.save.open("wb") as f:
+            pickle.dump(kinds, f)
     with tempfile.TemporaryDirectory() as tmp:
         path = str(Path(tmp) / "problems.pkl")
         with Path(path).open("wb") as f:
             pickle.dump(kinds, f)
         print(f"instructions per tick, Limiter._limit, paper robot (seed {args.seed}):")
         for kind, ticks in kinds.items():
+            if not ticks:
+                print(f"  {kind:<11} n=0")
+                continue
             once, five = count(path, kind, 1), count(path, kind, 5)
             print(f"  {kind:<11} n={len(ticks):<5} {(five - once) / (4 * len(ticks)):>10,.0f}")
     return 0

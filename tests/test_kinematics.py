@@ -102,3 +102,15 @@ def test_odometry_is_vectorised_over_ticks() -> None:
     assert twist.shape == (5, 3)
     assert slip.shape == (5,)
     assert_allclose(twist[:, 0], np.arange(5), atol=1e-12)
+
+
+def test_inverse_kinematics_of_huge_and_tiny_twists() -> None:
+    """Found in review: the at-ICR rule must neither overflow for huge twists nor steer the
+    wheels towards rounding noise for a command the limiter calls standstill."""
+    robot = paper_robot()
+    angles, speeds = inverse_kinematics(robot, Twist(1e160, 0.0, 0.0), (0.3,) * 4)
+    assert angles == (0.0,) * 4 and speeds == (1e160,) * 4
+    angles, speeds = inverse_kinematics(robot, Twist(0.0, 0.0, 1e155), (0.0,) * 4)
+    assert all(math.isfinite(a) for a in angles) and all(abs(s) > 1e154 for s in speeds)
+    noise = 0.3 - 0.1 - 0.1 - 0.1  # -2.8e-17: below the limiter's standstill (1e-12)
+    assert inverse_kinematics(robot, Twist(0.0, noise, 0.0), (0.3,) * 4) == ((0.3,) * 4, (0.0,) * 4)

@@ -139,7 +139,8 @@ def test_readme_example_output_is_real(
         if line.rstrip() in result.output:
             continue
         if timed:
-            pattern = re.escape(line.rstrip().rsplit(" ", 1)[0]) + r"\s+[0-9.]+$"
+            # The time column is right-aligned: a wider time takes the padding before it.
+            pattern = re.escape(re.sub(r"\s+[0-9.]+$", "", line.rstrip())) + r"\s+[0-9.]+$"
             if any(re.match(pattern, p) for p in printed):
                 continue
         raise AssertionError(f"README shows {line!r}; the command printed:\n{result.output}")

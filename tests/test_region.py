@@ -262,11 +262,65 @@ def test_candidate_search_matches_the_eager_search_to_the_last_bit(constraints, 
     )
 
 
+@st.composite
+def shared_border_sets(draw: st.DrawFn) -> tuple[WheelConstraint, ...]:
+    """Two wheels whose windows end at (or within 1e-7 rad of) the heading perpendicular to
+    the line through them: their border lines (nearly) coincide.  Plus 0-2 other wheels."""
+    phi = draw(st.floats(-math.pi, math.pi))
+    px, py = draw(st.floats(-1, 1)), draw(st.floats(-1, 1))
+    edge = phi + math.pi / 2
+    out = []
+    for along_line in draw(
+        st.lists(st.floats(-1, 1), min_size=2, max_size=2, unique=True).filter(
+            lambda xs: abs(xs[0] - xs[1]) > 0.05
+        )
+    ):
+        offset = draw(st.sampled_from([0.0, 1e-12, -1e-12, 1e-9, -1e-9, 1e-7, -1e-7]))
+        width = draw(st.floats(1e-6, 0.5))
+        lo, hi = (
+            (edge - width, edge + offset) if draw(st.booleans()) else (edge + offset, edge + width)
+        )
+        out.append(
+            WheelConstraint.make(
+                px + along_line * math.cos(phi), py + along_line * math.sin(phi), lo, hi
+            )
+        )
+    for _ in range(draw(st.integers(0, 2))):
+        centre = draw(st.floats(-4, 4))
+        out.append(
+            WheelConstraint.make(
+                draw(st.floats(-2, 2)),
+                draw(st.floats(-2, 2)),
+                centre - draw(st.floats(0, 0.4)),
+                centre + draw(st.floats(1e-6, 0.4)),
+            )
+        )
+    return tuple(out)
+
+
+def test_a_border_shared_by_two_wheels_does_not_cut_the_circle() -> None:
+    """Found in review: two wheels whose windows both end at pi/2 share a border line; along
+    it the other wheel's border function is rounding noise and once cut away the nearest
+    point (0.3218 rad), leaving 0.3611 rad.  Such problems go to the candidate search."""
+    h = math.pi / 2
+    constraints = (
+        WheelConstraint.make(-0.5, 0.5, h - 0.1, h),
+        WheelConstraint.make(-1.0, 0.5, h - 0.3, h),
+    )
+    target = (0.7071067811865475, 0.0, 0.7071067811865475)
+    found = closest_feasible(constraints, target)
+    assert found is not None
+    assert found[1] == pytest.approx(0.3217505543966423, abs=1e-12)
+    best_global = brute_closest(constraints, target, 200_000)
+    assert best_global is not None and found[1] <= best_global + 1e-9
+
+
 @given(
     st.one_of(
         constraint_sets(consistent=True),
         constraint_sets(consistent=False),
         symmetric_constraint_sets(),
+        shared_border_sets(),
     ),
     st.one_of(
         unit_vectors(),

@@ -25,6 +25,7 @@ from wmr_limit.robot import Robot
 
 __all__ = [
     "AT_ICR",
+    "STANDSTILL",
     "Twist",
     "icr_point",
     "icr_to_unit",
@@ -111,6 +112,9 @@ def icr_to_unit(
 AT_ICR = 1e-9
 """Wheel speed per unit scaled command size below which a wheel counts as at the ICR."""
 
+STANDSTILL = 1e-12
+"""Scaled command size ``|(vx, vy, L omega)|`` (m/s) below which a command counts as zero."""
+
 
 def nearest_equivalent_angle(angle: float, reference: float) -> float:
     """Of ``angle + k pi`` the one nearest ``reference`` (Eq. 8: a wheel drives both ways)."""
@@ -126,18 +130,20 @@ def inverse_kinematics(
     wheel speed takes the matching sign (Eq. 8).  A wheel at the ICR keeps its reference
     angle: any angle serves there.  "At the ICR" is the limiter's rule: a wheel speed below
     1e-9 of the scaled command size ``|(vx, vy, L omega)|`` (so a slow turn about a point
-    next to a wheel still steers that wheel, as the limiter expects).  Divide the speeds by
+    next to a wheel still steers that wheel, as the limiter expects), and every wheel when
+    that size is below 1e-12 (the limiter's standstill).  Divide the speeds by
     the wheel radius for the drive joints' angular speed (Eq. 7).
     """
     refs = reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
     angles = []
     speeds = []
-    scaled_omega = twist.omega * robot.length_scale
-    at_icr = AT_ICR * math.sqrt(twist.vx * twist.vx + twist.vy * twist.vy + scaled_omega**2)
+    size = math.hypot(twist.vx, twist.vy, twist.omega * robot.length_scale)
+    at_icr = AT_ICR * size
+    standstill = size < STANDSTILL
     for index in range(len(robot.wheels)):
         vx, vy = wheel_velocity(robot, twist, index)
         speed = math.hypot(vx, vy)
-        if speed < at_icr or speed == 0.0:
+        if standstill or speed < at_icr:
             angles.append(refs[index])
             speeds.append(0.0)
             continue

@@ -41,7 +41,7 @@ from math import atan2, cos, hypot, sin, sqrt
 from typing import Literal, NamedTuple
 
 from wmr_limit.errors import LimiterError
-from wmr_limit.kinematics import AT_ICR, Twist, unit_to_icr_point
+from wmr_limit.kinematics import AT_ICR, STANDSTILL, Twist, unit_to_icr_point
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
@@ -74,7 +74,7 @@ Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_viol
 
 SpeedRule = Literal["project", "paper"]
 
-_STANDSTILL = 1e-12  # scaled twist size (m/s) below which a command counts as zero
+_STANDSTILL = STANDSTILL  # scaled twist size (m/s) below which a command counts as zero
 _AT_ICR = AT_ICR  # wheel speed per unit command size below which a wheel is at the ICR
 _PI = math.pi
 

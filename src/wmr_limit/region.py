@@ -62,6 +62,9 @@ FEASIBILITY_TOLERANCE = 1e-9
 
 _TINY = 1e-12
 _PI = math.pi
+_PARALLEL_SQ = 1e-12
+"""Squared sine (1e-6 rad) of the angle below which a border counts as along another: the
+per-circle search leaves such problems to the candidate search."""
 
 
 class WheelConstraint(NamedTuple):
@@ -608,7 +611,9 @@ def _nearest(
     ends the search; on the others only ``|s|`` below the best point's counts, which often
     empties the admitted set after one or two wheels.  No point is built until the answer is
     known.  The admitted sets use exact signs; when no circle yields a point (an empty
-    region, or one so thin that rounding loses it, as with windows 1e-9 rad wide) the
+    region, or one so thin that rounding loses it, as with windows 1e-9 rad wide), when a
+    border runs within 1e-6 rad of the circle being searched (two wheels sharing a border
+    line: exact signs along it are noise) or when the answer fails the admission test, the
     candidate search :func:`_nearest_by_candidates`, with the admission tolerance, decides.
     Both find the same nearest distance; crossings of nearly parallel borders are
     ill-conditioned in either (about 1e-16 rad over the angle between them), so on exact
@@ -636,6 +641,8 @@ def _nearest(
         m0 = n1 * tw - n2 * ty  # n_i x t
         m1 = n2 * tx - n0 * tw
         m2 = n0 * ty - n1 * tx
+        # d^2 + e^2 of a border is (sin of its angle to this circle)^2 cos_i^2.
+        parallel = _PARALLEL_SQ * square
         f0 = a * n0 - tx  # minus the foot, unnormalised: a_i n_i - t
         f1 = a * n1 - ty
         f2 = a * n2 - tw
@@ -657,6 +664,10 @@ def _nearest(
             e1 = o0 * f0 + o1 * f1 + o2 * f2
             d2 = q0 * m0 + q1 * m1 + q2 * m2
             e2 = q0 * f0 + q1 * f1 + q2 * f2
+            if d1 * d1 + e1 * e1 < parallel or d2 * d2 + e2 * e2 < parallel:
+                # A border (nearly) along this circle: its sign here is rounding noise, or so
+                # close to the tolerance that exact signs and the admission test disagree.
+                return _nearest_by_candidates(wheels, normals, along, target, tolerance)
             # Wheel k admits the s where (s d1 - e1) (s d2 - e2) <= 0.
             if d1 != 0.0 and d2 != 0.0:
                 r1 = e1 / d1
