@@ -62,9 +62,9 @@ FEASIBILITY_TOLERANCE = 1e-9
 
 _TINY = 1e-12
 _PI = math.pi
-_PARALLEL_SQ = 1e-12
-"""Squared sine (1e-6 rad) of the angle below which a border counts as along another: the
-per-circle search leaves such problems to the candidate search."""
+_PARALLEL = 1e-6
+"""Sine of the angle (rad) below which a border counts as along another: the per-circle
+search leaves such problems to the candidate search."""
 
 
 class WheelConstraint(NamedTuple):
@@ -641,8 +641,8 @@ def _nearest(
         m0 = n1 * tw - n2 * ty  # n_i x t
         m1 = n2 * tx - n0 * tw
         m2 = n0 * ty - n1 * tx
-        # d^2 + e^2 of a border is (sin of its angle to this circle)^2 cos_i^2.
-        parallel = _PARALLEL_SQ * square
+        # (d, e) of a border is (sin of its angle to this circle) cos_i times a unit vector.
+        parallel = _PARALLEL * cos_i
         f0 = a * n0 - tx  # minus the foot, unnormalised: a_i n_i - t
         f1 = a * n1 - ty
         f2 = a * n2 - tw
@@ -664,7 +664,9 @@ def _nearest(
             e1 = o0 * f0 + o1 * f1 + o2 * f2
             d2 = q0 * m0 + q1 * m1 + q2 * m2
             e2 = q0 * f0 + q1 * f1 + q2 * f2
-            if d1 * d1 + e1 * e1 < parallel or d2 * d2 + e2 * e2 < parallel:
+            if (-parallel < d1 < parallel and -parallel < e1 < parallel) or (
+                -parallel < d2 < parallel and -parallel < e2 < parallel
+            ):
                 # A border (nearly) along this circle: its sign here is rounding noise, or so
                 # close to the tolerance that exact signs and the admission test disagree.
                 return _nearest_by_candidates(wheels, normals, along, target, tolerance)
