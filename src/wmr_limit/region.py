@@ -546,20 +546,7 @@ def _nearest_by_candidates(
         else:
             break
         if admitted:
-            # _admits, inlined (see there).
-            for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in wheels:
-                if hi - lo >= _PI:
-                    continue
-                vx = u0 - u2 * dy
-                vy = u1 + u2 * dx
-                g_lo = cos_lo * vy - sin_lo * vx
-                g_hi = cos_hi * vy - sin_hi * vx
-                if g_lo * g_hi <= 0.0:
-                    continue
-                slack = tolerance * math.hypot(vx, vy) + _TINY
-                if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
-                    admitted = False
-                    break
+            admitted = _admits(wheels, (u0, u1, u2), tolerance)
             if admitted:
                 if u0 * tx + u1 * ty + u2 * tw < 0:
                     u0, u1, u2 = -u0, -u1, -u2
