@@ -277,6 +277,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--closer-tol", type=float, default=1e-7, help="rad; SLSQP closer by more is reported"
     )
     parser.add_argument("--no-slsqp", action="store_true", help="skip the SLSQP comparison")
+    parser.add_argument(
+        "--least-violating",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also time N random disagreeing wheel states (the least-violating case; 0: skip)",
+    )
     args = parser.parse_args(argv)
 
     print("wmr-limit limiter benchmark")
@@ -335,6 +342,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     med_feasible = statistics.median(feasible_ns) / 1e3 if feasible_ns else math.nan
     med_infeasible = statistics.median(infeasible_ns) / 1e3 if infeasible_ns else math.nan
 
+    if args.least_violating > 0:
+        time_least_violating(limiter, args.least_violating, args.seed, args.repeat)
+
     ratio = math.nan
     ratio_multi = math.nan
     if not args.no_slsqp:
@@ -359,6 +369,21 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"   {verdict(ratio_multi >= TARGET_RATIO)}   (medians)"
         )
     return 0
+
+
+def time_least_violating(limiter: Limiter, count: int, seed: int, repeat: int) -> None:
+    """Random wheel angles at rest (the wheels disagree) and random commands, kept when the
+    limiter answers ``least_violating``: not reached in the closed loop, timed apart."""
+    rng = random.Random(seed + 2)
+    wheels = len(limiter.robot.wheels)
+    calls = []
+    while len(calls) < count:
+        state = WheelState.at_rest(wheels, [rng.uniform(-3.0, 3.0) for _ in range(wheels)])
+        desired = Twist(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-2.0, 2.0))
+        if limit_command(limiter, desired, state).case == "least_violating":
+            calls.append(functools.partial(limit_command, limiter, desired, state))
+    samples = [time_call(call, max(1, repeat // 5)) for call in calls]
+    print(summary("least_violating", samples))
 
 
 def compare_slsqp(
