@@ -15,6 +15,7 @@ from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
     WheelConstraint,
     _nearest_by_candidates,
+    _search_input,
     admits_all,
     closest_feasible,
     max_violation,
@@ -168,18 +169,9 @@ def test_icr_on_a_wheel_is_admitted_by_that_wheel() -> None:
 
 def search_input(
     constraints: tuple[WheelConstraint, ...], target: tuple[float, float, float]
-) -> tuple[
-    list[WheelConstraint],
-    list[tuple[float, float, float]],
-    list[float],
-    tuple[float, float, float],
-    float,
-]:
+) -> tuple[object, ...]:
     """The arguments of the private searches, as closest_feasible builds them."""
-    wheels = [c for c in constraints if not c.free]
-    normals = [c.normal(side) for c in wheels for side in ("lo", "hi")]
-    along = [n[0] * target[0] + n[1] * target[1] + n[2] * target[2] for n in normals]
-    return wheels, normals, along, target, 1e-9
+    return (*_search_input(constraints, target), target, 1e-9)
 
 
 def closest_eager(

@@ -74,8 +74,6 @@ Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_viol
 
 SpeedRule = Literal["project", "paper"]
 
-_STANDSTILL = STANDSTILL  # scaled twist size (m/s) below which a command counts as zero
-_AT_ICR = AT_ICR  # wheel speed per unit command size below which a wheel is at the ICR
 _PI = math.pi
 
 
@@ -219,21 +217,15 @@ class Limiter:
         self._offsets = tuple(
             ((w.position[0] - px) / scale, (w.position[1] - py) / scale) for w in robot.wheels
         )
-        self._steer_limits = tuple(
-            (w.limits.steer_rate, w.limits.steer_accel * period) for w in robot.wheels
-        )
-        self._max_rates = tuple(rmax for rmax, _ in self._steer_limits)
-        self._rate_steps = tuple(step for _, step in self._steer_limits)
         self._has_wheel_bounds = any(
             w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
             for w in robot.wheels
         )
-        # What the fused per-wheel pass reads, one tuple per wheel.
+        # What the per-wheel passes read, one tuple per wheel: steering rate limit (rad/s),
+        # rate step per tick (rad/s), offset in units of L, radius (m).
         self._pass_constants = tuple(
-            (rmax, step, dx, dy, radius)
-            for rmax, step, (dx, dy), radius in zip(
-                self._max_rates, self._rate_steps, self._offsets, self._radii, strict=True
-            )
+            (w.limits.steer_rate, w.limits.steer_accel * period, dx, dy, w.radius)
+            for w, (dx, dy) in zip(robot.wheels, self._offsets, strict=True)
         )
         self._reference_point = robot.reference_point
         self._previous: Twist | None = None
@@ -307,13 +299,13 @@ class Limiter:
                         model=self.options.window_model,
                     )
                 )
-                for angle, rate, (rmax, step) in zip(
-                    state.steer, state.steer_rate, self._steer_limits, strict=True
+                for angle, rate, (rmax, step, _, _, _) in zip(
+                    state.steer, state.steer_rate, self._pass_constants, strict=True
                 )
             )
         bounds = []
-        for angle, rate, rmax, step in zip(
-            state.steer, state.steer_rate, self._max_rates, self._rate_steps, strict=True
+        for angle, rate, (rmax, step, _, _, _) in zip(
+            state.steer, state.steer_rate, self._pass_constants, strict=True
         ):
             # Eq. 11-13 with Eq. 12 corrected; see wmr_limit.limits.steering_window.
             rate_lo = rate - step
@@ -393,14 +385,14 @@ class Limiter:
 
         wz = omega_des * scale
         size = math.sqrt(vx_des * vx_des + vy_des * vy_des + wz * wz)
-        if size < _STANDSTILL:
+        if size < STANDSTILL:
             # Hold the angles, braking the steering rate as hard as the window allows.
             bounds = self._window_bounds(state)
             period = self._period
             steer = tuple(b[4] + min(max(0.0, b[2]), b[3]) * period for b in bounds)
             zero = (0.0,) * n
             command = Twist(0.0, 0.0, 0.0)
-            moved = tuple(desired) != (0.0, 0.0, 0.0)  # below _STANDSTILL but not zero
+            moved = tuple(desired) != (0.0, 0.0, 0.0)  # below STANDSTILL but not zero
             return StepResult(
                 command,
                 desired,
@@ -479,7 +471,7 @@ class Limiter:
             wanted = size
         elif (
             options.speed_rule == "paper"
-            and math.hypot(vx_des, vy_des) > _STANDSTILL
+            and math.hypot(vx_des, vy_des) > STANDSTILL
             and math.hypot(chosen[0], chosen[1]) > 1e-9
         ):
             wanted = math.hypot(vx_des, vy_des) / math.hypot(chosen[0], chosen[1])
@@ -563,7 +555,7 @@ class Limiter:
             vx = ux - uw * dy
             vy = uy + uw * dx
             gain = hypot(vx, vy)
-            if gain < _AT_ICR:
+            if gain < AT_ICR:
                 on_wheel = True
                 steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
                 gains.append(0.0)
@@ -626,7 +618,7 @@ class Limiter:
             vx = ux - uw * dy
             vy = uy + uw * dx
             gain = hypot(vx, vy)
-            if gain < _AT_ICR:
+            if gain < AT_ICR:
                 on_wheel = True
                 steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
                 gains.append(0.0)
@@ -663,7 +655,7 @@ class Limiter:
         for i, wheel in enumerate(self.robot.wheels):
             slope = gains[i]
             gain = abs(slope)
-            if gain < _AT_ICR:
+            if gain < AT_ICR:
                 continue
             limits = wheel.limits
             if limits.wheel_speed is not None:

@@ -79,7 +79,6 @@ METHODS: tuple[Method, ...] = ("paper", "setpoint", "per-wheel", "axis", "none")
 MethodCase = Literal["setpoint", "per_wheel", "axis", "none"]
 """The ``case`` of a :class:`StepResult` from a method other than ``paper``."""
 
-_AT_ICR = AT_ICR  # wheel speed per unit scaled command size below which a wheel is at the ICR
 _CLAMPED = 1e-7  # rad a set value must be moved into its window to count as ``clamped``
 _PI = math.pi
 _ZERO = Twist(0.0, 0.0, 0.0)
@@ -420,11 +419,11 @@ class SetpointLimiter(_Method):
         for i, w in enumerate(windows):
             vx, vy = self._velocity(command, i)
             speed = math.hypot(vx, vy)
-            if speed <= _AT_ICR * size:
+            if speed <= AT_ICR * size:
                 # Any angle serves: turn towards the desired command's angle (or hold).
                 on_wheel = on_wheel or size > 0.0
                 tx, ty = self._velocity(target, i)
-                if math.hypot(tx, ty) > _AT_ICR * target_size > 0.0:
+                if math.hypot(tx, ty) > AT_ICR * target_size > 0.0:
                     angle = _branch(math.atan2(ty, tx), w)
                 else:
                     angle = w.base
@@ -557,7 +556,7 @@ class PerWheelLimiter(_Method):
         for i, (w, wheel) in enumerate(zip(windows, self._robot.wheels, strict=True)):
             vx, vy = self._velocity(desired, i)
             speed = math.hypot(vx, vy)
-            if speed <= _AT_ICR * size:
+            if speed <= AT_ICR * size:
                 if size > 0.0 and "icr_on_wheel" not in flags:
                     flags.append("icr_on_wheel")
                 steer_set.append(_clamp(w.base, w))

@@ -743,9 +743,10 @@ def _nearest(
     if norm < _TINY:
         return _nearest_by_candidates(wheels, normals, along, target, tolerance)
     u0, u1, u2 = u0 / norm, u1 / norm, u2 / norm
+    dot = u0 * tx + u1 * ty + u2 * tw
     if kind == "vertex":
-        cosine = abs(u0 * tx + u1 * ty + u2 * tw)
-    if u0 * tx + u1 * ty + u2 * tw < 0:
+        cosine = abs(dot)
+    if dot < 0:
         u0, u1, u2 = -u0, -u1, -u2
     if not _admits(wheels, (u0, u1, u2), tolerance):
         return _nearest_by_candidates(wheels, normals, along, target, tolerance)

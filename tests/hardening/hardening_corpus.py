@@ -29,6 +29,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 from typer.testing import CliRunner
 
+from ros_messages import joint_state, twist
 from wmr_limit.io import writers
 from wmr_limit.io._msgdefs import JOINT_STATE_MSGDEF, TWIST_MSGDEF
 from wmr_limit.io.base import CommandSample, WheelSample
@@ -278,22 +279,6 @@ def json_mcap(
                 channels[topic] = writer.register_channel(topic, "json", schema)
             writer.add_message(channels[topic], log_time=stamp, data=data, publish_time=stamp)
         writer.finish()  # type: ignore[no-untyped-call]
-
-
-def twist(vx: float, vy: float = 0.0, omega: float = 0.0) -> dict[str, Any]:
-    return {"linear": {"x": vx, "y": vy, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": omega}}
-
-
-def joint_state(
-    names: Sequence[str], position: Sequence[float], velocity: Sequence[float]
-) -> dict[str, Any]:
-    return {
-        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
-        "name": list(names),
-        "position": list(position),
-        "velocity": list(velocity),
-        "effort": [],
-    }
 
 
 def drive_messages(

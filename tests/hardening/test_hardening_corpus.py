@@ -71,6 +71,14 @@ def ok(pattern: str | None = None) -> dict[int, str | None]:
     return {0: pattern}
 
 
+def same_error(
+    kind: str, name: str, build: Callable[[Path], Path], pattern: str, **options: Any
+) -> Case:
+    """A case that info and stats (and so replay) reject with the same error."""
+    expect = err(pattern)
+    return Case(kind, name, build, expect, expect, **options)
+
+
 # -- the corpus ---------------------------------------------------------------------------------
 
 
@@ -83,75 +91,65 @@ def empty_and_not_a_log() -> list[Case]:
         for name in ("empty.mcap", "empty.csv", "empty")
     ]
     cases += [
-        Case(
+        same_error(
             "empty",
             "blank-lines.csv",
             text_file("blank.csv", "\n\n   \n"),
-            err("no 't' column"),
-            err("no 't' column"),
+            "no 't' column",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "garbage.mcap",
             bytes_file("garbage.mcap", b"\x01" + garbage),
-            err("does not start with the MCAP magic"),
-            err("does not start with the MCAP magic"),
+            "does not start with the MCAP magic",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "garbage.bin",
             bytes_file("garbage.bin", b"\x01" + garbage),
-            err("not a log wmr-limit can read"),
-            err("not a log wmr-limit can read"),
+            "not a log wmr-limit can read",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "sqlite.db3",
             bytes_file("bag.db3", b"SQLite format 3\x00" + garbage),
-            err("SQLite.*ros2 bag convert"),
-            err("SQLite.*ros2 bag convert"),
+            "SQLite.*ros2 bag convert",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "zstd-file",
             bytes_file("log.mcap.zst", b"\x28\xb5\x2f\xfd" + garbage),
-            err("zstd -d"),
-            err("zstd -d"),
+            "zstd -d",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "text-without-t",
             text_file("notes.csv", "time,speed\n1,2\n"),
-            err("has no 't' column"),
-            err("has no 't' column"),
+            "has no 't' column",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "escape-codes-in-header",
             text_file("esc.csv", "\x1b[31mred,\x1b]0;title\x07\n1,2\n"),
-            err(r"first row \(\\x1b.*has no 't' column"),
-            err(r"first row \(\\x1b.*has no 't' column"),
+            r"first row \(\\x1b.*has no 't' column",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "latin-1-csv",
             bytes_file("latin1.csv", b"t,vx,vy,omega\n0,1,0,0 # caf\xe9\n"),
-            err("not UTF-8 text.*save the CSV as UTF-8"),
-            err("not UTF-8 text.*save the CSV as UTF-8"),
+            "not UTF-8 text.*save the CSV as UTF-8",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "nul-in-csv",
             bytes_file("nul.csv", b"t,vx,vy,omega\n0,1,0\x00,0\n"),
-            err("not a log wmr-limit can read"),
-            err("not a log wmr-limit can read"),
+            "not a log wmr-limit can read",
         ),
-        Case(
+        same_error(
             "not-a-log",
             "missing-file",
             lambda folder: folder / "nope.mcap",
-            err("no such file"),
-            err("no such file"),
+            "no such file",
         ),
         Case(
             "not-a-log",
@@ -160,12 +158,11 @@ def empty_and_not_a_log() -> list[Case]:
             err("rosbag2 bag with a metadata.yaml"),
             err("folder has no .mcap or .csv logs"),
         ),
-        Case(
+        same_error(
             "not-a-log",
             "metadata-only",
             lambda folder: _metadata_only(folder),
-            err("holds no .mcap files"),
-            err("holds no .mcap files"),
+            "holds no .mcap files",
         ),
     ]
     return cases
@@ -316,12 +313,11 @@ def topics() -> list[Case]:
     no_cmd = err(r"no command topic '/cmd_vel' in the log; it has /joint_states")
     return [
         Case("topics", "no-command-topic", ros2_case_file("a.mcap", states_only), no_cmd, no_cmd),
-        Case(
+        same_error(
             "topics",
             "other-command-topic-given",
             ros2_case_file("a.mcap", drive_messages()),
-            err("no command topic '/nope'.*--cmd-topic"),
-            err("no command topic '/nope'.*--cmd-topic"),
+            "no command topic '/nope'.*--cmd-topic",
             args=("--cmd-topic", "/nope"),
             info_args=("--cmd-topic", "/nope"),
         ),
@@ -340,12 +336,11 @@ def topics() -> list[Case]:
             err("--state log needs measured wheel states.*--state sim"),
             args=("--state", "log"),
         ),
-        Case(
+        same_error(
             "topics",
             "state-topic-given-missing",
             ros2_case_file("a.mcap", drive_messages()),
-            err("no wheel-state topic '/nope'.*--state-topic"),
-            err("no wheel-state topic '/nope'.*--state-topic"),
+            "no wheel-state topic '/nope'.*--state-topic",
             args=("--state-topic", "/nope"),
             info_args=("--state-topic", "/nope"),
         ),
@@ -356,26 +351,23 @@ def topics() -> list[Case]:
             ok("no wheel states read: topic '/joint_states' is not in the log, but /js"),
             ok("no wheel states read: topic '/joint_states' is not in the log, but /js"),
         ),
-        Case(
+        same_error(
             "topics",
             "newline-in-topic-name",
             ros2_case_file("a.mcap", newline_topic),
-            err(r"no command topic '/cmd_vel'.*/a\\nb"),
-            err(r"no command topic '/cmd_vel'.*/a\\nb"),
+            r"no command topic '/cmd_vel'.*/a\\nb",
         ),
-        Case(
+        same_error(
             "topics",
             "json-no-command-topic",
             json_case_file("j.mcap", [m for m in json_drive() if m[0] == "/wmr/wheels"]),
-            err(r"no command topic '/wmr/cmd' in the log; it has /wmr/wheels"),
-            err(r"no command topic '/wmr/cmd' in the log; it has /wmr/wheels"),
+            r"no command topic '/wmr/cmd' in the log; it has /wmr/wheels",
         ),
-        Case(
+        same_error(
             "topics",
             "json-no-command-topic-given",
             json_case_file("j.mcap", json_drive()),
-            err(r"no command topic '/nope' in the log; it has /wmr/cmd"),
-            err(r"no command topic '/nope' in the log; it has /wmr/cmd"),
+            r"no command topic '/nope' in the log; it has /wmr/cmd",
             args=("--cmd-topic", "/nope"),
             info_args=("--cmd-topic", "/nope"),
         ),
@@ -401,26 +393,23 @@ def types() -> list[Case]:
     string = {"data": "hello"}
     js = joint_state(JOINTS, [0.0] * 8, [0.0] * 8)
     return [
-        Case(
+        same_error(
             "types",
             "string-on-cmd_vel",
             retyped("/cmd_vel", "std_msgs/msg/String", string),
-            err("command topic '/cmd_vel' carries std_msgs/msg/String, cdr, expected"),
-            err("command topic '/cmd_vel' carries std_msgs/msg/String, cdr, expected"),
+            "command topic '/cmd_vel' carries std_msgs/msg/String, cdr, expected",
         ),
-        Case(
+        same_error(
             "types",
             "jointstate-on-cmd_vel",
             retyped("/cmd_vel", "sensor_msgs/msg/JointState", js),
-            err("carries sensor_msgs/msg/JointState.*the log has no topic of that type"),
-            err("carries sensor_msgs/msg/JointState.*the log has no topic of that type"),
+            "carries sensor_msgs/msg/JointState.*the log has no topic of that type",
         ),
-        Case(
+        same_error(
             "types",
             "twist-on-joint_states",
             retyped("/joint_states", "geometry_msgs/msg/Twist", twist(1.0)),
-            err("wheel-state topic '/joint_states' carries geometry_msgs/msg/Twist"),
-            err("wheel-state topic '/joint_states' carries geometry_msgs/msg/Twist"),
+            "wheel-state topic '/joint_states' carries geometry_msgs/msg/Twist",
         ),
         Case(
             "types",
@@ -601,26 +590,23 @@ def values() -> list[Case]:
         Case("values", "csv-inf-omega", csv_cell(3, "-inf"), csv_not_finite, csv_not_finite),
         Case("values", "csv-nan-steer", csv_cell(4, "NaN"), csv_not_finite, csv_not_finite),
         Case("values", "csv-1e9-vx", csv_cell(1, "1e9"), OK, OK),
-        Case(
+        same_error(
             "values",
             "csv-1e30-vx",
             csv_cell(1, "1e30"),
-            err(r"line 9, column 'vx': value 1e30 is beyond \+-1e\+20"),
-            err(r"line 9, column 'vx': value 1e30 is beyond \+-1e\+20"),
+            r"line 9, column 'vx': value 1e30 is beyond \+-1e\+20",
         ),
-        Case(
+        same_error(
             "values",
             "csv-1e4-rad-steer",
             csv_cell(4, "1e4"),
-            err(r"column 'steer_fl': steering angle 1e4 is beyond \+-1000 rad"),
-            err(r"column 'steer_fl': steering angle 1e4 is beyond \+-1000 rad"),
+            r"column 'steer_fl': steering angle 1e4 is beyond \+-1000 rad",
         ),
-        Case(
+        same_error(
             "values",
             "csv-not-a-number",
             csv_cell(2, "fast"),
-            err(r"line 9, column 'vy': 'fast' is not a number"),
-            err(r"line 9, column 'vy': 'fast' is not a number"),
+            r"line 9, column 'vy': 'fast' is not a number",
         ),
         Case(
             "values",
@@ -643,12 +629,11 @@ def timestamps() -> list[Case]:
     duplicate_rows = csv_text([f"{1 + 0.05 * (k // 2):.2f},0.5,0,{0.01 * k}" for k in range(40)])
     ns_rows = csv_text([f"{1_700_000_000_000_000_000 + k * 50_000_000},0.5,0,0" for k in range(5)])
     return [
-        Case(
+        same_error(
             "timestamps",
             "csv-backwards",
             text_file("log.csv", csv_text(["1.0,0.5,0,0", "1.05,0.5,0,0", "1.02,0.5,0,0"])),
-            err(r"line 4, column 't': t = 1.02 s is earlier than the row before.*sort the rows"),
-            err(r"line 4, column 't': t = 1.02 s is earlier than the row before.*sort the rows"),
+            r"line 4, column 't': t = 1.02 s is earlier than the row before.*sort the rows",
         ),
         Case(
             "timestamps",
@@ -693,12 +678,11 @@ def timestamps() -> list[Case]:
             OK,
             err(r"commands span 1e\+09 s .*a timestamp is probably wrong"),
         ),
-        Case(
+        same_error(
             "timestamps",
             "csv-nanoseconds",
             text_file("ns.csv", ns_rows),
-            err(r"line 2, column 't': t = \d+ is beyond \+-1e\+11 s; give t in seconds"),
-            err(r"line 2, column 't': t = \d+ is beyond \+-1e\+11 s; give t in seconds"),
+            r"line 2, column 't': t = \d+ is beyond \+-1e\+11 s; give t in seconds",
         ),
         Case(
             "timestamps",
@@ -730,12 +714,11 @@ def tiny() -> list[Case]:
             OK,
             OK,
         ),
-        Case(
+        same_error(
             "tiny",
             "ros2-one-state-no-command",
             ros2_case_file("one.mcap", [m for m in drive_messages(1) if m[0] != "/cmd_vel"]),
-            err(r"no command topic '/cmd_vel'"),
-            err(r"no command topic '/cmd_vel'"),
+            r"no command topic '/cmd_vel'",
         ),
         Case(
             "tiny",
@@ -782,40 +765,35 @@ def gaps() -> list[Case]:
 def csv_layout() -> list[Case]:
     only_t = csv_text(["1.0,0.5,0,0", "1.05,,,", "1.1,0.5,0,0", "1.15,,,"])
     return [
-        Case(
+        same_error(
             "csv",
             "short-row",
             text_file("log.csv", csv_text(["1.0,0.5,0,0", "1.05,0.5,0"])),
-            err(r"line 3: the row has 3 cells, the header 4 columns"),
-            err(r"line 3: the row has 3 cells, the header 4 columns"),
+            r"line 3: the row has 3 cells, the header 4 columns",
         ),
-        Case(
+        same_error(
             "csv",
             "duplicate-column",
             text_file("log.csv", csv_text(["1,2,3,4,5"], header="t,vx,vy,omega,vx")),
-            err(r"column 'vx' appears twice"),
-            err(r"column 'vx' appears twice"),
+            r"column 'vx' appears twice",
         ),
-        Case(
+        same_error(
             "csv",
             "missing-omega",
             text_file("log.csv", csv_text(["1,2,3"], header="t,vx,vy")),
-            err(r"missing command column\(s\) omega"),
-            err(r"missing command column\(s\) omega"),
+            r"missing command column\(s\) omega",
         ),
-        Case(
+        same_error(
             "csv",
             "unknown-wheel-column",
             text_file("log.csv", csv_text(["1,2,3,4,5"], header="t,vx,vy,omega,steer_xx")),
-            err(r"column\(s\) steer_xx name wheels the robot does not have"),
-            err(r"column\(s\) steer_xx name wheels the robot does not have"),
+            r"column\(s\) steer_xx name wheels the robot does not have",
         ),
-        Case(
+        same_error(
             "csv",
             "partial-command",
             text_file("log.csv", csv_text(["1.0,0.5,,0"])),
-            err(r"column 'vy': the row has a command but this cell is empty"),
-            err(r"column 'vy': the row has a command but this cell is empty"),
+            r"column 'vy': the row has a command but this cell is empty",
         ),
         Case(
             "csv",
@@ -824,12 +802,11 @@ def csv_layout() -> list[Case]:
             OK,
             ok(r"skipped 2 rows with only t \(first at line 3\)"),
         ),
-        Case(
+        same_error(
             "csv",
             "unterminated-quote",
             text_file("log.csv", 't,vx,vy,omega\n1.0,0.5,0,0\n1.1,"0.5,0,0\n'),
-            err(r"line 3: the row has 2 cells|not valid CSV|is not a number"),
-            err(r"line 3: the row has 2 cells|not valid CSV|is not a number"),
+            r"line 3: the row has 2 cells|not valid CSV|is not a number",
         ),
     ]
 

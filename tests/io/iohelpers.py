@@ -8,6 +8,8 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from numpy.testing import assert_allclose
 
+from ros_messages import joint_state as joint_state
+from ros_messages import twist as twist
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.robot import Robot, paper_robot
 
@@ -100,22 +102,6 @@ DEFS = {
     "sensor_msgs/msg/JointState": JOINT_STATE_DEF,
     "std_msgs/msg/String": STRING_DEF,
 }
-
-
-def twist(vx: float, vy: float = 0.0, omega: float = 0.0) -> dict[str, object]:
-    return {"linear": {"x": vx, "y": vy, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": omega}}
-
-
-def joint_state(
-    names: Sequence[str], position: Sequence[float], velocity: Sequence[float]
-) -> dict[str, object]:
-    return {
-        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""},
-        "name": list(names),
-        "position": list(position),
-        "velocity": list(velocity),
-        "effort": [],
-    }
 
 
 def write_ros2(path: object, messages: Iterable[tuple[str, str, object, int]]) -> None:

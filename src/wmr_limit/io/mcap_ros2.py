@@ -105,30 +105,18 @@ class McapRos2Reader(McapReaderBase):
         self._factories: dict[int, DecoderFactory] = {}
         self._steer_joints = tuple(w.steer_joint for w in robot.wheels)
         self._drive_joints = tuple(w.drive_joint for w in robot.wheels)
-        if path.is_dir():
-            files = rosbag2_files(path)
-            super().__init__(
-                path,
-                robot,
-                format="rosbag2",
-                files=files,
-                cmd_topic=cmd_topic,
-                state_topic=state_topic,
-                strict=strict,
-                validate_crc=validate_crc,
-                notes=notes,
-            )
-        else:
-            super().__init__(
-                path,
-                robot,
-                format="mcap-ros2",
-                cmd_topic=cmd_topic,
-                state_topic=state_topic,
-                strict=strict,
-                validate_crc=validate_crc,
-                notes=notes,
-            )
+        files = rosbag2_files(path) if path.is_dir() else None  # None: the file itself
+        super().__init__(
+            path,
+            robot,
+            format="rosbag2" if files is not None else "mcap-ros2",
+            files=files,
+            cmd_topic=cmd_topic,
+            state_topic=state_topic,
+            strict=strict,
+            validate_crc=validate_crc,
+            notes=notes,
+        )
 
     # -- types ------------------------------------------------------------------------------
 

@@ -22,7 +22,7 @@ import math
 import struct
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import IO, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -389,20 +389,16 @@ class _Ros2McapWriter(Ros2Writer):
 
     Its ``__init__`` starts the file with a library string naming the installed mcap and
     mcap-ros2-support versions, so the bytes would change with them.  This sets up the same
-    state and starts the file with our fixed strings; ``register_msgdef`` and
-    ``write_message`` are the package's, unchanged.  (tests/io checks the header.)
+    state around an MCAP writer already started with our fixed strings (:func:`_mcap_output`);
+    ``register_msgdef`` and ``write_message`` are the package's, unchanged.  (tests/io checks
+    the header.)
     """
 
-    def __init__(
-        self, output: IO[bytes], *, chunk_size: int, compression: CompressionType, profile: str
-    ) -> None:
-        self._writer = McapWriter(
-            output, chunk_size=chunk_size, compression=compression, enable_crcs=True
-        )
+    def __init__(self, writer: McapWriter) -> None:
+        self._writer = writer
         self._encoders = {}
         self._channel_ids = {}
         self._finished = False
-        self._writer.start(profile=profile, library=LIBRARY)
 
     @property
     def mcap(self) -> McapWriter:
@@ -427,12 +423,10 @@ def _mcap_output(
 def _ros2_output(
     path: Path | str, *, chunk_size: int, compression: Compression, profile: str
 ) -> Iterator[_Ros2McapWriter]:
-    with atomic_path(path) as temporary, temporary.open("wb") as stream:
-        writer = _Ros2McapWriter(
-            stream, chunk_size=chunk_size, compression=_COMPRESSION[compression], profile=profile
-        )
-        yield writer
-        writer.finish()  # type: ignore[no-untyped-call]
+    with _mcap_output(
+        path, chunk_size=chunk_size, compression=compression, profile=profile
+    ) as writer:
+        yield _Ros2McapWriter(writer)
 
 
 def _json_channel(writer: McapWriter, topic: str, name: str, schema: dict[str, Any]) -> int:
