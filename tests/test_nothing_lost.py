@@ -8,13 +8,14 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.robot import Robot, paper_robot
-from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX
+from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX, load_run
 from wmr_limit.samples import DURATION, fig9_log
 
 
@@ -67,14 +68,28 @@ def command(log: Path, out: Path, *extra: str) -> list[str]:
     ]
 
 
-def run_and_signal(args: list[str], after: float, signum: int) -> int:
+def signal_when(args: list[str], ready: Callable[[], bool], signum: int) -> int:
+    """Start ``args``, send ``signum`` as soon as ``ready()`` holds, return the exit code.
+
+    Signalling on an observed state rather than after a fraction of a timed run keeps the
+    test deterministic on a loaded machine: a signal sent after a fixed delay may land
+    before the handler is installed or after the outputs are complete.
+    """
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    time.sleep(after)
-    process.send_signal(signum)
+    deadline = time.monotonic() + 120
+    while process.poll() is None and not ready():
+        assert time.monotonic() < deadline, "the replay never reached the state to signal in"
+        time.sleep(0.001)
+    if process.poll() is None:
+        process.send_signal(signum)
     _, err = process.communicate(timeout=120)
     assert b"Traceback" not in err, err.decode()
     return process.returncode
+
+
+def staged_files(out: Path) -> list[Path]:
+    return [f for stage in out.glob(f"{STAGING_PREFIX}*") for f in stage.iterdir()]
 
 
 def assert_no_output(out: Path) -> None:
@@ -85,26 +100,36 @@ def assert_no_output(out: Path) -> None:
     assert not any(n.startswith(STAGING_PREFIX) for n in names), names
 
 
+def assert_complete_run(out: Path) -> None:
+    names = {p.name for p in out.iterdir()}
+    assert names == set(OUTPUT_FILES), names
+    assert load_run(out).stats["ticks"] > 0
+
+
 @pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_interrupted_replay_leaves_nothing_and_force_recovers(
-    long_log: Path, tmp_path: Path
+    long_log: Path, tmp_path: Path, signum: int
 ) -> None:
     before = sha(long_log)
-    # A full run first, to know how long it takes and where the writing starts.
-    started = time.perf_counter()
-    full = subprocess.run(command(long_log, tmp_path / "full"), capture_output=True, check=False)
-    duration = time.perf_counter() - started
-    assert full.returncode == 0, full.stderr.decode()
-    for fraction, signum in ((0.3, signal.SIGTERM), (0.9, signal.SIGINT), (0.97, signal.SIGTERM)):
-        out = tmp_path / f"cut_{fraction}"
-        code = run_and_signal(command(long_log, out), duration * fraction, signum)
-        if code == 0:
-            continue  # it finished before the signal came: nothing to check
-        assert code == 130, code
+    # While replaying: the output folder exists (checked and created), nothing is staged yet.
+    out = tmp_path / "replaying"
+    code = signal_when(command(long_log, out), out.exists, signum)
+    assert code == 130, code
+    assert_no_output(out)
+    # While writing: the first file is staged.  The rest (trace.csv above all) takes long
+    # enough that the signal lands before the rename, but should the writing win the race,
+    # the folder must hold the whole run and nothing else.
+    out = tmp_path / "writing"
+    code = signal_when(command(long_log, out), lambda: bool(staged_files(out)), signum)
+    if code == 130:
         assert_no_output(out)
+    else:
+        assert_complete_run(out)
+    for out in (tmp_path / "replaying", tmp_path / "writing"):
         again = subprocess.run(command(long_log, out, "--force"), capture_output=True, check=False)
         assert again.returncode == 0, again.stderr.decode()
-        assert (out / "run.json").is_file()
+        assert_complete_run(out)
     assert sha(long_log) == before
 
 
