@@ -12,9 +12,12 @@ Run:  python benchmarks/bench_limiter.py [--problems N] [--repeat R] [--seed S] 
 3. Solve the infeasible problems again with scipy's SLSQP: minimise ``1 - (u . u*)^2`` (the
    angle between homogeneous ICRs, monotonically) over unit ``u`` subject to every wheel's
    window, ``-g_lo(u) g_hi(u) >= 0`` with ``g(beta) = n(beta) . u`` (see wmr_limit.region),
-   analytic gradients, from several starts (u*, the limiter's answer perturbed).  Report
-   the time ratio and every problem where SLSQP found a feasible point closer than the
-   limiter's (beyond ``--closer-tol`` rad) or found no feasible point at all.
+   analytic gradients.  Two protocols give the time baseline, neither knowing the answer:
+   one solve from u*, and restarts until feasible (u*, then u* plus growing noise, at most
+   ``--restarts`` solves, their times summed).  Two more starts at the limiter's answer
+   plus noise check that no nearby local minimum is closer; their times are reported but
+   are no baseline.  Report the time ratios and every problem where SLSQP found a feasible
+   point closer than the limiter's (beyond ``--closer-tol`` rad) or none at all.
 
 This is a report, not a test: it always exits 0 and prints PASS/MISS per target.
 """
@@ -276,6 +279,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--closer-tol", type=float, default=1e-7, help="rad; SLSQP closer by more is reported"
     )
+    parser.add_argument(
+        "--restarts",
+        type=int,
+        default=6,
+        help="most SLSQP solves per problem in the restart-until-feasible protocol (6)",
+    )
     parser.add_argument("--no-slsqp", action="store_true", help="skip the SLSQP comparison")
     parser.add_argument(
         "--least-violating",
@@ -345,28 +354,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.least_violating > 0:
         time_least_violating(limiter, args.least_violating, args.seed, args.repeat)
 
-    ratio = math.nan
-    ratio_multi = math.nan
+    ratios: dict[str, float] = {}
     if not args.no_slsqp:
-        ratio, ratio_multi = compare_slsqp(limiter, problems, infeasible_ns, args)
+        ratios = compare_slsqp(limiter, problems, infeasible_ns, args)
 
     print("\ntargets:")
     print(
-        f"  feasible tick median   {med_feasible:8.2f} us <= {TARGET_FEASIBLE_US:g} us"
+        f"  {'feasible tick median':<31}{med_feasible:8.2f} us <= {TARGET_FEASIBLE_US:g} us"
         f"   {verdict(med_feasible <= TARGET_FEASIBLE_US)}"
     )
     print(
-        f"  infeasible tick median {med_infeasible:8.2f} us <= {TARGET_INFEASIBLE_US:g} us"
+        f"  {'infeasible tick median':<31}{med_infeasible:8.2f} us <= {TARGET_INFEASIBLE_US:g} us"
         f"   {verdict(med_infeasible <= TARGET_INFEASIBLE_US)}"
     )
-    if not args.no_slsqp:
+    for name, ratio in ratios.items():
         print(
-            f"  SLSQP (start u*) / lim. {ratio:7.1f} x  >= {TARGET_RATIO:g} x"
+            f"  {name + ' / limiter':<33}{ratio:6.1f} x  >= {TARGET_RATIO:g} x"
             f"   {verdict(ratio >= TARGET_RATIO)}   (medians)"
-        )
-        print(
-            f"  SLSQP (3 starts) / lim. {ratio_multi:7.1f} x  >= {TARGET_RATIO:g} x"
-            f"   {verdict(ratio_multi >= TARGET_RATIO)}   (medians)"
         )
     return 0
 
@@ -391,9 +395,11 @@ def compare_slsqp(
     problems: Sequence[Problem],
     infeasible_ns: Sequence[float],
     args: argparse.Namespace,
-) -> tuple[float, float]:
-    """SLSQP on the infeasible problems: timing ratio, closer points, failures."""
+) -> dict[str, float]:
+    """SLSQP on the infeasible problems: closer points, failures, and the time ratios of the
+    two baselines that do not know the answer (one solve from u*, restarts until feasible)."""
     rng = random.Random(args.seed + 1)
+    restart_rng = random.Random(args.seed + 3)
     tolerance = limiter.options.tolerance
     chosen = [p for p in problems if p.result.case in ("edge", "vertex", "least_violating")]
     if args.slsqp_problems > 0:
@@ -401,6 +407,9 @@ def compare_slsqp(
     start_names = ("u*", "u+1e-3", "u+3e-2")
     single_ns: list[float] = []  # one SLSQP run from the desired ICR
     multi_ns: list[float] = []  # all three starts
+    restart_ns: list[float] = []  # from u*, then u* + growing noise, until feasible
+    restart_solves: list[int] = []
+    restart_unsolved = 0
     closer: list[tuple[Problem, float, tuple[float, ...]]] = []
     failed: list[Problem] = []
     start_failures = dict.fromkeys(start_names, 0)
@@ -414,6 +423,7 @@ def compare_slsqp(
         starts = (tuple(target), perturbed(mine, 1e-3, rng), perturbed(mine, 3e-2, rng))
         best: tuple[float, tuple[float, ...]] | None = None
         total = 0.0
+        single_feasible = False
         for name, start in zip(start_names, starts, strict=True):
             solve = functools.partial(
                 slsqp_closest, constraints, target, start, maxiter=args.slsqp_maxiter
@@ -426,7 +436,10 @@ def compare_slsqp(
             u = solve()[0]
             point = (float(u[0]), float(u[1]), float(u[2]))
             finite = all(math.isfinite(c) for c in point)
-            if not (finite and admits_all(constraints, point, tolerance)):
+            feasible = finite and admits_all(constraints, point, tolerance)
+            if name == "u*":
+                single_feasible = feasible
+            if not feasible:
                 start_failures[name] += 1
                 continue
             d = angle(point, target)
@@ -435,6 +448,12 @@ def compare_slsqp(
             if best is None or d < best[0]:
                 best = (d, point)
         multi_ns.append(total)
+        elapsed, solves, solved = restarts_until_feasible(
+            constraints, target, single_ns[-1], single_feasible, restart_rng, args, tolerance
+        )
+        restart_ns.append(elapsed)
+        restart_solves.append(solves)
+        restart_unsolved += not solved
         if p.result.case == "least_violating":
             if best is None:
                 empty_agree += 1
@@ -451,7 +470,13 @@ def compare_slsqp(
         " + 1e-3 and + 3e-2 noise; analytic gradients):"
     )
     print(summary("SLSQP, start u*", single_ns))
-    print(summary("SLSQP, 3 starts", multi_ns))
+    print(summary("SLSQP, until feasible", restart_ns))
+    print(summary("SLSQP, 3 starts", multi_ns) + "   (2 at the answer: a check, no baseline)")
+    print(
+        f"  until feasible: {sum(restart_solves)} solves for {len(restart_solves)} problems,"
+        f" at most {max(restart_solves, default=0)}; unsolved after {args.restarts}:"
+        f" {restart_unsolved}"
+    )
     print(
         "  starts without a feasible result: "
         + ", ".join(f"{name}={count}" for name, count in start_failures.items())
@@ -475,9 +500,43 @@ def compare_slsqp(
     for p in failed[:5]:
         print(f"    FAILED: desired={tuple(p.desired)} steer={tuple(p.state.steer)}")
     if not single_ns or not infeasible_ns:
-        return math.nan, math.nan
+        return {}
     mine_ns = statistics.median(infeasible_ns)
-    return statistics.median(single_ns) / mine_ns, statistics.median(multi_ns) / mine_ns
+    return {
+        "SLSQP (start u*)": statistics.median(single_ns) / mine_ns,
+        "SLSQP (until feasible)": statistics.median(restart_ns) / mine_ns,
+    }
+
+
+def restarts_until_feasible(
+    constraints: Sequence[WheelConstraint],
+    target: Sequence[float],
+    first_ns: float,
+    first_feasible: bool,
+    rng: random.Random,
+    args: argparse.Namespace,
+    tolerance: float,
+) -> tuple[float, int, bool]:
+    """A user's reliable SLSQP: the solve from u* (already timed), then u* plus noise of
+    0.1, 0.2, 0.4, ... until a solve ends feasible.  Returns the summed time (ns), the
+    number of solves and whether one ended feasible."""
+    elapsed, solves, scale = first_ns, 1, 0.1
+    feasible = first_feasible
+    while not feasible and solves < args.restarts:
+        start = perturbed(target, scale, rng)
+        solve = functools.partial(
+            slsqp_closest, constraints, target, start, maxiter=args.slsqp_maxiter
+        )
+        solve()  # warm-up
+        elapsed += time_call(solve, args.slsqp_repeat)
+        solves += 1
+        scale *= 2.0
+        u = solve()[0]
+        point = (float(u[0]), float(u[1]), float(u[2]))
+        feasible = all(math.isfinite(c) for c in point) and admits_all(
+            constraints, point, tolerance
+        )
+    return elapsed, solves, feasible
 
 
 if __name__ == "__main__":

@@ -1,0 +1,141 @@
+"""Where an infeasible tick's time goes: the limiter's parts timed one by one.
+
+Run:  python benchmarks/breakdown_limiter.py [--problems N] [--repeat R] [--seed S]
+
+On the infeasible problems ``bench_limiter.py`` records (the same seed gives the same
+problems), it times, as the median over problems of the median of ``--repeat`` calls:
+
+* the whole tick (``Limiter._limit``, what ``limit_command`` runs);
+* the fused window pass (windows, heading and cheap check; it stops steering at the first
+  wheel whose window misses);
+* the border normals (``Limiter._borders``);
+* the closest-point search on its own (``region._nearest``, inputs prepared beforehand);
+* the set values for the chosen ICR (``Limiter._steering``);
+* the whole tick again with the search's answer looked up instead of computed, and with
+  the normals skipped as well: the whole minus these is what the search and the normals
+  cost inside a tick, where the rest of the tick's code runs between them (more than on
+  their own: the standalone figures repeat one call on warm caches and branch history).
+
+A report for deciding where to work; it uses private functions and always exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import gc
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import wmr_limit.limiter as limiter_module
+from wmr_limit import Limiter, paper_robot
+from wmr_limit.region import _nearest
+
+Vec3 = tuple[float, float, float]
+
+
+def time_ns(call: Callable[[], object], repeat: int) -> float:
+    """Median of ``repeat`` timed calls, ns."""
+    clock = time.perf_counter_ns
+    samples = []
+    for _ in range(repeat):
+        start = clock()
+        call()
+        samples.append(clock() - start)
+    return sorted(samples)[repeat // 2]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--problems", type=int, default=4000, help="recorded ticks (4000)")
+    parser.add_argument("--repeat", type=int, default=7, help="timed calls per part (7)")
+    parser.add_argument("--seed", type=int, default=2026, help="path generator seed")
+    args = parser.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_limiter  # the problem recorder, beside this script
+
+    limiter = Limiter(paper_robot())
+    if limiter.options.window_model != "corrected":
+        raise SystemExit("the breakdown follows the corrected window model's path")
+    tolerance = limiter.options.tolerance
+    problems = [
+        p
+        for p in bench_limiter.record_problems(limiter, args.problems, args.seed)
+        if p.result.case in ("edge", "vertex")
+    ]
+    # Per problem: the target and size as _limit forms them, the windows, the search input.
+    prepared: list[tuple[Any, Vec3, float, Any, Any]] = []
+    for p in problems:
+        vx, vy, omega = p.desired
+        wz = omega * limiter._scale
+        size = (vx * vx + vy * vy + wz * wz) ** 0.5
+        target = (vx / size, vy / size, wz / size)
+        bounds = limiter._windows_and_steering(p.state, target, tolerance, size)[0]
+        prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
+
+    answers = {t: _nearest(*i, t, tolerance) for _, t, _, _, i in prepared}
+    real_nearest = limiter_module._nearest
+    real_borders = limiter._borders
+
+    def look_up(on: bool, skip_normals: bool = False) -> None:
+        limiter_module._nearest = (lambda w, n, a, t, tol: answers[t]) if on else real_nearest
+        limiter._borders = (  # type: ignore[method-assign]
+            (lambda b, t: ((), (), ())) if skip_normals else real_borders
+        )
+
+    names = (
+        "whole tick",
+        "fused window pass",
+        "border normals",
+        "search, on its own",
+        "set values for the answer",
+        "whole tick, answer looked up",
+        "whole tick, answer looked up, no normals",
+    )
+    samples: dict[str, list[float]] = {name: [] for name in names}
+    print("wmr-limit infeasible tick breakdown (paper robot)")
+    print(f"problems: {len(prepared)} infeasible of {args.problems}; repeat={args.repeat}")
+    # Problem by problem, every part in turn: a burst of load on the host hits all parts.
+    gc.disable()
+    try:
+        for p, target, size, bounds, search in prepared:
+            chosen = p.result.chosen_icr
+            whole = functools.partial(limiter._limit, p.desired, p.state, p.previous)
+            calls: tuple[tuple[Callable[[], object], bool, bool], ...] = (
+                (whole, False, False),
+                (
+                    functools.partial(
+                        limiter._windows_and_steering, p.state, target, tolerance, size
+                    ),
+                    False,
+                    False,
+                ),
+                (functools.partial(real_borders, bounds, target), False, False),
+                (functools.partial(_nearest, *search, target, tolerance), False, False),
+                (functools.partial(limiter._steering, chosen, bounds, None), False, False),
+                (whole, True, False),
+                (whole, True, True),
+            )
+            for name, (call, on, skip) in zip(names, calls, strict=True):
+                look_up(on, skip)
+                samples[name].append(time_ns(call, args.repeat))
+    finally:
+        look_up(False)
+        gc.enable()
+    figures = {name: statistics.median(values) / 1e3 for name, values in samples.items()}
+    for name in names:
+        print(f"  {name:<40} {figures[name]:7.2f} us")
+    inside = figures["whole tick"] - figures["whole tick, answer looked up"]
+    normals = figures["whole tick, answer looked up"] - figures[names[-1]]
+    print(f"  {'=> search inside a tick':<40} {inside:7.2f} us")
+    print(f"  {'=> normals inside a tick':<40} {normals:7.2f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
+    sys.exit(0)
