@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import signal
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+import wmr_limit.run as run_module
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.robot import Robot, paper_robot
 from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX, load_run
@@ -68,8 +70,9 @@ def command(log: Path, out: Path, *extra: str) -> list[str]:
     ]
 
 
-def signal_when(args: list[str], ready: Callable[[], bool], signum: int) -> int:
-    """Start ``args``, send ``signum`` as soon as ``ready()`` holds, return the exit code.
+def signal_when(args: list[str], ready: Callable[[], bool], signum: int) -> tuple[int, bool]:
+    """Start ``args``, send ``signum`` as soon as ``ready()`` holds; the exit code, and
+    whether the signal was sent (False: the process ended first).
 
     Signalling on an observed state rather than after a fraction of a timed run keeps the
     test deterministic on a loaded machine: a signal sent after a fixed delay may land
@@ -77,19 +80,29 @@ def signal_when(args: list[str], ready: Callable[[], bool], signum: int) -> int:
     """
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    deadline = time.monotonic() + 120
-    while process.poll() is None and not ready():
-        assert time.monotonic() < deadline, "the replay never reached the state to signal in"
-        time.sleep(0.001)
-    if process.poll() is None:
-        process.send_signal(signum)
-    _, err = process.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 120
+        while process.poll() is None and not ready():
+            assert time.monotonic() < deadline, "the replay never reached the state to signal"
+            time.sleep(0.01)
+        sent = process.poll() is None
+        if sent:
+            process.send_signal(signum)
+        _, err = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
     assert b"Traceback" not in err, err.decode()
-    return process.returncode
+    return process.returncode, sent
 
 
 def staged_files(out: Path) -> list[Path]:
-    return [f for stage in out.glob(f"{STAGING_PREFIX}*") for f in stage.iterdir()]
+    files = []
+    for stage in out.glob(f"{STAGING_PREFIX}*"):
+        with contextlib.suppress(FileNotFoundError):  # removed between glob and iterdir
+            files += list(stage.iterdir())
+    return files
 
 
 def assert_no_output(out: Path) -> None:
@@ -108,29 +121,83 @@ def assert_complete_run(out: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_interrupted_replay_leaves_nothing_and_force_recovers(
-    long_log: Path, tmp_path: Path, signum: int
-) -> None:
+def test_interrupted_replay_leaves_nothing(long_log: Path, tmp_path: Path, signum: int) -> None:
     before = sha(long_log)
-    # While replaying: the output folder exists (checked and created), nothing is staged yet.
+    # While replaying: the output folder exists (checked and created, after the handler is
+    # installed), nothing is staged yet.
     out = tmp_path / "replaying"
-    code = signal_when(command(long_log, out), out.exists, signum)
+    code, sent = signal_when(command(long_log, out), out.exists, signum)
+    assert sent, "the replay ended before its output folder appeared"
     assert code == 130, code
     assert_no_output(out)
-    # While writing: the first file is staged.  The rest (trace.csv above all) takes long
-    # enough that the signal lands before the rename, but should the writing win the race,
-    # the folder must hold the whole run and nothing else.
+    # While writing: the first file is staged.  The rest (trace.csv above all) takes seconds,
+    # so the signal lands before the renames; were the writing to win the race, the signal
+    # is held back during the renames and the folder holds the whole run.
     out = tmp_path / "writing"
-    code = signal_when(command(long_log, out), lambda: bool(staged_files(out)), signum)
-    if code == 130:
-        assert_no_output(out)
+    code, sent = signal_when(command(long_log, out), lambda: bool(staged_files(out)), signum)
+    assert sent, "the replay ended without staging its files"
+    assert code == 130, code
+    names = {p.name for p in out.iterdir()}
+    if names & set(OUTPUT_FILES):
+        assert_complete_run(out)
     else:
-        assert_complete_run(out)
-    for out in (tmp_path / "replaying", tmp_path / "writing"):
-        again = subprocess.run(command(long_log, out, "--force"), capture_output=True, check=False)
-        assert again.returncode == 0, again.stderr.decode()
-        assert_complete_run(out)
+        assert_no_output(out)
+    again = subprocess.run(command(long_log, out, "--force"), capture_output=True, check=False)
+    assert again.returncode == 0, again.stderr.decode()
+    assert_complete_run(out)
     assert sha(long_log) == before
+
+
+def test_force_clears_what_a_killed_run_left(tmp_path: Path) -> None:
+    """A run killed outright (SIGKILL, power loss) leaves its staging folder: the next run
+    refuses the folder, and with ``--force`` clears it and writes the run."""
+    from typer.testing import CliRunner
+
+    from wmr_limit_cli.app import app
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "fig9.csv"
+    out = tmp_path / "out"
+    stale = out / f"{STAGING_PREFIX}killed"
+    stale.mkdir(parents=True)
+    (stale / "trace.csv").write_text("t\n0.0\n")
+    refused = CliRunner().invoke(app, ["replay", str(log), "--out", str(out), "-q"])
+    assert refused.exit_code == 2, refused.output
+    assert "--force" in refused.stderr
+    forced = CliRunner().invoke(app, ["replay", str(log), "--out", str(out), "-q", "--force"])
+    assert forced.exit_code == 0, forced.output
+    assert_complete_run(out)
+
+
+def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An error among the renames takes back the files already moved."""
+    stage = tmp_path / f"{STAGING_PREFIX}x"
+    stage.mkdir()
+    for name in OUTPUT_FILES:
+        (stage / name).write_text(name)
+    real_replace = Path.replace
+
+    def failing_replace(self: Path, target: Path) -> Path:
+        if self.name == "stats.json":
+            raise OSError(28, "No space left on device")
+        return real_replace(self, target)
+
+    monkeypatch.setattr(Path, "replace", failing_replace)
+    with pytest.raises(OSError, match="No space"):
+        run_module._publish(stage, tmp_path)
+    assert not {p.name for p in tmp_path.iterdir()} & set(OUTPUT_FILES)
+
+
+def test_signals_are_held_back_while_publishing() -> None:
+    received: list[int] = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    try:
+        with run_module._signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+            assert received == []
+        assert received == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def test_replay_never_modifies_its_input(tmp_path: Path) -> None:

@@ -254,8 +254,14 @@ def _run_all(
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(_guarded, work, i) for i in range(count)]
-        for i, future in enumerate(futures):
-            yield i, future.result()
+        try:
+            for i, future in enumerate(futures):
+                yield i, future.result()
+        finally:
+            # Interrupted, or the caller stopped: start no further work.  Work already
+            # running ends on its own (its outputs are written atomically or not at all).
+            for future in futures:
+                future.cancel()
 
 
 def _guarded(work: Callable[[int], T], i: int) -> T | WmrLimitError:
@@ -366,9 +372,7 @@ def replay(
                 elif not quiet:
                     typer.echo(summary(str(paths[i]), outcome, f"{outs[i]}/"))
     except KeyboardInterrupt:
-        typer.echo(
-            "wmr-limit: interrupted; no output of the unfinished run was completed", err=True
-        )
+        typer.echo("wmr-limit: interrupted; a run that had not finished left no output", err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
     if errors:
         raise typer.Exit(EXIT_INPUT)
@@ -770,7 +774,18 @@ def sample(
 
 def main() -> None:
     """Console-script entry point."""
-    app()
+    try:
+        app()
+    except SystemExit as done:
+        if done.code != EXIT_INTERRUPTED:
+            raise
+        # Interrupted, and handled: outputs are cleaned up.  Exit now with 130, because
+        # CPython may otherwise turn it into death by SIGINT at shutdown: an interrupt that
+        # landed inside an exec() of a string (dataclasses does that while a module is
+        # imported) marks itself unhandled even once caught, and `python -m` obeys the mark.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":

@@ -21,10 +21,14 @@ import hashlib
 import json
 import math
 import shutil
+import signal
 import tempfile
+import threading
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -202,14 +206,60 @@ def write_run(
     Every file is first written into a hidden staging folder inside ``out``; only when all
     are complete are they renamed into place, ``run.json`` last.  An interruption (Ctrl-C,
     SIGTERM, an error) removes the staging folder, so no output of the unfinished run appears.
+    The renames happen all or none: SIGINT and SIGTERM are held back while they run (a
+    signal that comes then is handled after the last, so the run is complete), and an error
+    among them takes back the files already moved.
     """
     stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
     try:
         _write_files(stage, log, reader, result, stats, extra)
-        for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
-            (stage / name).replace(out / name)
+        with _signals_deferred():
+            _publish(stage, out)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def _publish(stage: Path, out: Path) -> None:
+    """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
+    moved: list[Path] = []
+    try:
+        for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
+            (stage / name).replace(out / name)
+            moved.append(out / name)
+    except BaseException:
+        for path in moved:
+            path.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block ends, then handle them as they would have
+    been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
+
+    Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
+    before the first rename or after the last, never between them.  A signal mask would not
+    do: a signal sent to the process goes to any thread that does not mask it, such as a
+    BLAS worker thread.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = [signal.signal(signum, hold) for signum in held]
+    try:
+        yield
+    finally:
+        for which, handler in zip(held, previous, strict=True):
+            # None: a handler not set from Python; the default is the nearest we can restore.
+            signal.signal(which, signal.SIG_DFL if handler is None else handler)
+        for number in dict.fromkeys(caught):
+            signal.raise_signal(number)
 
 
 def _write_files(

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -310,3 +312,22 @@ def test_replay_and_stats_take_a_method(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "s" / "stats.json").read_text())["method"] == "setpoint"
+
+
+def mark_slowly(folder: Path, i: int) -> int:
+    """Work for the process pool: takes a while, leaves a mark when done."""
+    time.sleep(0.5)
+    (folder / str(i)).touch()
+    return i
+
+
+def test_parallel_runs_start_no_more_work_once_the_caller_stops(tmp_path: Path) -> None:
+    """An interrupted ``--jobs`` replay must not go on through the remaining logs."""
+    from wmr_limit_cli.app import _run_all
+
+    results = _run_all(functools.partial(mark_slowly, tmp_path), 8, jobs=2)
+    assert next(results) == (0, 0)
+    results.close()  # what an interrupt in the consuming loop does to the generator
+    done = sorted(int(p.name) for p in tmp_path.iterdir())
+    # The pool hands out a few items ahead, which cannot be taken back; the rest never run.
+    assert len(done) < 8, done
