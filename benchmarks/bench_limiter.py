@@ -332,11 +332,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             call()
     overhead = timer_overhead()
     by_case: dict[str, list[float]] = {}
+    tick_ns: dict[int, float] = {}  # id(problem) -> its time, for the SLSQP ratio
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
         for p, call in calls:
-            by_case.setdefault(p.result.case, []).append(time_call(call, args.repeat))
+            tick_ns[id(p)] = time_call(call, args.repeat)
+            by_case.setdefault(p.result.case, []).append(tick_ns[id(p)])
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -356,7 +358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     ratios: dict[str, float] = {}
     if not args.no_slsqp:
-        ratios = compare_slsqp(limiter, problems, infeasible_ns, args)
+        ratios = compare_slsqp(limiter, problems, tick_ns, args)
 
     print("\ntargets:")
     print(
@@ -393,7 +395,7 @@ def time_least_violating(limiter: Limiter, count: int, seed: int, repeat: int) -
 def compare_slsqp(
     limiter: Limiter,
     problems: Sequence[Problem],
-    infeasible_ns: Sequence[float],
+    tick_ns: dict[int, float],
     args: argparse.Namespace,
 ) -> dict[str, float]:
     """SLSQP on the infeasible problems: closer points, failures, and the time ratios of the
@@ -448,12 +450,15 @@ def compare_slsqp(
             if best is None or d < best[0]:
                 best = (d, point)
         multi_ns.append(total)
-        elapsed, solves, solved = restarts_until_feasible(
-            constraints, target, single_ns[-1], single_feasible, restart_rng, args, tolerance
-        )
-        restart_ns.append(elapsed)
-        restart_solves.append(solves)
-        restart_unsolved += not solved
+        if p.result.case == "least_violating":
+            restart_ns.append(single_ns[-1])  # an empty region: no start can end feasible
+        else:
+            elapsed, solves, solved = restarts_until_feasible(
+                constraints, target, single_ns[-1], single_feasible, restart_rng, args, tolerance
+            )
+            restart_ns.append(elapsed)
+            restart_solves.append(solves)
+            restart_unsolved += not solved
         if p.result.case == "least_violating":
             if best is None:
                 empty_agree += 1
@@ -473,7 +478,8 @@ def compare_slsqp(
     print(summary("SLSQP, until feasible", restart_ns))
     print(summary("SLSQP, 3 starts", multi_ns) + "   (2 at the answer: a check, no baseline)")
     print(
-        f"  until feasible: {sum(restart_solves)} solves for {len(restart_solves)} problems,"
+        f"  until feasible: {sum(restart_solves)} solves for {len(restart_solves)} problems"
+        " with a region,"
         f" at most {max(restart_solves, default=0)}; unsolved after {args.restarts}:"
         f" {restart_unsolved}"
     )
@@ -499,9 +505,9 @@ def compare_slsqp(
         )
     for p in failed[:5]:
         print(f"    FAILED: desired={tuple(p.desired)} steer={tuple(p.state.steer)}")
-    if not single_ns or not infeasible_ns:
+    if not single_ns:
         return {}
-    mine_ns = statistics.median(infeasible_ns)
+    mine_ns = statistics.median(tick_ns[id(p)] for p in chosen)  # the same problems
     return {
         "SLSQP (start u*)": statistics.median(single_ns) / mine_ns,
         "SLSQP (until feasible)": statistics.median(restart_ns) / mine_ns,

@@ -24,9 +24,9 @@ from __future__ import annotations
 import argparse
 import functools
 import gc
+import math
 import statistics
 import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,17 +36,6 @@ from wmr_limit import Limiter, paper_robot
 from wmr_limit.region import _nearest
 
 Vec3 = tuple[float, float, float]
-
-
-def time_ns(call: Callable[[], object], repeat: int) -> float:
-    """Median of ``repeat`` timed calls, ns."""
-    clock = time.perf_counter_ns
-    samples = []
-    for _ in range(repeat):
-        start = clock()
-        call()
-        samples.append(clock() - start)
-    return sorted(samples)[repeat // 2]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -72,20 +61,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     for p in problems:
         vx, vy, omega = p.desired
         wz = omega * limiter._scale
-        size = (vx * vx + vy * vy + wz * wz) ** 0.5
+        size = math.sqrt(vx * vx + vy * vy + wz * wz)  # as _limit forms it
         target = (vx / size, vy / size, wz / size)
         bounds = limiter._windows_and_steering(p.state, target, tolerance, size)[0]
         prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
-
-    answers = {t: _nearest(*i, t, tolerance) for _, t, _, _, i in prepared}
     real_nearest = limiter_module._nearest
-    real_borders = limiter._borders
 
-    def look_up(on: bool, skip_normals: bool = False) -> None:
-        limiter_module._nearest = (lambda w, n, a, t, tol: answers[t]) if on else real_nearest
-        limiter._borders = (  # type: ignore[method-assign]
-            (lambda b, t: ((), (), ())) if skip_normals else real_borders
-        )
+    def look_up(answer: object | None, skip_normals: bool = False) -> None:
+        """Patch the tick's search to return ``answer`` (None: restore it), and its border
+        normals to be skipped."""
+        if answer is None:
+            limiter_module._nearest = real_nearest
+        else:
+            limiter_module._nearest = lambda w, n, a, t, tol: answer
+        if skip_normals:
+            limiter._borders = lambda b, t: ((), (), ())  # type: ignore[method-assign]
+        else:
+            vars(limiter).pop("_borders", None)  # the method again
 
     names = (
         "whole tick",
@@ -101,30 +93,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"problems: {len(prepared)} infeasible of {args.problems}; repeat={args.repeat}")
     # Problem by problem, every part in turn: a burst of load on the host hits all parts.
     gc.disable()
+    nearer_circles = []  # border circles whose foot is nearer than the answer
     try:
         for p, target, size, bounds, search in prepared:
             chosen = p.result.chosen_icr
+            answer = _nearest(*search, target, tolerance)
+            assert answer is not None  # edge and vertex ticks have an answer
+            nearer_circles.append(
+                sum(abs(a) < math.sin(answer[1]) for a in search[2])  # along: sines
+            )
             whole = functools.partial(limiter._limit, p.desired, p.state, p.previous)
-            calls: tuple[tuple[Callable[[], object], bool, bool], ...] = (
-                (whole, False, False),
+            calls: tuple[tuple[Callable[[], object], object | None, bool], ...] = (
+                (whole, None, False),
                 (
                     functools.partial(
                         limiter._windows_and_steering, p.state, target, tolerance, size
                     ),
-                    False,
+                    None,
                     False,
                 ),
-                (functools.partial(real_borders, bounds, target), False, False),
-                (functools.partial(_nearest, *search, target, tolerance), False, False),
-                (functools.partial(limiter._steering, chosen, bounds, None), False, False),
-                (whole, True, False),
-                (whole, True, True),
+                (functools.partial(Limiter._borders, limiter, bounds, target), None, False),
+                (functools.partial(_nearest, *search, target, tolerance), None, False),
+                (functools.partial(limiter._steering, chosen, bounds, None), None, False),
+                (whole, answer, False),
+                (whole, answer, True),
             )
-            for name, (call, on, skip) in zip(names, calls, strict=True):
-                look_up(on, skip)
-                samples[name].append(time_ns(call, args.repeat))
+            for name, (call, patched, skip) in zip(names, calls, strict=True):
+                look_up(patched, skip)
+                samples[name].append(bench_limiter.time_call(call, args.repeat))
     finally:
-        look_up(False)
+        look_up(None)
         gc.enable()
     figures = {name: statistics.median(values) / 1e3 for name, values in samples.items()}
     for name in names:
@@ -133,6 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     normals = figures["whole tick, answer looked up"] - figures[names[-1]]
     print(f"  {'=> search inside a tick':<40} {inside:7.2f} us")
     print(f"  {'=> normals inside a tick':<40} {normals:7.2f} us")
+    circles = len(search[2]) if prepared else 0
+    print(
+        f"border circles per tick: {circles}; with the foot nearer than the answer (the search"
+        f" must look at them): {statistics.mean(nearer_circles):.2f} on average"
+    )
     return 0
 
 
