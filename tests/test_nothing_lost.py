@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -146,6 +147,27 @@ def test_interrupted_replay_leaves_nothing(long_log: Path, tmp_path: Path, signu
     assert again.returncode == 0, again.stderr.decode()
     assert_complete_run(out)
     assert sha(long_log) == before
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_interrupted_parallel_replay_stops_every_worker(
+    long_log: Path, tmp_path: Path, signum: int
+) -> None:
+    """With several logs (parallel by default), an interrupt must end the runs already
+    going too, not wait for them to complete, and leave none of their outputs."""
+    second = long_log.with_name("long2.csv")
+    if not second.exists():
+        shutil.copyfile(long_log, second)
+    out = tmp_path / "runs"
+    args = command(long_log, out, "--jobs", "2")
+    args.insert(args.index(str(long_log)) + 1, str(second))
+    folders = (out / "long.wmr", out / "long2.wmr")
+    code, sent = signal_when(args, lambda: all(f.exists() for f in folders), signum)
+    assert sent, "the replays ended before both output folders appeared"
+    assert code == 130, code
+    for folder in folders:
+        assert_no_output(folder)
 
 
 def test_force_clears_what_a_killed_run_left(tmp_path: Path) -> None:

@@ -7,13 +7,14 @@ Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
 
 from __future__ import annotations
 
+import functools
 import glob
 import json
+import multiprocessing
 import os
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
@@ -252,16 +253,22 @@ def _run_all(
             except WmrLimitError as err:
                 yield i, err
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_guarded, work, i) for i in range(count)]
-        try:
-            for i, future in enumerate(futures):
-                yield i, future.result()
-        finally:
-            # Interrupted, or the caller stopped: start no further work.  Work already
-            # running ends on its own (its outputs are written atomically or not at all).
-            for future in futures:
-                future.cancel()
+    # multiprocessing.Pool rather than concurrent.futures: leaving the block (an interrupt,
+    # or the caller stopping) terminates the workers, which a ProcessPoolExecutor cannot do
+    # before Python 3.14; it would finish every log it had started.
+    with multiprocessing.Pool(workers, initializer=_worker_signals) as pool:
+        yield from enumerate(pool.imap(functools.partial(_guarded, work), range(count)))
+
+
+def _worker_signals() -> None:
+    """In a --jobs worker: leave Ctrl-C to the parent (which ends the pool), and turn the
+    SIGTERM that ends it into a quiet exit that still unwinds (removing staged outputs)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_interrupted)
+
+
+def _exit_interrupted(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(EXIT_INTERRUPTED)
 
 
 def _guarded(work: Callable[[int], T], i: int) -> T | WmrLimitError:
