@@ -190,6 +190,23 @@ def test_force_clears_what_a_killed_run_left(tmp_path: Path) -> None:
     assert_complete_run(out)
 
 
+def test_force_removes_run_json_first(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Stopped half-way through clearing an earlier run, the folder must not pass for one."""
+    for name in OUTPUT_FILES:
+        (tmp_path / name).write_text(name)
+    removed: list[str] = []
+    real_unlink = Path.unlink
+
+    def recording_unlink(self: Path, missing_ok: bool = False) -> None:
+        removed.append(self.name)
+        real_unlink(self, missing_ok=missing_ok)
+
+    monkeypatch.setattr(Path, "unlink", recording_unlink)
+    run_module.prepare_out_dir(tmp_path, [], force=True)
+    assert removed[0] == "run.json", removed
+    assert not {p.name for p in tmp_path.iterdir()} & set(OUTPUT_FILES)
+
+
 def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """An error among the renames takes back the files already moved."""
     stage = tmp_path / f"{STAGING_PREFIX}x"
@@ -218,6 +235,35 @@ def test_signals_are_held_back_while_publishing() -> None:
             time.sleep(0.01)
             assert received == []
         assert received == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_every_held_signal_is_delivered_even_when_a_handler_raises() -> None:
+    received: list[int] = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    try:
+        with pytest.raises(KeyboardInterrupt), run_module._signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)  # Python's default: KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+        assert received == [signal.SIGTERM]
+        # Both handlers are back.
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)
+        assert received == [signal.SIGTERM, signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_an_ignored_signal_stays_ignored() -> None:
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        with run_module._signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGTERM, previous)
 

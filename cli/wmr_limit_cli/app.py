@@ -7,7 +7,6 @@ Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
 
 from __future__ import annotations
 
-import functools
 import glob
 import json
 import multiprocessing
@@ -15,7 +14,9 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import FrameType
 from typing import Annotated, Any, Literal, TypeVar
@@ -242,9 +243,17 @@ T = TypeVar("T")
 
 
 def _run_all(
-    work: Callable[[int], T], count: int, jobs: int | None
+    work: Callable[[int], T], names: Sequence[str], jobs: int | None
 ) -> Iterator[tuple[int, T | WmrLimitError]]:
-    """Run ``work(i)`` for every index, in parallel processes when asked; input order kept."""
+    """Run ``work(i)`` for every index of ``names`` (the logs, for messages), in parallel
+    processes when asked; input order kept.
+
+    Leaving early (an interrupt, or the caller stopping) ends the work at once: nothing
+    more is started and the running workers are terminated, so an interrupted run
+    publishes no output after the fact.  A worker that dies (killed, out of memory) is an
+    error for its log, not a hang.
+    """
+    count = len(names)
     workers = min(count, jobs if jobs is not None else (os.cpu_count() or 1))
     if workers <= 1 or count <= 1:
         for i in range(count):
@@ -253,22 +262,52 @@ def _run_all(
             except WmrLimitError as err:
                 yield i, err
         return
-    # multiprocessing.Pool rather than concurrent.futures: leaving the block (an interrupt,
-    # or the caller stopping) terminates the workers, which a ProcessPoolExecutor cannot do
-    # before Python 3.14; it would finish every log it had started.
-    with multiprocessing.Pool(workers, initializer=_worker_signals) as pool:
-        yield from enumerate(pool.imap(functools.partial(_guarded, work), range(count)))
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals) as pool:
+        futures = [pool.submit(_guarded, work, i) for i in range(count)]
+        try:
+            for i, future in enumerate(futures):
+                try:
+                    outcome = future.result()
+                except BrokenProcessPool:
+                    outcome = WmrLimitError(
+                        f"{names[i]}: a worker process ended unexpectedly (killed, or out of"
+                        " memory?) and this log was not finished; run it again, with --jobs 1"
+                        " to see any error"
+                    )
+                yield i, outcome
+        finally:
+            if not all(future.done() for future in futures):
+                # No public way to stop a ProcessPoolExecutor's running work before Python
+                # 3.14; the workers are this process's only children.  Ending them breaks
+                # the pool, which fails the rest of the work without starting it.  (Not
+                # cancelling the futures first: on a cancelled one the pool's thread then
+                # raises InvalidStateError, in Python 3.11.)
+                _end_children()
+
+
+def _end_children() -> None:
+    """Terminate this process's child processes (the --jobs workers) and wait for them."""
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(timeout=10)
 
 
 def _worker_signals() -> None:
-    """In a --jobs worker: leave Ctrl-C to the parent (which ends the pool), and turn the
-    SIGTERM that ends it into a quiet exit that still unwinds (removing staged outputs)."""
+    """In a --jobs worker: leave Ctrl-C to the parent (which ends the workers), and turn the
+    SIGTERM that ends a worker into a quiet exit that still unwinds (removing staged
+    outputs)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_interrupted)
 
 
+class _WorkerInterrupted(SystemExit):
+    """Raised in a --jobs worker by the SIGTERM that ends it (a SystemExit: quiet)."""
+
+
 def _exit_interrupted(signum: int, frame: FrameType | None) -> None:
-    raise SystemExit(EXIT_INTERRUPTED)
+    raise _WorkerInterrupted(EXIT_INTERRUPTED)
 
 
 def _guarded(work: Callable[[int], T], i: int) -> T | WmrLimitError:
@@ -276,6 +315,10 @@ def _guarded(work: Callable[[int], T], i: int) -> T | WmrLimitError:
         return work(i)
     except WmrLimitError as err:
         return err
+    except _WorkerInterrupted:
+        # The work has unwound (its staged outputs are removed).  Leave now: the pool's
+        # worker loop would take the exception for a result and wait for more work.
+        os._exit(EXIT_INTERRUPTED)
 
 
 class _ReplayJob:
@@ -372,7 +415,7 @@ def replay(
     errors = 0
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(job, len(paths), jobs):
+            for i, outcome in _run_all(job, [str(p) for p in paths], jobs):
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
                     errors += 1
@@ -477,7 +520,7 @@ def stats(
     errors: list[tuple[str, str]] = []
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(_StatsJob(requests), len(paths), jobs):
+            for i, outcome in _run_all(_StatsJob(requests), [str(p) for p in paths], jobs):
                 label = str(paths[i])
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
@@ -690,7 +733,7 @@ def compare(
     job = _CompareJob(requests, chosen, keep_traces=output is not None)
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(job, len(paths), jobs):
+            for i, outcome in _run_all(job, [str(p) for p in paths], jobs):
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
                     errors += 1
@@ -790,8 +833,10 @@ def main() -> None:
         # CPython may otherwise turn it into death by SIGINT at shutdown: an interrupt that
         # landed inside an exec() of a string (dataclasses does that while a module is
         # imported) marks itself unhandled even once caught, and `python -m` obeys the mark.
-        sys.stdout.flush()
-        sys.stderr.flush()
+        _end_children()  # os._exit skips multiprocessing's own clean-up of them
+        for stream in (sys.stdout, sys.stderr):
+            with suppress(OSError, ValueError):
+                stream.flush()
         os._exit(EXIT_INTERRUPTED)
 
 

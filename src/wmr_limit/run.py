@@ -111,7 +111,8 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
                 f"{out}: folder exists and is not empty; pass --force to replace its run,"
                 " or choose another --out"
             )
-        for name in OUTPUT_FILES:
+        # run.json first: stopped half-way, the folder is plainly an incomplete run.
+        for name in reversed(OUTPUT_FILES):
             (out / name).unlink(missing_ok=True)
         for stale in out.glob(f"{STAGING_PREFIX}*"):
             shutil.rmtree(stale, ignore_errors=True)
@@ -234,13 +235,13 @@ def _publish(stage: Path, out: Path) -> None:
 
 @contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back until the block ends, then handle them as they would have
+    """Hold SIGINT and SIGTERM back until the block ends, then handle each as it would have
     been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
 
     Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
     before the first rename or after the last, never between them.  A signal mask would not
     do: a signal sent to the process goes to any thread that does not mask it, such as a
-    BLAS worker thread.
+    BLAS worker thread.  A signal whose handler was set outside Python is left alone.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -250,16 +251,36 @@ def _signals_deferred() -> Iterator[None]:
     def hold(signum: int, frame: FrameType | None) -> None:
         caught.append(signum)
 
-    held = (signal.SIGINT, signal.SIGTERM)
-    previous = [signal.signal(signum, hold) for signum in held]
+    held: list[tuple[int, Any]] = []
     try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous = signal.getsignal(signum)
+            if previous is not None:
+                held.append((signum, previous))
+                signal.signal(signum, hold)
         yield
     finally:
-        for which, handler in zip(held, previous, strict=True):
-            # None: a handler not set from Python; the default is the nearest we can restore.
-            signal.signal(which, signal.SIG_DFL if handler is None else handler)
-        for number in dict.fromkeys(caught):
-            signal.raise_signal(number)
+        _restore_handlers(held)
+        _deliver(list(dict.fromkeys(caught)))
+
+
+def _restore_handlers(handlers: Sequence[tuple[int, Any]]) -> None:
+    """Put every handler back, even if a signal interrupts one of the calls."""
+    if handlers:
+        try:
+            signal.signal(*handlers[0])
+        finally:
+            _restore_handlers(handlers[1:])
+
+
+def _deliver(signals: Sequence[int]) -> None:
+    """Raise each held signal in turn.  An exception a handler raises propagates once every
+    signal has been delivered (if several handlers raise, the last one's, chained)."""
+    if signals:
+        try:
+            signal.raise_signal(signals[0])
+        finally:
+            _deliver(signals[1:])
 
 
 def _write_files(

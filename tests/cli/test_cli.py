@@ -5,6 +5,8 @@ from __future__ import annotations
 import functools
 import json
 import shutil
+import subprocess
+import sys
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -325,9 +327,37 @@ def test_parallel_runs_start_no_more_work_once_the_caller_stops(tmp_path: Path) 
     """An interrupted ``--jobs`` replay must not go on through the remaining logs."""
     from wmr_limit_cli.app import _run_all
 
-    results = _run_all(functools.partial(mark_slowly, tmp_path), 8, jobs=2)
+    results = _run_all(functools.partial(mark_slowly, tmp_path), [str(i) for i in range(8)], jobs=2)
     assert next(results) == (0, 0)
     results.close()  # what an interrupt in the consuming loop does to the generator
     done = sorted(int(p.name) for p in tmp_path.iterdir())
     # The pool hands out a few items ahead, which cannot be taken back; the rest never run.
     assert len(done) < 8, done
+
+
+WORKER_DIES = """
+import os, signal, sys, time
+from wmr_limit_cli.app import _run_all
+
+def work(i):
+    if i == 1:
+        os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's OOM killer would
+    time.sleep(0.2)
+    return i
+
+if __name__ == "__main__":
+    for i, outcome in _run_all(work, ["a.mcap", "b.mcap", "c.mcap", "d.mcap"], jobs=2):
+        print(i, outcome)
+"""
+
+
+def test_a_worker_that_dies_is_an_error_for_its_log_not_a_hang(tmp_path: Path) -> None:
+    script = tmp_path / "dies.py"
+    script.write_text(WORKER_DIES)
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == ["0", "1", "2", "3"], lines
+    assert lines[1].startswith("1 b.mcap: a worker process ended unexpectedly"), lines
