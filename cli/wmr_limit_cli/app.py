@@ -14,7 +14,7 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -250,8 +250,10 @@ def _run_all(
 
     Leaving early (an interrupt, or the caller stopping) ends the work at once: nothing
     more is started and the running workers are terminated, so an interrupted run
-    publishes no output after the fact.  A worker that dies (killed, out of memory) is an
-    error for its log, not a hang.
+    publishes no output after the fact.  A worker that dies in its work (killed, out of
+    memory) is an error for its log.  One that dies while it passes a large result back can
+    leave the pool waiting for ever: a limit of ProcessPoolExecutor (Python 3.11) that this
+    does not work around.
     """
     count = len(names)
     workers = min(count, jobs if jobs is not None else (os.cpu_count() or 1))
@@ -262,63 +264,80 @@ def _run_all(
             except WmrLimitError as err:
                 yield i, err
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals) as pool:
-        futures = [pool.submit(_guarded, work, i) for i in range(count)]
-        try:
-            for i, future in enumerate(futures):
-                try:
-                    outcome = future.result()
-                except BrokenProcessPool:
-                    outcome = WmrLimitError(
-                        f"{names[i]}: a worker process ended unexpectedly (killed, or out of"
-                        " memory?) and this log was not finished; run it again, with --jobs 1"
-                        " to see any error"
-                    )
-                yield i, outcome
-        finally:
-            if not all(future.done() for future in futures):
-                # No public way to stop a ProcessPoolExecutor's running work before Python
-                # 3.14; the workers are this process's only children.  Ending them breaks
-                # the pool, which fails the rest of the work without starting it.  (Not
-                # cancelling the futures first: on a cancelled one the pool's thread then
-                # raises InvalidStateError, in Python 3.11.)
-                _end_children()
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
+    futures: list[Future[T | WmrLimitError]] = []
+    finished = False
+    try:
+        for i in range(count):
+            futures.append(pool.submit(_guarded, work, i))
+        for i, future in enumerate(futures):
+            try:
+                outcome = future.result()
+            except BrokenProcessPool:
+                outcome = WmrLimitError(
+                    f"{names[i]}: a worker process ended unexpectedly (killed, or out of"
+                    " memory?) and this log was not finished; run it again, with --jobs 1"
+                    " to see any error"
+                )
+            yield i, outcome
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            # No public way to stop a ProcessPoolExecutor's running work before Python
+            # 3.14; the workers are this process's only children.  Ending them breaks the
+            # pool, which fails the rest of the work without starting it.  Not waiting for
+            # the pool: its thread can block for ever on a result a dying worker left
+            # half-sent.  (Not cancelling the futures either: on a cancelled one the
+            # pool's thread raises InvalidStateError, in Python 3.11.)
+            _end_children()
+            pool.shutdown(wait=False)
 
 
 def _end_children() -> None:
-    """Terminate this process's child processes (the --jobs workers) and wait for them."""
+    """End this process's child processes (the --jobs workers): SIGTERM, which lets a
+    worker remove its staged outputs, then SIGKILL for any still there after 2 s."""
     children = multiprocessing.active_children()
     for child in children:
         child.terminate()
     for child in children:
-        child.join(timeout=10)
+        child.join(timeout=2)
+        if child.is_alive():
+            child.kill()
+            child.join()
 
 
 def _worker_signals() -> None:
-    """In a --jobs worker: leave Ctrl-C to the parent (which ends the workers), and turn the
-    SIGTERM that ends a worker into a quiet exit that still unwinds (removing staged
-    outputs)."""
+    """In a --jobs worker: leave Ctrl-C to the parent (which ends the workers), and make the
+    SIGTERM that ends a worker a quiet exit (see :func:`_exit_interrupted`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _exit_interrupted)
 
 
 class _WorkerInterrupted(SystemExit):
-    """Raised in a --jobs worker by the SIGTERM that ends it (a SystemExit: quiet)."""
+    """Raised in a --jobs worker's task by the SIGTERM that ends the worker."""
 
 
 def _exit_interrupted(signum: int, frame: FrameType | None) -> None:
-    raise _WorkerInterrupted(EXIT_INTERRUPTED)
+    """A --jobs worker's SIGTERM: inside a task, unwind it first (which removes its staged
+    outputs; :func:`_guarded` then exits); anywhere else, exit at once.  The pool's worker
+    loop catches every exception, so an exception alone would not end the worker."""
+    while frame is not None:
+        if frame.f_code is _guarded.__code__:
+            raise _WorkerInterrupted(EXIT_INTERRUPTED)
+        frame = frame.f_back
+    os._exit(EXIT_INTERRUPTED)
 
 
 def _guarded(work: Callable[[int], T], i: int) -> T | WmrLimitError:
     try:
-        return work(i)
-    except WmrLimitError as err:
-        return err
+        try:
+            return work(i)
+        except WmrLimitError as err:
+            return err
     except _WorkerInterrupted:
-        # The work has unwound (its staged outputs are removed).  Leave now: the pool's
-        # worker loop would take the exception for a result and wait for more work.
-        os._exit(EXIT_INTERRUPTED)
+        os._exit(EXIT_INTERRUPTED)  # the work has unwound
 
 
 class _ReplayJob:

@@ -260,8 +260,10 @@ def _signals_deferred() -> Iterator[None]:
                 signal.signal(signum, hold)
         yield
     finally:
-        _restore_handlers(held)
-        _deliver(list(dict.fromkeys(caught)))
+        try:
+            _restore_handlers(held)
+        finally:
+            _deliver(list(dict.fromkeys(caught)))
 
 
 def _restore_handlers(handlers: Sequence[tuple[int, Any]]) -> None:

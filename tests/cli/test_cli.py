@@ -361,3 +361,51 @@ def test_a_worker_that_dies_is_an_error_for_its_log_not_a_hang(tmp_path: Path) -
     lines = done.stdout.splitlines()
     assert [line.split()[0] for line in lines] == ["0", "1", "2", "3"], lines
     assert lines[1].startswith("1 b.mcap: a worker process ended unexpectedly"), lines
+
+
+WORKER_SIGTERM = """
+import os, signal, sys, time
+from pathlib import Path
+from wmr_limit_cli.app import _guarded, _worker_signals
+
+_worker_signals()
+mark = Path(sys.argv[1])
+
+def work(i):
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+    finally:
+        mark.write_text("unwound")
+    return i
+
+if sys.argv[2] == "in a task":
+    _guarded(work, 0)
+else:
+    try:  # as the pool's worker loop does around passing a result back
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)
+    except BaseException:
+        pass
+print("went on")
+"""
+
+
+@pytest.mark.parametrize("where", ["in a task", "outside a task, in a catch-all"])
+def test_a_worker_ended_by_sigterm_exits_at_once(tmp_path: Path, where: str) -> None:
+    """The pool's worker loop catches every exception: the SIGTERM that ends a worker must
+    end the process, after unwinding its task (which removes staged outputs)."""
+    script = tmp_path / "worker.py"
+    script.write_text(WORKER_SIGTERM)
+    mark = tmp_path / "mark"
+    done = subprocess.run(
+        [sys.executable, str(script), str(mark), where],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    assert "went on" not in done.stdout
+    assert done.stderr == ""
+    assert mark.exists() == (where == "in a task")
