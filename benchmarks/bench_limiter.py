@@ -427,19 +427,10 @@ def compare_slsqp(
         total = 0.0
         single_feasible = False
         for name, start in zip(start_names, starts, strict=True):
-            solve = functools.partial(
-                slsqp_closest, constraints, target, start, maxiter=args.slsqp_maxiter
-            )
-            solve()  # warm-up
-            elapsed = time_call(solve, args.slsqp_repeat)
+            elapsed, point, feasible = timed_solve(constraints, target, start, args, tolerance)
             total += elapsed
             if name == "u*":
                 single_ns.append(elapsed)
-            u = solve()[0]
-            point = (float(u[0]), float(u[1]), float(u[2]))
-            finite = all(math.isfinite(c) for c in point)
-            feasible = finite and admits_all(constraints, point, tolerance)
-            if name == "u*":
                 single_feasible = feasible
             if not feasible:
                 start_failures[name] += 1
@@ -452,19 +443,17 @@ def compare_slsqp(
         multi_ns.append(total)
         if p.result.case == "least_violating":
             restart_ns.append(single_ns[-1])  # an empty region: no start can end feasible
-        else:
-            elapsed, solves, solved = restarts_until_feasible(
-                constraints, target, single_ns[-1], single_feasible, restart_rng, args, tolerance
-            )
-            restart_ns.append(elapsed)
-            restart_solves.append(solves)
-            restart_unsolved += not solved
-        if p.result.case == "least_violating":
             if best is None:
                 empty_agree += 1
             else:
                 closer.append((p, best[0], best[1]))
             continue
+        elapsed, solves, solved = restarts_until_feasible(
+            constraints, target, single_ns[-1], single_feasible, restart_rng, args, tolerance
+        )
+        restart_ns.append(elapsed)
+        restart_solves.append(solves)
+        restart_unsolved += not solved
         if best is None:
             failed.append(p)
         elif best[0] < p.result.distance - args.closer_tol:
@@ -530,19 +519,29 @@ def restarts_until_feasible(
     feasible = first_feasible
     while not feasible and solves < args.restarts:
         start = perturbed(target, scale, rng)
-        solve = functools.partial(
-            slsqp_closest, constraints, target, start, maxiter=args.slsqp_maxiter
-        )
-        solve()  # warm-up
-        elapsed += time_call(solve, args.slsqp_repeat)
+        ns, _, feasible = timed_solve(constraints, target, start, args, tolerance)
+        elapsed += ns
         solves += 1
         scale *= 2.0
-        u = solve()[0]
-        point = (float(u[0]), float(u[1]), float(u[2]))
-        feasible = all(math.isfinite(c) for c in point) and admits_all(
-            constraints, point, tolerance
-        )
     return elapsed, solves, feasible
+
+
+def timed_solve(
+    constraints: Sequence[WheelConstraint],
+    target: Sequence[float],
+    start: Sequence[float],
+    args: argparse.Namespace,
+    tolerance: float,
+) -> tuple[float, tuple[float, float, float], bool]:
+    """One SLSQP solve from ``start``: its time (ns, median of ``--slsqp-repeat`` after a
+    warm-up), the point it ends at, and whether every window admits that point."""
+    solve = functools.partial(slsqp_closest, constraints, target, start, maxiter=args.slsqp_maxiter)
+    solve()  # warm-up
+    elapsed = time_call(solve, args.slsqp_repeat)
+    u = solve()[0]
+    point = (float(u[0]), float(u[1]), float(u[2]))
+    feasible = all(math.isfinite(c) for c in point) and admits_all(constraints, point, tolerance)
+    return elapsed, point, feasible
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -106,16 +106,20 @@ def staged_files(out: Path) -> list[Path]:
     return files
 
 
+def file_names(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()}
+
+
 def assert_no_output(out: Path) -> None:
     if not out.exists():
         return
-    names = {p.name for p in out.iterdir()}
+    names = file_names(out)
     assert not names & set(OUTPUT_FILES), names
     assert not any(n.startswith(STAGING_PREFIX) for n in names), names
 
 
 def assert_complete_run(out: Path) -> None:
-    names = {p.name for p in out.iterdir()}
+    names = file_names(out)
     assert names == set(OUTPUT_FILES), names
     assert load_run(out).stats["ticks"] > 0
 
@@ -138,8 +142,7 @@ def test_interrupted_replay_leaves_nothing(long_log: Path, tmp_path: Path, signu
     code, sent = signal_when(command(long_log, out), lambda: bool(staged_files(out)), signum)
     assert sent, "the replay ended without staging its files"
     assert code == 130, code
-    names = {p.name for p in out.iterdir()}
-    if names & set(OUTPUT_FILES):
+    if file_names(out) & set(OUTPUT_FILES):
         assert_complete_run(out)
     else:
         assert_no_output(out)
@@ -204,7 +207,7 @@ def test_force_removes_run_json_first(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr(Path, "unlink", recording_unlink)
     run_module.prepare_out_dir(tmp_path, [], force=True)
     assert removed[0] == "run.json", removed
-    assert not {p.name for p in tmp_path.iterdir()} & set(OUTPUT_FILES)
+    assert not file_names(tmp_path) & set(OUTPUT_FILES)
 
 
 def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -223,49 +226,50 @@ def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(Path, "replace", failing_replace)
     with pytest.raises(OSError, match="No space"):
         run_module._publish(stage, tmp_path)
-    assert not {p.name for p in tmp_path.iterdir()} & set(OUTPUT_FILES)
+    assert not file_names(tmp_path) & set(OUTPUT_FILES)
 
 
-def test_signals_are_held_back_while_publishing() -> None:
+@pytest.fixture
+def sigterm_received() -> Iterator[list[int]]:
+    """A SIGTERM handler for the test that records what it receives; the old one after."""
     received: list[int] = []
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
     try:
-        with run_module._signals_deferred():
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(0.01)
-            assert received == []
-        assert received == [signal.SIGTERM]
+        yield received
     finally:
         signal.signal(signal.SIGTERM, previous)
 
 
-def test_every_held_signal_is_delivered_even_when_a_handler_raises() -> None:
-    received: list[int] = []
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
-    try:
-        with pytest.raises(KeyboardInterrupt), run_module._signals_deferred():
-            os.kill(os.getpid(), signal.SIGINT)  # Python's default: KeyboardInterrupt
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(0.01)
-        assert received == [signal.SIGTERM]
-        # Both handlers are back.
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(0.01)
-        assert received == [signal.SIGTERM, signal.SIGTERM]
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+def send_self(signum: int) -> None:
+    os.kill(os.getpid(), signum)
+    time.sleep(0.01)  # let the handler run
 
 
-def test_an_ignored_signal_stays_ignored() -> None:
-    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
-        with run_module._signals_deferred():
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(0.01)
-        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+def test_signals_are_held_back_while_publishing(sigterm_received: list[int]) -> None:
+    with run_module._signals_deferred():
+        send_self(signal.SIGTERM)
+        assert sigterm_received == []
+    assert sigterm_received == [signal.SIGTERM]
+
+
+def test_every_held_signal_is_delivered_even_when_a_handler_raises(
+    sigterm_received: list[int],
+) -> None:
+    with pytest.raises(KeyboardInterrupt), run_module._signals_deferred():
+        os.kill(os.getpid(), signal.SIGINT)  # Python's default: KeyboardInterrupt
+        send_self(signal.SIGTERM)
+    assert sigterm_received == [signal.SIGTERM]
+    # Both handlers are back.
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    send_self(signal.SIGTERM)
+    assert sigterm_received == [signal.SIGTERM, signal.SIGTERM]
+
+
+def test_an_ignored_signal_stays_ignored(sigterm_received: list[int]) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the fixture restores its own after
+    with run_module._signals_deferred():
+        send_self(signal.SIGTERM)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
 
 
 def test_replay_never_modifies_its_input(tmp_path: Path) -> None:

@@ -243,9 +243,9 @@ T = TypeVar("T")
 
 
 def _run_all(
-    work: Callable[[int], T], names: Sequence[str], jobs: int | None
+    work: Callable[[int], T], logs: Sequence[Path | str], jobs: int | None
 ) -> Iterator[tuple[int, T | WmrLimitError]]:
-    """Run ``work(i)`` for every index of ``names`` (the logs, for messages), in parallel
+    """Run ``work(i)`` for every index of ``logs`` (named in messages), in parallel
     processes when asked; input order kept.
 
     Leaving early (an interrupt, or the caller stopping) ends the work at once: nothing
@@ -255,7 +255,7 @@ def _run_all(
     leave the pool waiting for ever: a limit of ProcessPoolExecutor (Python 3.11) that this
     does not work around.
     """
-    count = len(names)
+    count = len(logs)
     workers = min(count, jobs if jobs is not None else (os.cpu_count() or 1))
     if workers <= 1 or count <= 1:
         for i in range(count):
@@ -275,7 +275,7 @@ def _run_all(
                 outcome = future.result()
             except BrokenProcessPool:
                 outcome = WmrLimitError(
-                    f"{names[i]}: a worker process ended unexpectedly (killed, or out of"
+                    f"{logs[i]}: a worker process ended unexpectedly (killed, or out of"
                     " memory?) and this log was not finished; run it again, with --jobs 1"
                     " to see any error"
                 )
@@ -434,7 +434,7 @@ def replay(
     errors = 0
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(job, [str(p) for p in paths], jobs):
+            for i, outcome in _run_all(job, paths, jobs):
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
                     errors += 1
@@ -539,7 +539,7 @@ def stats(
     errors: list[tuple[str, str]] = []
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(_StatsJob(requests), [str(p) for p in paths], jobs):
+            for i, outcome in _run_all(_StatsJob(requests), paths, jobs):
                 label = str(paths[i])
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
@@ -752,7 +752,7 @@ def compare(
     job = _CompareJob(requests, chosen, keep_traces=output is not None)
     try:
         with _terminate_as_interrupt():
-            for i, outcome in _run_all(job, [str(p) for p in paths], jobs):
+            for i, outcome in _run_all(job, paths, jobs):
                 if isinstance(outcome, WmrLimitError):
                     typer.echo(f"wmr-limit: error: {outcome}", err=True)
                     errors += 1
