@@ -165,8 +165,9 @@ def test_an_hour_without_commands_is_taken_as_a_bad_timestamp() -> None:
         replay(iter(samples), ROBOT, source="gap.mcap")
 
 
-def test_period_option_range_names_the_flag() -> None:
-    from wmr_limit.errors import WmrLimitError
+def test_period_option_range_names_the_option() -> None:
+    from wmr_limit.errors import ConfigError
 
-    with pytest.raises(WmrLimitError, match=r"--period must be between 1e-06 and 10 s"):
+    with pytest.raises(ConfigError, match=r"key 'period': must be between 1e-06 and 10 s") as err:
         replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(period=1e-300))
+    assert err.value.key == "period"  # the CLI says --period

@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import Enum
 from typing import Literal, Protocol, cast, runtime_checkable
 
 from wmr_limit.errors import ConfigError, LimiterError
@@ -72,9 +73,23 @@ __all__ = [
     "make_limiter",
 ]
 
-Method = Literal["paper", "setpoint", "per-wheel", "axis", "none"]
-METHODS: tuple[Method, ...] = ("paper", "setpoint", "per-wheel", "axis", "none")
-"""The names :func:`make_limiter` accepts."""
+
+# str and Enum, not StrEnum: that is Python 3.11+.
+class Method(str, Enum):  # noqa: UP042
+    """A limiting method for :func:`make_limiter`; its value is its name (``"per-wheel"``)."""
+
+    PAPER = "paper"
+    SETPOINT = "setpoint"
+    PER_WHEEL = "per-wheel"
+    AXIS = "axis"
+    NONE = "none"
+
+    def __str__(self) -> str:  # "paper", not "Method.PAPER", in str() and f-strings
+        return self.value
+
+
+METHODS: tuple[Method, ...] = tuple(Method)
+"""The methods :func:`make_limiter` accepts, in table order."""
 
 MethodCase = Literal["setpoint", "per_wheel", "axis", "none"]
 """The ``case`` of a :class:`StepResult` from a method other than ``paper``."""
@@ -141,7 +156,7 @@ class AxisLimits:
 
 
 def make_limiter(
-    method: str,
+    method: Method | str,
     robot: Robot,
     *,
     options: LimiterOptions | None = None,

@@ -26,23 +26,36 @@ import time
 from array import array
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Literal
+from enum import Enum
 
 import numpy as np
 from numpy.typing import NDArray
 
-from wmr_limit.errors import LogReadError, WmrLimitError
+from wmr_limit.errors import ConfigError, LogReadError
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, odometry
 from wmr_limit.limiter import LimiterOptions, WheelState
-from wmr_limit.methods import METHODS, AxisLimits, make_limiter
+from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
 from wmr_limit.robot import Robot
 from wmr_limit.servo import Servo, ServoConfig
 
 __all__ = ["ReplayOptions", "ReplayResult", "StateSource", "collect_samples", "replay"]
 
 FloatArray = NDArray[np.float64]
-StateSource = Literal["sim", "log"]
+
+
+# str and Enum, not StrEnum: that is Python 3.11+.
+class StateSource(str, Enum):  # noqa: UP042
+    """The wheel state the limiter sees: ``sim`` (closed loop, the servo model's) or ``log``
+    (the measured states, open loop)."""
+
+    SIM = "sim"
+    LOG = "log"
+
+    def __str__(self) -> str:  # "sim", not "StateSource.SIM", in str() and f-strings
+        return self.value
+
+
 ProgressCallback = Callable[[int, int], None]
 
 PER_WHEEL_COLUMNS = (
@@ -86,31 +99,37 @@ class ReplayOptions:
     """
 
     period: float | None = None
-    state_source: StateSource = "sim"
+    state_source: StateSource = StateSource.SIM
     servo: ServoConfig = field(default_factory=ServoConfig)
     command_timeout: float = 0.5
     state_timeout: float = 0.5
     limiter: LimiterOptions = field(default_factory=LimiterOptions)
-    method: str = "paper"
+    method: Method = Method.PAPER
     axis_limits: AxisLimits | None = None
 
     def validate(self) -> None:
+        """Raise :class:`~wmr_limit.errors.ConfigError` unless every option is valid; its
+        ``key`` names the option (``"period"``, ``"state_source"``, ``"servo.kind"``, ...)."""
         if self.period is not None and not (
             math.isfinite(self.period) and 1e-6 <= self.period <= 10.0
         ):
-            raise WmrLimitError(
-                f"--period must be between 1e-06 and 10 s, got {self.period}; give it in"
-                " seconds (0.05 for 20 Hz)"
+            raise ConfigError(
+                f"must be between 1e-06 and 10 s, got {self.period}; give it in seconds"
+                " (0.05 for 20 Hz)",
+                key="period",
             )
-        if self.state_source not in ("sim", "log"):
-            raise WmrLimitError(f"--state must be 'sim' or 'log', got {self.state_source!r}")
+        if self.state_source not in tuple(StateSource):
+            raise ConfigError(
+                f"must be one of {', '.join(StateSource)}, got {self.state_source!r}",
+                key="state_source",
+            )
         for name in ("command_timeout", "state_timeout"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise WmrLimitError(f"{name} must be a positive number of seconds, got {value}")
+                raise ConfigError(f"must be a positive number of seconds, got {value}", key=name)
         if self.method not in METHODS:
-            raise WmrLimitError(
-                f"--method must be one of {', '.join(METHODS)}, got {self.method!r}"
+            raise ConfigError(
+                f"must be one of {', '.join(METHODS)}, got {self.method!r}", key="method"
             )
         if self.axis_limits is not None:
             self.axis_limits.validate()

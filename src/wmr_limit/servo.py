@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from enum import Enum
 
 from wmr_limit.errors import ConfigError
 from wmr_limit.limiter import WheelState
@@ -29,7 +29,16 @@ from wmr_limit.robot import Robot
 
 __all__ = ["Servo", "ServoConfig", "ServoKind"]
 
-ServoKind = Literal["ideal", "limited"]
+
+# str and Enum, not StrEnum: that is Python 3.11+.
+class ServoKind(str, Enum):  # noqa: UP042
+    """The servo model: ``limited`` (rate and acceleration saturation) or ``ideal``."""
+
+    LIMITED = "limited"
+    IDEAL = "ideal"
+
+    def __str__(self) -> str:  # "ideal", not "ServoKind.IDEAL", in str() and f-strings
+        return self.value
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,15 +53,18 @@ class ServoConfig:
         delay_ticks: 0 or 1, transport delay of the set values in ticks.
     """
 
-    kind: ServoKind = "limited"
+    kind: ServoKind = ServoKind.LIMITED
     steer_rate: float | None = None
     steer_accel: float | None = None
     time_constant: float = 0.0
     delay_ticks: int = 0
 
     def validate(self) -> None:
-        if self.kind not in ("ideal", "limited"):
-            raise ConfigError(f"servo kind must be 'ideal' or 'limited', got {self.kind!r}")
+        """Raise :class:`ConfigError` unless valid (an unknown ``kind``: ``key="servo.kind"``)."""
+        if self.kind not in tuple(ServoKind):
+            raise ConfigError(
+                f"must be one of {', '.join(ServoKind)}, got {self.kind!r}", key="servo.kind"
+            )
         for name in ("steer_rate", "steer_accel"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
