@@ -35,11 +35,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_limiter import record_problems, slsqp_closest, time_call
 from bench_replay import generate, hundred_hz_robot
 from wmr_limit import Limiter, paper_robot
+from wmr_limit.batch import LogRequest, replay_log, replay_to_folder
 from wmr_limit.io.base import CommandSample
 from wmr_limit.io.detect import open_log
 from wmr_limit.methods import METHODS, make_limiter
 from wmr_limit.replay import ReplayOptions, replay
-from wmr_limit.run import LogRequest, replay_log, replay_to_folder
 from wmr_limit.stats import compute_stats
 
 ROOT = Path(__file__).resolve().parents[1]

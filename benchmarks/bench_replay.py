@@ -75,7 +75,7 @@ def end_to_end(path: Path, out: Path) -> dict[str, float]:
 import json, resource, time
 from pathlib import Path
 from wmr_limit.replay import ReplayOptions
-from wmr_limit.run import LogRequest, replay_to_folder
+from wmr_limit.batch import LogRequest, replay_to_folder
 import sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
 from bench_replay import hundred_hz_robot

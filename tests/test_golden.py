@@ -15,10 +15,10 @@ from typing import Any
 
 import pytest
 
+from wmr_limit.batch import replay_log
 from wmr_limit.io.detect import open_log
 from wmr_limit.replay import ReplayOptions
 from wmr_limit.robot import paper_robot
-from wmr_limit.run import replay_log
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "golden"

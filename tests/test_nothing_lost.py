@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 import wmr_limit.run as run_module
+from wmr_limit.batch import prepare_out_dir
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.robot import Robot, paper_robot
 from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX, load_run
@@ -205,7 +206,7 @@ def test_force_removes_run_json_first(tmp_path: Path, monkeypatch: pytest.Monkey
         real_unlink(self, missing_ok=missing_ok)
 
     monkeypatch.setattr(Path, "unlink", recording_unlink)
-    run_module.prepare_out_dir(tmp_path, [], force=True)
+    prepare_out_dir(tmp_path, [], force=True)
     assert removed[0] == "run.json", removed
     assert not file_names(tmp_path) & set(OUTPUT_FILES)
 

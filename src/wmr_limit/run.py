@@ -10,8 +10,10 @@ A run folder holds
   ``"status": "complete"``, written last.
 
 Files are written into a hidden staging folder and renamed into place when all are complete,
-``run.json`` last; an interrupted run leaves nothing.  ``--force`` first removes the files of
-an earlier run, so runs never mix: a folder without ``run.json`` is incomplete.
+``run.json`` last; an interrupted run leaves nothing.  Replacing a run
+(:func:`wmr_limit.batch.prepare_out_dir` with ``force``) first removes the files of the earlier
+one, so runs never mix: a folder without ``run.json`` is incomplete.  Replaying logs into run
+folders is :mod:`wmr_limit.batch`'s.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import signal
 import tempfile
 import threading
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
@@ -41,17 +43,18 @@ from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
 from wmr_limit.region import Region
-from wmr_limit.replay import PER_WHEEL_COLUMNS, ReplayOptions, ReplayResult, replay
+from wmr_limit.replay import PER_WHEEL_COLUMNS, ReplayOptions, ReplayResult
 from wmr_limit.robot import Robot, parse_robot, robot_to_toml
-from wmr_limit.stats import compute_stats
 
 __all__ = [
     "OUTPUT_FILES",
     "RunFolder",
-    "default_out_dir",
+    "describe_log",
+    "is_run_folder",
     "load_run",
-    "prepare_out_dir",
+    "region_at",
     "trace_columns",
+    "trace_frame",
     "write_run",
 ]
 
@@ -76,50 +79,6 @@ def trace_columns(robot: Robot, measured: bool = False) -> list[str]:
     prefixes = _PER_WHEEL + (("steer_meas", "drive_meas") if measured else ())
     wheel_cols = [f"{p}_{w}" for p in prefixes for w in robot.wheel_names]
     return [*_HEAD, *wheel_cols, *_TAIL]
-
-
-def default_out_dir(log: Path) -> Path:
-    """``<log stem>.wmr`` in the current folder."""
-    stem = log.name if log.is_dir() else log.stem
-    return Path(f"{stem}.wmr")
-
-
-def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
-    """Check ``out`` may receive a run and clear an earlier run's files under ``force``.
-
-    Raises:
-        OutputError: ``out`` is an input or inside one, is a file, or holds files and
-            ``force`` is not set.
-    """
-    target = out.resolve()
-    for log in inputs:
-        source = log.resolve()
-        if target == source or (source.is_dir() and target.is_relative_to(source)):
-            raise OutputError(
-                f"{out}: the output folder is the input or inside it; choose another --out"
-            )
-        for name in OUTPUT_FILES:
-            if (target / name) == source:
-                raise OutputError(
-                    f"{out}: writing {name} would overwrite the input {log}; choose another --out"
-                )
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; choose another --out")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise OutputError(
-                f"{out}: folder exists and is not empty; pass --force to replace its run,"
-                " or choose another --out"
-            )
-        # run.json first: stopped half-way, the folder is plainly an incomplete run.
-        for name in reversed(OUTPUT_FILES):
-            (out / name).unlink(missing_ok=True)
-        for stale in out.glob(f"{STAGING_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"{out}: cannot create the output folder: {err.strerror}") from err
 
 
 def file_sha256(path: Path) -> str:
@@ -369,6 +328,12 @@ class RunFolder:
             raise LogReadError(f"cannot read the trace: {err}", path=trace) from err
 
 
+def is_run_folder(path: Path) -> bool:
+    """Whether ``path`` is a run folder, complete or not: a folder with ``run.json`` or
+    ``stats.json`` (:func:`load_run` reads it, or says why it is incomplete)."""
+    return path.is_dir() and ((path / "run.json").exists() or (path / "stats.json").exists())
+
+
 def load_run(path: Path) -> RunFolder:
     """Read a run folder written by :func:`write_run`.
 
@@ -391,75 +356,6 @@ def load_run(path: Path) -> RunFolder:
         raise LogReadError("the run is incomplete; replay it again with --force", path=path)
     robot = parse_robot(tomllib.loads(info["robot"]), path=info_path)
     return RunFolder(path, stats, info, robot)
-
-
-def replay_log(
-    reader: LogReader,
-    robot: Robot,
-    options: ReplayOptions,
-    *,
-    progress: Callable[[int, int], None] | None = None,
-) -> tuple[ReplayResult, dict[str, Any]]:
-    """Replay an opened log and compute its statistics (no files written)."""
-    result = replay(reader.samples(), robot, options, source=str(reader.path), progress=progress)
-    result.warnings[:0] = reader.warnings
-    stats = compute_stats(result)
-    stats["warnings"] = list(result.warnings)
-    return result, stats
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class LogRequest:
-    """One log to replay, with everything needed to open it (picklable, for --jobs)."""
-
-    log: Path
-    robot: Robot
-    options: ReplayOptions
-    cmd_topic: str | None = None
-    state_topic: str | None = None
-    strict: bool = False
-    validate_crc: bool = False
-
-
-def open_request(request: LogRequest) -> LogReader:
-    from wmr_limit.io.detect import open_log
-
-    return open_log(
-        request.log,
-        request.robot,
-        cmd_topic=request.cmd_topic,
-        state_topic=request.state_topic,
-        strict=request.strict,
-        validate_crc=request.validate_crc,
-    )
-
-
-def replay_request(
-    request: LogRequest, *, progress: Callable[[int, int], None] | None = None
-) -> tuple[LogReader, ReplayResult, dict[str, Any]]:
-    """Open and replay one log in memory; returns the reader, the trace and the statistics."""
-    reader = open_request(request)
-    result, stats = replay_log(reader, request.robot, request.options, progress=progress)
-    if request.strict and reader.warnings:
-        raise LogReadError(
-            f"{reader.warnings[0]} (and --strict is set; drop it to accept the recovery)",
-            path=request.log,
-        )
-    return reader, result, stats
-
-
-def replay_to_folder(
-    request: LogRequest,
-    out: Path,
-    *,
-    force: bool,
-    progress: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
-    """Replay one log and write its run folder; returns the statistics."""
-    prepare_out_dir(out, [request.log], force=force)
-    reader, result, stats = replay_request(request, progress=progress)
-    write_run(out, request.log, reader, result, stats)
-    return stats
 
 
 def trace_frame(result: ReplayResult) -> pd.DataFrame:

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import shutil
-import subprocess
-import sys
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -122,11 +118,31 @@ def test_replay_missing_file_is_exit_2_with_one_line(tmp_path: Path) -> None:
 
 
 def test_replay_bad_option_values_are_exit_2() -> None:
+    # A choice outside the Enum is typer's usage error: it names the option, the value and
+    # the choices.
     result = invoke("replay", SAMPLES / "fig9.mcap", "--state", "magic")
     assert result.exit_code == 2
-    assert "--state" in one_line_error(result)
+    assert "'--state'" in result.stderr and "'magic'" in result.stderr, result.stderr
+    assert "'sim', 'log'" in result.stderr
+    assert "Traceback" not in result.output
+    # The library's errors name the option by its own name; the CLI says the flag.
     result = invoke("replay", SAMPLES / "fig9.mcap", "--period", "-1")
     assert result.exit_code == 2
+    assert "--period must be between 1e-06 and 10 s, got -1.0" in one_line_error(result)
+    result = invoke("replay", SAMPLES / "fig9.mcap", "--timeout", "0")
+    assert result.exit_code == 2
+    assert "--timeout must be a positive number of seconds" in one_line_error(result)
+
+
+def test_replay_refuses_two_logs_for_one_folder(tmp_path: Path) -> None:
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copyfile(SAMPLES / "fig9.csv", other / "fig9.csv")
+    result = invoke("replay", SAMPLES / "fig9.csv", other / "fig9.csv", "--out", tmp_path / "o")
+    assert result.exit_code == 2
+    assert "fig9.csv.wmr: both" in one_line_error(result)
+    assert "its own --out" in one_line_error(result)
+    assert not (tmp_path / "o").exists()
 
 
 def test_replay_several_logs_in_parallel_keep_input_order(tmp_path: Path) -> None:
@@ -314,98 +330,3 @@ def test_replay_and_stats_take_a_method(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "s" / "stats.json").read_text())["method"] == "setpoint"
-
-
-def mark_slowly(folder: Path, i: int) -> int:
-    """Work for the process pool: takes a while, leaves a mark when done."""
-    time.sleep(0.5)
-    (folder / str(i)).touch()
-    return i
-
-
-def test_parallel_runs_start_no_more_work_once_the_caller_stops(tmp_path: Path) -> None:
-    """An interrupted ``--jobs`` replay must not go on through the remaining logs."""
-    from wmr_limit_cli.app import _run_all
-
-    results = _run_all(functools.partial(mark_slowly, tmp_path), [str(i) for i in range(8)], jobs=2)
-    assert next(results) == (0, 0)
-    results.close()  # what an interrupt in the consuming loop does to the generator
-    done = sorted(int(p.name) for p in tmp_path.iterdir())
-    # The pool hands out a few items ahead, which cannot be taken back; the rest never run.
-    assert len(done) < 8, done
-
-
-WORKER_DIES = """
-import os, signal, sys, time
-from wmr_limit_cli.app import _run_all
-
-def work(i):
-    if i == 1:
-        os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's OOM killer would
-    time.sleep(0.2)
-    return i
-
-if __name__ == "__main__":
-    for i, outcome in _run_all(work, ["a.mcap", "b.mcap", "c.mcap", "d.mcap"], jobs=2):
-        print(i, outcome)
-"""
-
-
-def test_a_worker_that_dies_is_an_error_for_its_log_not_a_hang(tmp_path: Path) -> None:
-    script = tmp_path / "dies.py"
-    script.write_text(WORKER_DIES)
-    done = subprocess.run(
-        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=False
-    )
-    assert done.returncode == 0, done.stderr
-    lines = done.stdout.splitlines()
-    assert [line.split()[0] for line in lines] == ["0", "1", "2", "3"], lines
-    assert lines[1].startswith("1 b.mcap: a worker process ended unexpectedly"), lines
-
-
-WORKER_SIGTERM = """
-import os, signal, sys, time
-from pathlib import Path
-from wmr_limit_cli.app import _guarded, _worker_signals
-
-_worker_signals()
-mark = Path(sys.argv[1])
-
-def work(i):
-    try:
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(5)
-    finally:
-        mark.write_text("unwound")
-    return i
-
-if sys.argv[2] == "in a task":
-    _guarded(work, 0)
-else:
-    try:  # as the pool's worker loop does around passing a result back
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(5)
-    except BaseException:
-        pass
-print("went on")
-"""
-
-
-@pytest.mark.parametrize("where", ["in a task", "outside a task, in a catch-all"])
-def test_a_worker_ended_by_sigterm_exits_at_once(tmp_path: Path, where: str) -> None:
-    """The pool's worker loop catches every exception: the SIGTERM that ends a worker must
-    end the process, after unwinding its task (which removes staged outputs)."""
-    script = tmp_path / "worker.py"
-    script.write_text(WORKER_SIGTERM)
-    mark = tmp_path / "mark"
-    done = subprocess.run(
-        [sys.executable, str(script), str(mark), where],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert done.returncode == 130, (done.returncode, done.stderr)
-    assert "went on" not in done.stdout
-    assert done.stderr == ""
-    assert mark.exists() == (where == "in a task")

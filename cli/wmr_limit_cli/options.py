@@ -1,0 +1,240 @@
+"""The command line's arguments and options, as typer parameter types (``opt.Robot``, ...).
+
+:data:`FLAGS` maps the library's option names (a :class:`~wmr_limit.errors.ConfigError`'s
+``key``, or a name in backquotes in a message) to the flags here that set them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+import wmr_limit
+from wmr_limit.methods import Method
+from wmr_limit.replay import StateSource
+from wmr_limit.servo import ServoKind
+
+FLAGS = {
+    "period": "--period",
+    "state_source": "--state",
+    "servo.kind": "--servo",
+    "method": "--method",
+    "command_timeout": "--timeout",
+    "out": "--out",
+    "force": "--force",
+    "strict": "--strict",
+    "jobs": "--jobs",
+}
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"wmr-limit {wmr_limit.__version__}")
+        raise typer.Exit()
+
+
+Version = Annotated[
+    bool,
+    typer.Option(
+        "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+    ),
+]
+
+# -- shared by several commands -------------------------------------------------------------
+
+Logs = Annotated[
+    list[str],
+    typer.Argument(
+        help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs.", show_default=False
+    ),
+]
+Robot = Annotated[
+    Path | None,
+    typer.Option(
+        "--robot",
+        "-r",
+        help="Robot description (TOML). Default: the paper's 4-wheel platform (wmr-limit robot).",
+        show_default=False,
+    ),
+]
+State = Annotated[
+    StateSource,
+    typer.Option(
+        "--state",
+        help="Wheel state the limiter sees: 'sim' (closed loop, servo model) or 'log' (measured).",
+    ),
+]
+Period = Annotated[
+    float | None,
+    typer.Option(
+        "--period", help="Control period T in s (default: the robot's).", show_default=False
+    ),
+]
+CmdTopic = Annotated[
+    str | None,
+    typer.Option(
+        "--cmd-topic",
+        help="Command topic (default /cmd_vel for ROS 2, /wmr/cmd for JSON).",
+        show_default=False,
+    ),
+]
+StateTopic = Annotated[
+    str | None,
+    typer.Option(
+        "--state-topic",
+        help="Wheel-state topic (default /joint_states, /wmr/wheels).",
+        show_default=False,
+    ),
+]
+Servo = Annotated[
+    ServoKind,
+    typer.Option("--servo", help="Servo model: 'limited' (rate/accel saturation) or 'ideal'."),
+]
+MethodChoice = Annotated[
+    Method,
+    typer.Option(
+        "--method",
+        "-m",
+        help="Limiting method: paper (the paper's), setpoint (FRC setpoint generator), per-wheel, axis, none.",
+    ),
+]
+Strict = Annotated[
+    bool, typer.Option("--strict", help="Fail instead of recovering a truncated or mended log.")
+]
+Crc = Annotated[
+    bool, typer.Option("--validate-crc", help="Check MCAP chunk CRCs; a mismatch is an error.")
+]
+Jobs = Annotated[
+    int | None,
+    typer.Option(
+        "--jobs",
+        "-j",
+        help="Parallel processes for several logs (default: CPU count).",
+        show_default=False,
+    ),
+]
+
+# -- replay ---------------------------------------------------------------------------------
+
+RunOut = Annotated[
+    Path | None,
+    typer.Option(
+        "--out",
+        "-o",
+        help="Run folder (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr).",
+        show_default=False,
+    ),
+]
+Timeout = Annotated[
+    float, typer.Option("--timeout", help="A command older than this many s counts as zero.")
+]
+Force = Annotated[
+    bool, typer.Option("--force", "-f", help="Replace the run in an existing, non-empty folder.")
+]
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")]
+
+# -- stats ----------------------------------------------------------------------------------
+
+RunsOrLogs = Annotated[
+    list[str],
+    typer.Argument(
+        metavar="RUN_OR_LOG...",
+        help="Run folders (from replay) or logs (replayed in memory).",
+        show_default=False,
+    ),
+]
+StatsJson = Annotated[bool, typer.Option("--json", help="Print the statistics as JSON.")]
+StatsMarkdown = Annotated[
+    bool, typer.Option("--markdown", help="Print a Markdown table (CI job summaries).")
+]
+Junit = Annotated[
+    Path | None,
+    typer.Option(
+        "--junit", help="Also write JUnit XML to FILE (one test case per log).", show_default=False
+    ),
+]
+MaxInfeasibleFraction = Annotated[
+    float | None,
+    typer.Option(
+        "--max-infeasible-fraction",
+        help="Fail when more than F of the desired ticks are infeasible.",
+        show_default=False,
+    ),
+]
+MaxLimitedViolations = Annotated[
+    int,
+    typer.Option(
+        "--max-limited-violations",
+        help="Fail when more ticks than N break a steering limit after limiting.",
+    ),
+]
+MaxPathDeviation = Annotated[
+    float | None,
+    typer.Option(
+        "--max-path-deviation",
+        help="Fail when the limited path leaves the desired one by more than M metres.",
+        show_default=False,
+    ),
+]
+
+# -- plot -----------------------------------------------------------------------------------
+
+RunOrLog = Annotated[
+    Path,
+    typer.Argument(
+        metavar="RUN_OR_LOG",
+        help="A run folder (from replay) or a log (replayed in memory).",
+        show_default=False,
+    ),
+]
+Image = Annotated[
+    Path | None,
+    typer.Option(
+        "--output",
+        "-o",
+        help="Image file; PNG, SVG or PDF by suffix (default: <run>/fig9.png, or <stem>_fig9.png).",
+        show_default=False,
+    ),
+]
+RegionTime = Annotated[
+    float | None,
+    typer.Option(
+        "--region",
+        help="Instead, draw the feasible ICR region at time T (s): wheels, double wedges, valid border pieces, desired and chosen ICR.",
+        show_default=False,
+    ),
+]
+
+# -- compare --------------------------------------------------------------------------------
+
+Methods = Annotated[
+    str,
+    typer.Option(
+        "--methods",
+        help="Comma-separated methods to compare (paper, setpoint, per-wheel, axis, none).",
+    ),
+]
+CompareImage = Annotated[
+    Path | None,
+    typer.Option(
+        "--output",
+        "-o",
+        help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log.",
+        show_default=False,
+    ),
+]
+CompareJson = Annotated[
+    bool, typer.Option("--json", help="Print the statistics as JSON (log -> method -> stats).")
+]
+CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markdown table.")]
+
+# -- info, sample ---------------------------------------------------------------------------
+
+Log = Annotated[
+    Path, typer.Argument(help="A log: .mcap, .csv or rosbag2 folder.", show_default=False)
+]
+SampleOut = Annotated[
+    Path, typer.Option("--out", "-o", help="Folder to write the sample logs into.")
+]
