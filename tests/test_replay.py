@@ -52,12 +52,12 @@ def test_ideal_servo_unlimited_pipeline_has_no_slip() -> None:
 def test_zero_order_hold_and_timeout() -> None:
     commands = [CommandSample(0.0, 1.0, 0.0, 0.0), CommandSample(2.0, 0.5, 0.0, 0.0)]
     result = replay(iter(commands), ROBOT)
-    vx = result.columns["vx_des"]
-    t = result.columns["t"]
+    vx = result.trace.vx_des
+    t = result.trace.t
     assert vx[0] == 1.0
     assert np.all(vx[(t > 0.5 + 1e-9) & (t < 2.0 - 1e-9)] == 0.0)  # stale after 0.5 s
     assert vx[-1] == 0.5
-    assert result.counts["stale_command_ticks"] == 29
+    assert result.counts.stale_command_ticks == 29
     assert any("taken as zero" in w for w in result.warnings)
 
 
@@ -69,8 +69,8 @@ def test_unsorted_and_duplicate_timestamps_are_sorted_and_counted() -> None:
         CommandSample(0.2, 1.0, 0.0, 0.0),
     ]
     result = replay(iter(commands), ROBOT)
-    assert result.columns["vx_des"][0] == 0.5
-    assert result.columns["vx_des"][2] == 2.0  # the last of the duplicates
+    assert result.trace.vx_des[0] == 0.5
+    assert result.trace.vx_des[2] == 2.0  # the last of the duplicates
     assert any("out of time order" in w for w in result.warnings)
     assert any("share a timestamp" in w for w in result.warnings)
 
@@ -85,9 +85,9 @@ def test_log_mode_needs_wheel_states() -> None:
 def test_log_mode_uses_measured_states() -> None:
     commands, states = fig9_log()
     result = replay(iter(commands + states), ROBOT, ReplayOptions(state_source="log"))
-    measured = result.wheel_matrix("steer_meas")
-    lo = result.wheel_matrix("steer_lo")
-    hi = result.wheel_matrix("steer_hi")
+    measured = result.trace.wheels("steer_meas")
+    lo = result.trace.wheels("steer_lo")
+    hi = result.trace.wheels("steer_hi")
     # Windows are built around the measured angle (+ its first-difference rate, Eq. 10).
     assert np.all(lo <= measured + 0.1) and np.all(hi >= measured - 0.1)
     assert compute_stats(result)["ticks"] == len(commands)

@@ -29,7 +29,7 @@ from wmr_limit.limiter import LimiterOptions
 from wmr_limit.replay import ReplayOptions
 from wmr_limit.report import (
     Gate,
-    GateFailure,
+    StatsRow,
     check_gates,
     junit_xml,
     markdown_table,
@@ -45,6 +45,7 @@ from wmr_limit.run import (
     replay_to_folder,
 )
 from wmr_limit.servo import ServoConfig
+from wmr_limit.stats import LogStats
 
 EXIT_OK = 0
 EXIT_THRESHOLD = 1
@@ -349,7 +350,7 @@ class _ReplayJob:
         self.force = force
         self.progress = progress
 
-    def __call__(self, i: int) -> dict[str, Any]:
+    def __call__(self, i: int) -> LogStats:
         request = self.requests[i]
         if not self.progress:
             return replay_to_folder(request, self.outs[i], force=self.force)
@@ -451,7 +452,7 @@ class _StatsJob:
     def __init__(self, requests: list[LogRequest]):
         self.requests = requests
 
-    def __call__(self, i: int) -> dict[str, Any]:
+    def __call__(self, i: int) -> LogStats:
         request = self.requests[i]
         if request.log.is_dir() and (request.log / "run.json").exists():
             return load_run(request.log).stats
@@ -535,7 +536,7 @@ def stats(
         LogRequest(p, robot_model, options, cmd_topic, state_topic, strict, validate_crc)
         for p in paths
     ]
-    rows: list[tuple[str, dict[str, Any], list[GateFailure]]] = []
+    rows: list[StatsRow] = []
     errors: list[tuple[str, str]] = []
     try:
         with _terminate_as_interrupt():
@@ -628,7 +629,7 @@ def plot(
     Example: wmr-limit plot fig9.wmr -o fig9.png ; wmr-limit plot fig9.wmr --region 10.5
     """
     from wmr_limit import plotting
-    from wmr_limit.run import region_at
+    from wmr_limit.run import region_at, trace_frame
 
     try:
         if item.is_dir() and (item / "stats.json").exists():
@@ -642,9 +643,7 @@ def plot(
             options = _replay_options(period, state, servo, 0.5)
             request = LogRequest(item, robot_model, options, cmd_topic, state_topic)
             _, result, _ = replay_request(request)
-            from wmr_limit.run import trace_frame
-
-            trace = trace_frame(result)
+            trace = result.trace
             robot_model = result.robot
             source = options.state_source
             stem = item.name if item.is_dir() else item.stem
@@ -653,7 +652,7 @@ def plot(
             )
         target = output if output is not None else default
         if region is None:
-            figure = plotting.fig9(trace, robot_model, title=str(item))
+            figure = plotting.fig9(trace_frame(trace), robot_model, title=str(item))
         else:
             shape, step = region_at(trace, robot_model, region, source)
             figure = plotting.region_figure(robot_model, shape, step)
@@ -671,7 +670,7 @@ class _CompareJob:
         self.methods = methods
         self.keep_traces = keep_traces
 
-    def __call__(self, i: int) -> list[tuple[str, dict[str, Any], Any]]:
+    def __call__(self, i: int) -> list[tuple[str, LogStats, Any]]:
         from dataclasses import replace
 
         from wmr_limit.run import trace_frame
@@ -681,7 +680,7 @@ class _CompareJob:
             request = self.requests[i]
             request = replace(request, options=replace(request.options, method=method))
             _, result, stats = replay_request(request)
-            out.append((method, stats, trace_frame(result) if self.keep_traces else None))
+            out.append((method, stats, trace_frame(result.trace) if self.keep_traces else None))
         return out
 
 
@@ -746,7 +745,7 @@ def compare(
     except WmrLimitError as err:
         raise fail(str(err)) from err
     requests = [LogRequest(p, robot_model, options, cmd_topic, state_topic) for p in paths]
-    runs: list[tuple[str, str, dict[str, Any]]] = []
+    runs: list[tuple[str, str, LogStats]] = []
     traces: dict[str, Any] = {}
     errors = 0
     job = _CompareJob(requests, chosen, keep_traces=output is not None)
@@ -765,7 +764,7 @@ def compare(
         typer.echo("wmr-limit: interrupted", err=True)
         raise typer.Exit(EXIT_INTERRUPTED) from None
     if as_json:
-        document: dict[str, dict[str, Any]] = {}
+        document: dict[str, dict[str, LogStats]] = {}
         for label, method, method_stats in runs:
             document.setdefault(label, {})[method] = method_stats
         typer.echo(json.dumps(document, indent=2))

@@ -14,17 +14,19 @@ state.  ``log`` (open loop): it sees the measured wheel states of the log, the s
 being the first difference of the measured angles over T (the paper's Eq. 10), and the servo
 model only shows what the set values would do.
 
-The result is the trace as column arrays, plus counts and warnings; statistics and files are
-made from it elsewhere (:mod:`wmr_limit.stats`, :mod:`wmr_limit.run`).  Memory is O(ticks):
-samples are collected into packed arrays, never kept as Python objects.
+The result is the :class:`~wmr_limit.trace.Trace` (one row per tick), plus counts and
+warnings; statistics and files are made from it elsewhere (:mod:`wmr_limit.stats`,
+:mod:`wmr_limit.run`).  Memory is O(ticks): samples are collected into packed arrays, never
+kept as Python objects.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from array import array
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -38,29 +40,29 @@ from wmr_limit.limiter import LimiterOptions, WheelState
 from wmr_limit.methods import METHODS, AxisLimits, make_limiter
 from wmr_limit.robot import Robot
 from wmr_limit.servo import Servo, ServoConfig
+from wmr_limit.trace import Trace
 
-__all__ = ["ReplayOptions", "ReplayResult", "StateSource", "collect_samples", "replay"]
+__all__ = [
+    "CollectedSamples",
+    "MeasuredStates",
+    "ReplayCounts",
+    "ReplayOptions",
+    "ReplayResult",
+    "StateSource",
+    "TickRecord",
+    "assemble_trace",
+    "collect_samples",
+    "hold_commands",
+    "hold_states",
+    "integrate_path",
+    "replay",
+    "run_ticks",
+    "tick_grid",
+]
 
 FloatArray = NDArray[np.float64]
 StateSource = Literal["sim", "log"]
 ProgressCallback = Callable[[int, int], None]
-
-PER_WHEEL_COLUMNS = (
-    "steer_des",
-    "steer_set",
-    "steer_lo",
-    "steer_hi",
-    "steer",
-    "steer_rate",
-    "steer_accel",
-    "drive_set",
-    "drive",
-    "steer_unl",
-    "steer_rate_unl",
-    "steer_accel_unl",
-    "drive_unl",
-)
-"""The trace's per-wheel column groups (``<group>_<wheel>``), in file order."""
 
 MAX_TICKS = 50_000_000
 """More ticks than this (about 6 days at 100 Hz) is taken as a bad timestamp, not a log."""
@@ -130,31 +132,112 @@ class CollectedSamples:
     warnings: list[str]
 
 
+@dataclass(frozen=True, slots=True)
+class ReplayCounts:
+    """What a replay counted, tick by tick.
+
+    Attributes:
+        stale_command_ticks: ticks whose command was older than the timeout (taken as zero).
+        state_gap_ticks: ticks without a measured wheel state newer than the timeout (every
+            tick when the log has none).
+        servo_saturated_ticks_limited: ticks where some servo of the limited pipeline
+            saturated its rate or acceleration.
+        servo_saturated_ticks_unlimited: the same for the unlimited pipeline.
+        cases: ticks per limiter case (``feasible``, ``border``, ...), by name.
+        flags: ticks per limiter flag, by name.
+    """
+
+    stale_command_ticks: int
+    state_gap_ticks: int
+    servo_saturated_ticks_limited: int
+    servo_saturated_ticks_unlimited: int
+    cases: dict[str, int]
+    flags: dict[str, int]
+
+
 @dataclass(slots=True)
 class ReplayResult:
     """The trace of a replay (one row per tick) and what was counted on the way.
 
-    ``columns`` maps the trace's column names (see :data:`wmr_limit.run.TRACE_COLUMNS`) to
-    arrays of length ``ticks``; per-wheel columns are ``<name>_<wheel>``.
+    Attributes:
+        robot: the robot replayed (with the period used).
+        options: the options used.
+        period: s, the control period T.
+        start_time: s on the log's clock, the first command's time (tick 0).
+        trace: the columns, see :class:`~wmr_limit.trace.Trace`.
+        counts: see :class:`ReplayCounts`.
+        warnings: what was mended on the way, one line each.
     """
 
     robot: Robot
     options: ReplayOptions
     period: float
     start_time: float
-    columns: dict[str, NDArray[np.generic]]
-    counts: dict[str, int]
+    trace: Trace
+    counts: ReplayCounts
     warnings: list[str]
 
     @property
     def ticks(self) -> int:
-        return int(self.columns["t"].shape[0])
+        return self.trace.ticks
 
-    def wheel_matrix(self, prefix: str) -> FloatArray:
-        """The per-wheel columns ``<prefix>_<wheel>`` as a (ticks, wheels) array."""
-        return np.column_stack(
-            [self.columns[f"{prefix}_{w}"] for w in self.robot.wheel_names]
-        ).astype(np.float64)
+
+@dataclass(frozen=True, slots=True)
+class MeasuredStates:
+    """The log's wheel states held onto the tick grid, ``(ticks, wheels)`` each.
+
+    Attributes:
+        steer: rad, measured steering angles (gaps filled by the last known value).
+        drive: rad/s, measured drive joint speeds.
+        gap_ticks: ticks without a state newer than the state timeout.
+    """
+
+    steer: FloatArray
+    drive: FloatArray
+    gap_ticks: int
+
+    def initial(self) -> WheelState:
+        """The wheels at tick 0: the first measurement, at rest in steering."""
+        n = self.steer.shape[1]
+        return WheelState(tuple(self.steer[0]), (0.0,) * n, tuple(self.drive[0]))
+
+    def rates(self, period: float) -> FloatArray:
+        """rad/s, the measured steering rate as a first difference (paper Eq. 10); 0 at tick 0."""
+        n = self.steer.shape[1]
+        return np.vstack([np.zeros((1, n)), np.diff(self.steer, axis=0) / period])
+
+
+@dataclass(slots=True)
+class TickRecord:
+    """What the per-tick loop (:func:`run_ticks`) produces, before assembly.
+
+    Per-wheel arrays are ``(ticks, wheels)``; speeds are ground speeds (m/s) as the servo
+    models keep them.
+    """
+
+    command: FloatArray  # (ticks, 3): the limited command
+    distance: FloatArray
+    violation: FloatArray
+    limiter_us: FloatArray
+    feasible: NDArray[np.bool_]
+    modified: NDArray[np.bool_]
+    cases: list[str]
+    flags: dict[str, int]
+    steer_des: FloatArray
+    steer_set: FloatArray
+    steer_lo: FloatArray
+    steer_hi: FloatArray
+    steer: FloatArray
+    steer_rate: FloatArray
+    steer_accel: FloatArray
+    drive_set: FloatArray
+    speed: FloatArray
+    steer_unl: FloatArray
+    steer_rate_unl: FloatArray
+    steer_accel_unl: FloatArray
+    speed_unl: FloatArray
+    saturated_limited: int
+    saturated_unlimited: int
 
 
 def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> CollectedSamples:
@@ -248,6 +331,10 @@ def replay(
 ) -> ReplayResult:
     """Replay a log through the limited and the unlimited pipeline.
 
+    The stages, each a function of this module: :func:`collect_samples`, :func:`tick_grid`,
+    :func:`hold_commands` and :func:`hold_states` (sampling onto the grid), :func:`run_ticks`
+    (the per-tick loop), :func:`assemble_trace` (columns, paths).
+
     Args:
         samples: a reader's :meth:`~wmr_limit.io.base.LogReader.samples`, or collected ones.
         robot: the robot (its period unless ``options.period`` is set).
@@ -261,19 +348,44 @@ def replay(
     options = options if options is not None else ReplayOptions()
     options.validate()
     if options.period is not None:
-        robot = Robot(
-            name=robot.name,
-            period=options.period,
-            wheels=robot.wheels,
-            reference_point=robot.reference_point,
-            length_scale=robot.length_scale,
-        )
+        robot = dataclasses.replace(robot, period=options.period)
     data = (
         samples
         if isinstance(samples, CollectedSamples)
         else collect_samples(samples, robot, source)
     )
-    warnings = list(data.warnings)
+    _require_samples(data, options, source)
+    t0 = float(data.command_times[0])
+    ticks = tick_grid(data.command_times, robot.period, source)
+    desired, stale = hold_commands(data, ticks, options.command_timeout)
+    measured = hold_states(data, ticks, options.state_timeout)
+    log_states = (
+        _wheel_states(measured, robot.period)
+        if options.state_source == "log" and measured is not None
+        else None
+    )
+    record = run_ticks(
+        robot,
+        options,
+        desired,
+        measured.initial() if measured is not None else WheelState.at_rest(len(robot.wheels)),
+        log_states,
+        progress,
+    )
+    trace = assemble_trace(robot, ticks - t0, desired, measured, record)
+    counts = ReplayCounts(
+        stale_command_ticks=int(np.count_nonzero(stale)),
+        state_gap_ticks=measured.gap_ticks if measured is not None else ticks.size,
+        servo_saturated_ticks_limited=record.saturated_limited,
+        servo_saturated_ticks_unlimited=record.saturated_unlimited,
+        cases={case: record.cases.count(case) for case in sorted(set(record.cases))},
+        flags=dict(sorted(record.flags.items())),
+    )
+    warnings = [*data.warnings, *_count_warnings(counts, options)]
+    return ReplayResult(robot, options, robot.period, t0, trace, counts, warnings)
+
+
+def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str) -> None:
     if data.command_times.size == 0:
         raise LogReadError(
             "no desired commands found; check the command topic (--cmd-topic) or the vx, vy,"
@@ -286,142 +398,147 @@ def replay(
             " or check the state topic (--state-topic)",
             path=source,
         )
-    period = robot.period
-    t0 = float(data.command_times[0])
-    span = float(data.command_times[-1]) - t0
+
+
+def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArray:
+    """The ticks ``t0 + k T`` on the log's clock, from the first command to the last, s.
+
+    Raises:
+        LogReadError: the commands span more than :data:`MAX_TICKS` ticks, or pause for more
+            than :data:`MAX_COMMAND_GAP`: a timestamp is taken to be wrong.
+    """
+    t0 = float(command_times[0])
+    span = float(command_times[-1]) - t0
     count = math.floor(span / period + 1e-9) + 1
     if count > MAX_TICKS:
         raise LogReadError(
             f"commands span {span:.3g} s ({count} ticks of {period} s), from t={t0:.6f} to"
-            f" t={float(data.command_times[-1]):.6f}; a timestamp is probably wrong",
+            f" t={float(command_times[-1]):.6f}; a timestamp is probably wrong",
             path=source,
         )
-    if data.command_times.size > 1:
-        gaps = np.diff(data.command_times)
+    if command_times.size > 1:
+        gaps = np.diff(command_times)
         worst = int(np.argmax(gaps))
         if gaps[worst] > MAX_COMMAND_GAP:
             raise LogReadError(
-                f"the commands jump by {gaps[worst]:.3g} s after t={data.command_times[worst]:.6f}"
+                f"the commands jump by {gaps[worst]:.3g} s after t={command_times[worst]:.6f}"
                 f" (more than {MAX_COMMAND_GAP:.0f} s without a command); a timestamp is"
                 " probably wrong, or split the log there",
                 path=source,
             )
-    ticks = t0 + period * np.arange(count, dtype=np.float64)
+    return t0 + period * np.arange(count, dtype=np.float64)
 
+
+def hold_commands(
+    data: CollectedSamples, ticks: FloatArray, timeout: float
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The desired command at every tick by zero-order hold, and which ticks were stale.
+
+    A tick with no command at or before it, or only one older than ``timeout`` s, gets
+    the zero command (as ROS controllers stop on a silent command topic).
+    """
     index = _hold(data.command_times, ticks)
     age = ticks - data.command_times[np.maximum(index, 0)]
-    stale = (index < 0) | (age > options.command_timeout + 1e-9)
+    stale = (index < 0) | (age > timeout + 1e-9)
     desired = data.commands[np.maximum(index, 0)].copy()
     desired[stale] = 0.0
-    counts = {"stale_command_ticks": int(np.count_nonzero(stale))}
+    return desired, stale
 
-    n = len(robot.wheels)
-    names = robot.wheel_names
-    radii = np.array([w.radius for w in robot.wheels])
-    measured_steer: FloatArray | None = None
-    measured_drive: FloatArray | None = None
-    initial = WheelState.at_rest(n)
-    if data.state_times.size:
-        steer_filled = _forward_fill(data.steer)
-        drive_filled = _forward_fill(data.drive)
-        s_index = _hold(data.state_times, ticks)
-        s_age = ticks - data.state_times[np.maximum(s_index, 0)]
-        counts["state_gap_ticks"] = int(
-            np.count_nonzero((s_index < 0) | (s_age > options.state_timeout + 1e-9))
+
+def hold_states(data: CollectedSamples, ticks: FloatArray, timeout: float) -> MeasuredStates | None:
+    """The measured wheel states at every tick by zero-order hold (None: the log has none).
+
+    A wheel's missing value in a message is filled by its last known one; ticks with no
+    state newer than ``timeout`` s are counted as gaps (the last known state is used).
+    """
+    if data.state_times.size == 0:
+        return None
+    steer_filled = _forward_fill(data.steer)
+    drive_filled = _forward_fill(data.drive)
+    index = _hold(data.state_times, ticks)
+    age = ticks - data.state_times[np.maximum(index, 0)]
+    gaps = int(np.count_nonzero((index < 0) | (age > timeout + 1e-9)))
+    return MeasuredStates(
+        steer_filled[np.maximum(index, 0)], drive_filled[np.maximum(index, 0)], gaps
+    )
+
+
+def _wheel_states(measured: MeasuredStates, period: float) -> list[WheelState]:
+    """The limiter's input in ``log`` mode: the measured states, rates by Eq. 10."""
+    return [
+        WheelState(tuple(a), tuple(r), tuple(d))
+        for a, r, d in zip(
+            measured.steer.tolist(),
+            measured.rates(period).tolist(),
+            measured.drive.tolist(),
+            strict=True,
         )
-        measured_steer = steer_filled[np.maximum(s_index, 0)]
-        measured_drive = drive_filled[np.maximum(s_index, 0)]
-        initial = WheelState(tuple(measured_steer[0]), (0.0,) * n, tuple(measured_drive[0]))
-    else:
-        counts["state_gap_ticks"] = count
+    ]
 
+
+def run_ticks(
+    robot: Robot,
+    options: ReplayOptions,
+    desired: FloatArray,
+    initial: WheelState,
+    log_states: Sequence[WheelState] | None,
+    progress: ProgressCallback | None = None,
+) -> TickRecord:
+    """The per-tick loop: both pipelines, tick by tick (the replay's hot path).
+
+    Limited: the desired command -> limiter (seeing ``log_states[k]`` in ``log`` mode, else
+    the limited servo's state) -> servo.  Unlimited: the desired command -> inverse
+    kinematics (branch nearest the previous set values, Eq. 8) -> servo.  Both servos start
+    at ``initial``.
+
+    The loop keeps Python objects out of its body where it can (bound methods, packed
+    arrays); it is the piece a compiled kernel would replace.
+    """
+    count = desired.shape[0]
+    n = len(robot.wheels)
     limiter = make_limiter(
         options.method, robot, options=options.limiter, axis_limits=options.axis_limits
     )
     servo_lim = Servo(robot, options.servo, initial)
     servo_unl = Servo(robot, options.servo, initial)
-
-    cols_f = {
-        key: array("d")
-        for key in (
-            "vx_opt",
-            "vy_opt",
-            "omega_opt",
-            "distance",
-            "violation",
-            "limiter_us",
-            # Per-wheel groups; the unlimited drive is kept as ground speed, in rad/s later.
-            *(c for c in PER_WHEEL_COLUMNS if c != "drive_unl"),
-            "speed_unl",
-        )
-    }
-    saturated_lim = 0
-    saturated_unl = 0
+    out = {name: array("d") for name in _LOOP_SERIES}
+    put_vx, put_vy, put_omega = out["vx"].append, out["vy"].append, out["omega"].append
+    put_distance, put_violation = out["distance"].append, out["violation"].append
+    put_us = out["limiter_us"].append
+    put_des, put_set = out["steer_des"].extend, out["steer_set"].extend
+    put_lo, put_hi = out["steer_lo"].extend, out["steer_hi"].extend
+    put_steer, put_rate = out["steer"].extend, out["steer_rate"].extend
+    put_accel, put_drive_set = out["steer_accel"].extend, out["drive_set"].extend
+    put_speed = out["speed"].extend
+    put_unl, put_rate_unl = out["steer_unl"].extend, out["steer_rate_unl"].extend
+    put_accel_unl, put_speed_unl = out["steer_accel_unl"].extend, out["speed_unl"].extend
+    feasible: list[bool] = []
+    modified: list[bool] = []
     cases: list[str] = []
     flags_seen: dict[str, int] = {}
-    log_mode = options.state_source == "log"
-    if log_mode and measured_steer is not None:
-        measured_rate = np.vstack([np.zeros((1, n)), np.diff(measured_steer, axis=0) / period])
+    saturated_lim = 0
+    saturated_unl = 0
     reference_des = tuple(initial.steer)
     perf = time.perf_counter_ns
     report_every = 5000
-    # Plain lists and bound methods: this loop is the replay's hot path.
     desired_rows = desired.tolist()
-    if log_mode:
-        assert measured_steer is not None and measured_drive is not None
-        log_states = [
-            WheelState(tuple(a), tuple(r), tuple(d))
-            for a, r, d in zip(
-                measured_steer.tolist(),
-                measured_rate.tolist(),
-                measured_drive.tolist(),
-                strict=True,
-            )
-        ]
-    append = {key: values.append for key, values in cols_f.items()}
-    extend = {key: values.extend for key, values in cols_f.items()}
-    put_vx, put_vy, put_omega = append["vx_opt"], append["vy_opt"], append["omega_opt"]
-    put_distance, put_violation, put_us = (
-        append["distance"],
-        append["violation"],
-        append["limiter_us"],
-    )
-    put_des, put_set, put_lo, put_hi = (
-        extend["steer_des"],
-        extend["steer_set"],
-        extend["steer_lo"],
-        extend["steer_hi"],
-    )
-    put_steer, put_rate, put_accel, put_drive_set, put_drive = (
-        extend["steer"],
-        extend["steer_rate"],
-        extend["steer_accel"],
-        extend["drive_set"],
-        extend["drive"],
-    )
-    put_unl, put_rate_unl, put_accel_unl, put_speed_unl = (
-        extend["steer_unl"],
-        extend["steer_rate_unl"],
-        extend["steer_accel_unl"],
-        extend["speed_unl"],
-    )
-    feasible_list: list[bool] = []
-    modified_list: list[bool] = []
     step_limited, step_unlimited = servo_lim.step, servo_unl.step
     sim_state = servo_lim.state
     for k in range(count):
+        # Limited pipeline.
         command = Twist(*desired_rows[k])
-        state = log_states[k] if log_mode else sim_state
+        state = log_states[k] if log_states is not None else sim_state
         started = perf()
         result = limiter.step(command, state)
         elapsed = perf() - started
         sim_state = step_limited(result.steer_set, result.wheel_speed_set)
         saturated_lim += any(servo_lim.saturated)
+        # Unlimited pipeline.
         steer_des, speed_des = inverse_kinematics(robot, command, reference_des)
         reference_des = steer_des
         step_unlimited(steer_des, speed_des)
         saturated_unl += any(servo_unl.saturated)
-
+        # Record.
         opt = result.command
         put_vx(opt.vx)
         put_vy(opt.vy)
@@ -429,8 +546,8 @@ def replay(
         put_distance(result.distance)
         put_violation(result.violation)
         put_us(elapsed / 1000.0)
-        feasible_list.append(result.feasible)
-        modified_list.append(result.modified)
+        feasible.append(result.feasible)
+        modified.append(result.modified)
         cases.append(result.case)
         for flag in result.flags:
             flags_seen[flag] = flags_seen.get(flag, 0) + 1
@@ -443,7 +560,7 @@ def replay(
         put_rate(servo_lim.steer_rate)
         put_accel(servo_lim.steer_accel)
         put_drive_set(result.drive_set)
-        put_drive(servo_lim.speed)
+        put_speed(servo_lim.speed)
         put_unl(servo_unl.steer)
         put_rate_unl(servo_unl.steer_rate)
         put_accel_unl(servo_unl.steer_accel)
@@ -453,76 +570,112 @@ def replay(
     if progress is not None:
         progress(count, count)
 
-    def wheels(key: str) -> FloatArray:
-        return np.frombuffer(cols_f[key], dtype=np.float64).reshape(count, n)
+    def scalar(name: str) -> FloatArray:
+        return np.frombuffer(out[name], dtype=np.float64)
 
-    columns: dict[str, NDArray[np.generic]] = {
-        "t": ticks - t0,
-        "vx_des": desired[:, 0].copy(),
-        "vy_des": desired[:, 1].copy(),
-        "omega_des": desired[:, 2].copy(),
-        "vx_opt": np.frombuffer(cols_f["vx_opt"], dtype=np.float64),
-        "vy_opt": np.frombuffer(cols_f["vy_opt"], dtype=np.float64),
-        "omega_opt": np.frombuffer(cols_f["omega_opt"], dtype=np.float64),
-        "feasible": np.array(feasible_list, dtype=np.bool_),
-        "modified": np.array(modified_list, dtype=np.bool_),
-        "case": np.array(cases, dtype=object),
-        "icr_distance": np.frombuffer(cols_f["distance"], dtype=np.float64),
-        "violation": np.frombuffer(cols_f["violation"], dtype=np.float64),
-    }
-    speed_lim = wheels("drive")  # m/s (servo ground speed)
-    speed_unl = wheels("speed_unl")
-    per_wheel = {
-        "steer_des": wheels("steer_des"),
-        "steer_set": wheels("steer_set"),
-        "steer_lo": wheels("steer_lo"),
-        "steer_hi": wheels("steer_hi"),
-        "steer": wheels("steer"),
-        "steer_rate": wheels("steer_rate"),
-        "steer_accel": wheels("steer_accel"),
-        "drive_set": wheels("drive_set"),
-        "drive": speed_lim / radii,
-        "steer_unl": wheels("steer_unl"),
-        "steer_rate_unl": wheels("steer_rate_unl"),
-        "steer_accel_unl": wheels("steer_accel_unl"),
-        "drive_unl": speed_unl / radii,
-    }
-    if measured_steer is not None:
-        per_wheel["steer_meas"] = measured_steer
-        assert measured_drive is not None
-        per_wheel["drive_meas"] = measured_drive
-    for prefix, matrix in per_wheel.items():
-        for i, name in enumerate(names):
-            columns[f"{prefix}_{name}"] = matrix[:, i]
+    def wheels(name: str) -> FloatArray:
+        return np.frombuffer(out[name], dtype=np.float64).reshape(count, n)
 
-    twist_lim, slip_lim = odometry(robot, per_wheel["steer"], speed_lim)
-    twist_unl, slip_unl = odometry(robot, per_wheel["steer_unl"], speed_unl)
-    for suffix, twist in (("", twist_lim), ("_des", desired), ("_unl", twist_unl)):
-        x, y, yaw = integrate_path(twist, period)
-        columns[f"x{suffix}"] = x
-        columns[f"y{suffix}"] = y
-        columns[f"yaw{suffix}"] = yaw
-    columns["slip"] = slip_lim
-    columns["slip_unl"] = slip_unl
-    columns["limiter_us"] = np.frombuffer(cols_f["limiter_us"], dtype=np.float64)
+    return TickRecord(
+        command=np.column_stack([scalar("vx"), scalar("vy"), scalar("omega")]),
+        distance=scalar("distance"),
+        violation=scalar("violation"),
+        limiter_us=scalar("limiter_us"),
+        feasible=np.array(feasible, dtype=np.bool_),
+        modified=np.array(modified, dtype=np.bool_),
+        cases=cases,
+        flags=flags_seen,
+        **{name: wheels(name) for name in _LOOP_WHEEL_SERIES},
+        saturated_limited=saturated_lim,
+        saturated_unlimited=saturated_unl,
+    )
 
-    counts["servo_saturated_ticks_limited"] = saturated_lim
-    counts["servo_saturated_ticks_unlimited"] = saturated_unl
-    for case in sorted(set(cases)):
-        counts[f"case_{case}"] = cases.count(case)
-    for flag, number in sorted(flags_seen.items()):
-        counts[f"flag_{flag}"] = number
-    if counts["stale_command_ticks"]:
+
+_LOOP_WHEEL_SERIES = (
+    "steer_des", "steer_set", "steer_lo", "steer_hi", "steer", "steer_rate", "steer_accel",
+    "drive_set", "speed", "steer_unl", "steer_rate_unl", "steer_accel_unl", "speed_unl",
+)  # fmt: skip
+_LOOP_SERIES = ("vx", "vy", "omega", "distance", "violation", "limiter_us", *_LOOP_WHEEL_SERIES)
+
+
+def assemble_trace(
+    robot: Robot,
+    times: FloatArray,
+    desired: FloatArray,
+    measured: MeasuredStates | None,
+    record: TickRecord,
+) -> Trace:
+    """The trace from the loop's record: drive speeds in rad/s, odometry, the three paths.
+
+    Args:
+        times: s since the first command, one per tick.
+        desired: (ticks, 3) the desired commands.
+        measured: the log's states on the grid, or None.
+        record: what :func:`run_ticks` produced.
+    """
+    radii = np.array([w.radius for w in robot.wheels])
+    twist_lim, slip_lim = odometry(robot, record.steer, record.speed)
+    twist_unl, slip_unl = odometry(robot, record.steer_unl, record.speed_unl)
+    x, y, yaw = integrate_path(twist_lim, robot.period)
+    x_des, y_des, yaw_des = integrate_path(desired, robot.period)
+    x_unl, y_unl, yaw_unl = integrate_path(twist_unl, robot.period)
+    return Trace(
+        wheel_names=robot.wheel_names,
+        t=times,
+        vx_des=desired[:, 0].copy(),
+        vy_des=desired[:, 1].copy(),
+        omega_des=desired[:, 2].copy(),
+        vx_opt=record.command[:, 0].copy(),
+        vy_opt=record.command[:, 1].copy(),
+        omega_opt=record.command[:, 2].copy(),
+        feasible=record.feasible,
+        modified=record.modified,
+        case=np.array(record.cases, dtype=object),
+        steer_des=record.steer_des,
+        steer_set=record.steer_set,
+        steer_lo=record.steer_lo,
+        steer_hi=record.steer_hi,
+        steer=record.steer,
+        steer_rate=record.steer_rate,
+        steer_accel=record.steer_accel,
+        drive_set=record.drive_set,
+        drive=record.speed / radii,
+        steer_unl=record.steer_unl,
+        steer_rate_unl=record.steer_rate_unl,
+        steer_accel_unl=record.steer_accel_unl,
+        drive_unl=record.speed_unl / radii,
+        steer_meas=measured.steer if measured is not None else None,
+        drive_meas=measured.drive if measured is not None else None,
+        x=x,
+        y=y,
+        yaw=yaw,
+        x_des=x_des,
+        y_des=y_des,
+        yaw_des=yaw_des,
+        x_unl=x_unl,
+        y_unl=y_unl,
+        yaw_unl=yaw_unl,
+        slip=slip_lim,
+        slip_unl=slip_unl,
+        limiter_us=record.limiter_us,
+        icr_distance=record.distance,
+        violation=record.violation,
+    )
+
+
+def _count_warnings(counts: ReplayCounts, options: ReplayOptions) -> list[str]:
+    warnings = []
+    if counts.stale_command_ticks:
         warnings.append(
-            f"{counts['stale_command_ticks']} ticks had no command newer than"
+            f"{counts.stale_command_ticks} ticks had no command newer than"
             f" {options.command_timeout} s; the command was taken as zero"
         )
-    if log_mode and counts["state_gap_ticks"]:
+    if options.state_source == "log" and counts.state_gap_ticks:
         warnings.append(
-            f"{counts['state_gap_ticks']} ticks had no wheel state newer than"
+            f"{counts.state_gap_ticks} ticks had no wheel state newer than"
             f" {options.state_timeout} s; the last known state was used"
         )
-    return ReplayResult(robot, options, period, t0, columns, counts, warnings)
+    return warnings
 
 
 def integrate_path(twist: FloatArray, period: float) -> tuple[FloatArray, FloatArray, FloatArray]:

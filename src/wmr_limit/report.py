@@ -1,7 +1,7 @@
 """Text reports of run statistics: the human summary, tables, Markdown, JUnit XML, gates.
 
-Pure formatting of the ``stats.json`` dictionaries (:func:`wmr_limit.stats.compute_stats`);
-no I/O.
+Pure formatting of the ``stats.json`` documents (:class:`wmr_limit.stats.LogStats`, from
+:func:`wmr_limit.stats.compute_stats`); no I/O.
 """
 
 from __future__ import annotations
@@ -9,12 +9,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 from xml.sax.saxutils import escape, quoteattr
+
+from wmr_limit.stats import LogStats, TotalStats
+
+StatsRow = tuple[str, LogStats, Sequence["GateFailure"]]
+"""One log's row of a table: its label, its statistics and the thresholds it broke."""
 
 __all__ = [
     "Gate",
     "GateFailure",
+    "StatsRow",
     "check_gates",
     "junit_xml",
     "markdown_table",
@@ -51,7 +56,7 @@ class GateFailure:
         return f"{label}: {self.name} {_num(self.value)} > {_num(self.threshold)} ({self.option})"
 
 
-def check_gates(stats: dict[str, Any], gate: Gate) -> list[GateFailure]:
+def check_gates(stats: TotalStats, gate: Gate) -> list[GateFailure]:
     """The thresholds ``stats`` breaks."""
     checks = (
         ("infeasible fraction", gate.max_infeasible_fraction, float(stats["infeasible_fraction"]),
@@ -83,7 +88,7 @@ def _pct(part: int, whole: int) -> str:
     return f"{100.0 * part / whole:.1f} %" if whole else "-"
 
 
-def summary(label: str, stats: dict[str, Any], out: str | None = None) -> str:
+def summary(label: str, stats: LogStats, out: str | None = None) -> str:
     """The few lines ``wmr-limit replay`` prints per log."""
     ticks = stats["ticks"]
     lim = stats["limits"]
@@ -128,7 +133,7 @@ _COLUMNS = (
 """Table columns; maxima, slip and path deviation of the limited pipeline unless 'unl'."""
 
 
-def _row(label: str, stats: dict[str, Any], failures: Sequence[GateFailure]) -> list[str]:
+def _row(label: str, stats: TotalStats, failures: Sequence[GateFailure]) -> list[str]:
     ticks = stats["ticks"]
     return [
         label,
@@ -146,42 +151,47 @@ def _row(label: str, stats: dict[str, Any], failures: Sequence[GateFailure]) -> 
     ]
 
 
-def total_stats(all_stats: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def total_stats(all_stats: Sequence[TotalStats]) -> TotalStats:
     """Totals over several logs (sums of counts, maxima of maxima, tick-weighted RMS)."""
     ticks = sum(s["ticks"] for s in all_stats)
+    infeasible = sum(s["infeasible_ticks"] for s in all_stats)
 
-    def weighted_rms(key: str, sub: str) -> float:
+    def weighted_rms(values: Sequence[float]) -> float:
         if not ticks:
             return 0.0
-        return math.sqrt(sum(s[key][sub] ** 2 * s["ticks"] for s in all_stats) / ticks)
+        return math.sqrt(
+            sum(v**2 * s["ticks"] for v, s in zip(values, all_stats, strict=True)) / ticks
+        )
 
     return {
         "ticks": ticks,
-        "infeasible_ticks": sum(s["infeasible_ticks"] for s in all_stats),
+        "infeasible_ticks": infeasible,
         "modified_ticks": sum(s["modified_ticks"] for s in all_stats),
-        "infeasible_fraction": sum(s["infeasible_ticks"] for s in all_stats) / ticks
-        if ticks
-        else 0.0,
+        "infeasible_fraction": infeasible / ticks if ticks else 0.0,
         "violations": {
-            k: sum(s["violations"][k] for s in all_stats) for k in ("desired", "limited")
+            "desired": sum(s["violations"]["desired"] for s in all_stats),
+            "limited": sum(s["violations"]["limited"] for s in all_stats),
         },
         "steer_rate_max": {
-            k: max(s["steer_rate_max"][k] for s in all_stats) for k in ("desired", "limited")
+            "desired": max(s["steer_rate_max"]["desired"] for s in all_stats),
+            "limited": max(s["steer_rate_max"]["limited"] for s in all_stats),
         },
         "steer_accel_max": {
-            k: max(s["steer_accel_max"][k] for s in all_stats) for k in ("desired", "limited")
+            "desired": max(s["steer_accel_max"]["desired"] for s in all_stats),
+            "limited": max(s["steer_accel_max"]["limited"] for s in all_stats),
         },
-        "slip_rms": {k: weighted_rms("slip_rms", k) for k in ("unlimited", "limited")},
+        "slip_rms": {
+            "unlimited": weighted_rms([s["slip_rms"]["unlimited"] for s in all_stats]),
+            "limited": weighted_rms([s["slip_rms"]["limited"] for s in all_stats]),
+        },
         "path_deviation_max_m": {
-            k: max(s["path_deviation_max_m"][k] for s in all_stats)
-            for k in ("unlimited", "limited")
+            "unlimited": max(s["path_deviation_max_m"]["unlimited"] for s in all_stats),
+            "limited": max(s["path_deviation_max_m"]["limited"] for s in all_stats),
         },
     }
 
 
-def _body(
-    rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]], total_label: str
-) -> list[list[str]]:
+def _body(rows: Sequence[StatsRow], total_label: str) -> list[list[str]]:
     """One row per log, and a total when there are several."""
     body = [_row(label, stats, failures) for label, stats, failures in rows]
     if len(rows) > 1:
@@ -190,12 +200,12 @@ def _body(
     return body
 
 
-def text_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
+def text_table(rows: Sequence[StatsRow]) -> str:
     """A plain-text table, one row per log and a total when there are several."""
     return format_table(_COLUMNS, _body(rows, "total"))
 
 
-def markdown_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]]) -> str:
+def markdown_table(rows: Sequence[StatsRow]) -> str:
     """The same table as Markdown (for CI job summaries)."""
     table = format_table(_COLUMNS, _body(rows, "**total**"), markdown=True)
     failures = [f.message(label) for label, _, fs in rows for f in fs]
@@ -205,7 +215,7 @@ def markdown_table(rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailur
 
 
 def junit_xml(
-    rows: Sequence[tuple[str, dict[str, Any], Sequence[GateFailure]]],
+    rows: Sequence[StatsRow],
     errors: Sequence[tuple[str, str]] = (),
 ) -> str:
     """JUnit XML: one test case per log; a broken threshold is a failure, a bad input an error."""
@@ -248,7 +258,7 @@ COMPARE_COLUMNS = (
 )
 
 
-def compare_rows(runs: Sequence[tuple[str, str, dict[str, Any]]]) -> list[list[str]]:
+def compare_rows(runs: Sequence[tuple[str, str, LogStats]]) -> list[list[str]]:
     """Rows of the ``compare`` table from (log, method, stats)."""
     rows = []
     for label, method, stats in runs:

@@ -4,7 +4,7 @@ A run folder holds
 
 * ``commands.csv`` and ``commands.mcap``: the optimized commands (MCAP in the input's
   encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics);
-* ``trace.csv``: one row per tick, columns :func:`trace_columns`;
+* ``trace.csv``: one row per tick, the columns of :class:`~wmr_limit.trace.Trace`;
 * ``stats.json``: :func:`wmr_limit.stats.compute_stats`;
 * ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
   ``"status": "complete"``, written last.
@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
@@ -41,9 +41,10 @@ from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
 from wmr_limit.region import Region
-from wmr_limit.replay import PER_WHEEL_COLUMNS, ReplayOptions, ReplayResult, replay
+from wmr_limit.replay import ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot, parse_robot, robot_to_toml
-from wmr_limit.stats import compute_stats
+from wmr_limit.stats import LogStats, compute_stats
+from wmr_limit.trace import FloatArray, Trace, trace_columns
 
 __all__ = [
     "OUTPUT_FILES",
@@ -51,7 +52,6 @@ __all__ = [
     "default_out_dir",
     "load_run",
     "prepare_out_dir",
-    "trace_columns",
     "write_run",
 ]
 
@@ -59,23 +59,6 @@ OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run
 """The files of a run folder, in the order they are put in place (``run.json`` last)."""
 
 STAGING_PREFIX = ".wmr-partial-"
-
-_PER_WHEEL = PER_WHEEL_COLUMNS
-_TAIL = (
-    "x", "y", "yaw", "x_des", "y_des", "yaw_des", "x_unl", "y_unl", "yaw_unl",
-    "slip", "slip_unl", "limiter_us", "icr_distance", "violation",
-)  # fmt: skip
-_HEAD = (
-    "t", "vx_des", "vy_des", "omega_des", "vx_opt", "vy_opt", "omega_opt",
-    "feasible", "modified", "case",
-)  # fmt: skip
-
-
-def trace_columns(robot: Robot, measured: bool = False) -> list[str]:
-    """The trace's columns in file order; ``measured`` adds the log's wheel states."""
-    prefixes = _PER_WHEEL + (("steer_meas", "drive_meas") if measured else ())
-    wheel_cols = [f"{p}_{w}" for p in prefixes for w in robot.wheel_names]
-    return [*_HEAD, *wheel_cols, *_TAIL]
 
 
 def default_out_dir(log: Path) -> Path:
@@ -137,23 +120,21 @@ def _options_dict(options: ReplayOptions) -> dict[str, Any]:
     return dataclasses.asdict(options)
 
 
-def write_trace_csv(path: Path, result: ReplayResult, chunk: int = 20_000) -> None:
+_CSV_FORMATS = {"float": "%.9g", "bool": "%d", "text": "%s"}
+
+
+def write_trace_csv(path: Path, trace: Trace, chunk: int = 20_000) -> None:
     """Write the trace, ``chunk`` rows at a time (floats with 9 significant digits)."""
-    measured = f"steer_meas_{result.robot.wheel_names[0]}" in result.columns
-    names = trace_columns(result.robot, measured)
-    formats = []
-    for name in names:
-        if name == "case":
-            formats.append("%s")
-        elif name in ("feasible", "modified"):
-            formats.append("%d")
-        else:
-            formats.append("%.9g")
+    formats: list[str] = []
+    for spec in trace_columns():
+        if spec.optional and getattr(trace, spec.name) is None:
+            continue
+        formats += [_CSV_FORMATS[spec.kind]] * (len(trace.wheel_names) if spec.per_wheel else 1)
     row_format = ",".join(formats)
-    columns = [result.columns[name] for name in names]
+    names, columns = zip(*trace.columns(), strict=True)
     with atomic_path(path) as temporary, temporary.open("w", encoding="utf-8", newline="") as out:
         out.write(",".join(names) + "\n")
-        for start in range(0, result.ticks, chunk):
+        for start in range(0, trace.ticks, chunk):
             lists = [np.asarray(c[start : start + chunk]).tolist() for c in columns]
             out.write("\n".join([row_format % row for row in zip(*lists, strict=True)]))
             out.write("\n")
@@ -165,15 +146,18 @@ def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
     Formatted directly (``repr`` of a finite float is valid JSON; non-finite ones become
     null): ``json.dumps`` per tick was a tenth of a long replay's time.
     """
-    cols = result.columns
-    names = json.dumps(list(result.robot.wheel_names))
-    wheel_arrays = [result.wheel_matrix(p).tolist() for p in ("steer_lo", "steer_hi", "steer_set")]
+    trace = result.trace
+    names = json.dumps(list(trace.wheel_names))
+    wheel_arrays = [trace.steer_lo.tolist(), trace.steer_hi.tolist(), trace.steer_set.tolist()]
     scalars = [
-        np.asarray(cols[c]).tolist() for c in ("t", "icr_distance", "violation", "limiter_us")
+        trace.t.tolist(),
+        trace.icr_distance.tolist(),
+        trace.violation.tolist(),
+        trace.limiter_us.tolist(),
     ]
-    feasible = np.asarray(cols["feasible"]).tolist()
-    modified = np.asarray(cols["modified"]).tolist()
-    cases = [json.dumps(str(c)) for c in np.asarray(cols["case"]).tolist()]
+    feasible = trace.feasible.tolist()
+    modified = trace.modified.tolist()
+    cases = [json.dumps(str(c)) for c in trace.case.tolist()]
 
     def number(x: float) -> str:
         return repr(x) if math.isfinite(x) else "null"
@@ -198,7 +182,7 @@ def write_run(
     log: Path,
     reader: LogReader,
     result: ReplayResult,
-    stats: dict[str, Any],
+    stats: LogStats,
     *,
     extra: dict[str, Any] | None = None,
 ) -> None:
@@ -290,18 +274,17 @@ def _write_files(
     log: Path,
     reader: LogReader,
     result: ReplayResult,
-    stats: dict[str, Any],
+    stats: LogStats,
     extra: dict[str, Any] | None,
 ) -> None:
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
-    times = result.start_time + np.asarray(result.columns["t"], dtype=np.float64)
+    trace = result.trace
+    times = result.start_time + trace.t
     # MCAP log times are unsigned nanoseconds: a CSV log that starts before t = 0 is shifted
     # to start at 0 there (commands.csv keeps the log's own clock); run.json says so.
     mcap_offset = -min(0.0, float(times[0])) if times.size else 0.0
-    commands = np.column_stack(
-        [result.columns["vx_opt"], result.columns["vy_opt"], result.columns["omega_opt"]]
-    ).astype(np.float64)
+    commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
     writers.write_commands_csv(stage / "commands.csv", times, commands)
     if reader.format in ("mcap-ros2", "rosbag2"):
         encoding, topic, message_type = (
@@ -320,7 +303,7 @@ def _write_files(
         commands=commands,
         diagnostics=_diagnostics(result),
     )
-    write_trace_csv(stage / "trace.csv", result)
+    write_trace_csv(stage / "trace.csv", trace)
     atomic_write_text(stage / "stats.json", json.dumps(_jsonable(stats), indent=2) + "\n")
     run_info = {
         "tool": "wmr-limit",
@@ -356,17 +339,25 @@ class RunFolder:
     """A finished run folder, read back."""
 
     path: Path
-    stats: dict[str, Any]
+    stats: LogStats
     info: dict[str, Any]
     robot: Robot
 
-    def trace(self) -> pd.DataFrame:
-        """The trace as a DataFrame (loaded on demand: it can be large)."""
-        trace = self.path / "trace.csv"
+    def trace(self) -> Trace:
+        """The trace, read from ``trace.csv`` (on demand: it can be large)."""
+        path = self.path / "trace.csv"
         try:
-            return pd.read_csv(trace)
+            frame = pd.read_csv(path)
+            columns = {str(name): frame[name].to_numpy() for name in frame.columns}
+            return Trace.from_columns(columns, self.robot.wheel_names)
+        except KeyError as err:
+            raise LogReadError(
+                f"the trace has no column {err}; it was written for another robot or by another"
+                " version: replay the log again with --force",
+                path=path,
+            ) from err
         except (OSError, ValueError) as err:
-            raise LogReadError(f"cannot read the trace: {err}", path=trace) from err
+            raise LogReadError(f"cannot read the trace: {err}", path=path) from err
 
 
 def load_run(path: Path) -> RunFolder:
@@ -387,10 +378,20 @@ def load_run(path: Path) -> RunFolder:
         stats = json.loads((path / "stats.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as err:
         raise LogReadError(f"cannot read the run: {err}", path=path) from err
+    missing = (
+        sorted(set(LogStats.__required_keys__) - set(stats)) if isinstance(stats, dict) else []
+    )
+    if not isinstance(stats, dict) or missing:
+        raise LogReadError(
+            f"stats.json is not a wmr-limit {__version__} statistics document"
+            f"{' (no ' + ', '.join(missing[:3]) + ')' if missing else ''}; replay the log again"
+            " with --force",
+            path=path / "stats.json",
+        )
     if info.get("status") != "complete":
         raise LogReadError("the run is incomplete; replay it again with --force", path=path)
     robot = parse_robot(tomllib.loads(info["robot"]), path=info_path)
-    return RunFolder(path, stats, info, robot)
+    return RunFolder(path, cast(LogStats, stats), info, robot)
 
 
 def replay_log(
@@ -399,7 +400,7 @@ def replay_log(
     options: ReplayOptions,
     *,
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[ReplayResult, dict[str, Any]]:
+) -> tuple[ReplayResult, LogStats]:
     """Replay an opened log and compute its statistics (no files written)."""
     result = replay(reader.samples(), robot, options, source=str(reader.path), progress=progress)
     result.warnings[:0] = reader.warnings
@@ -436,7 +437,7 @@ def open_request(request: LogRequest) -> LogReader:
 
 def replay_request(
     request: LogRequest, *, progress: Callable[[int, int], None] | None = None
-) -> tuple[LogReader, ReplayResult, dict[str, Any]]:
+) -> tuple[LogReader, ReplayResult, LogStats]:
     """Open and replay one log in memory; returns the reader, the trace and the statistics."""
     reader = open_request(request)
     result, stats = replay_log(reader, request.robot, request.options, progress=progress)
@@ -454,7 +455,7 @@ def replay_to_folder(
     *,
     force: bool,
     progress: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
+) -> LogStats:
     """Replay one log and write its run folder; returns the statistics."""
     prepare_out_dir(out, [request.log], force=force)
     reader, result, stats = replay_request(request, progress=progress)
@@ -462,51 +463,51 @@ def replay_to_folder(
     return stats
 
 
-def trace_frame(result: ReplayResult) -> pd.DataFrame:
+def trace_frame(trace: Trace) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
-    measured = f"steer_meas_{result.robot.wheel_names[0]}" in result.columns
-    names = trace_columns(result.robot, measured)
-    return pd.DataFrame({name: result.columns[name] for name in names})
+    return pd.DataFrame(dict(trace.columns()))
 
 
 def region_at(
-    trace: pd.DataFrame, robot: Robot, time_s: float, state_source: str
+    trace: Trace, robot: Robot, time_s: float, state_source: str
 ) -> tuple[Region, StepResult]:
     """The feasible ICR region and the limiter's decision at the tick nearest ``time_s``.
 
     The wheel state is rebuilt from the trace: in ``sim`` mode the limited servo state of the
     tick before, in ``log`` mode the measured state (its rate by first difference).
     """
-    if trace.empty:
+    if trace.ticks == 0:
         raise LogReadError("the trace has no ticks", path="trace")
-    times = trace["t"].to_numpy(dtype=np.float64)
+    times = trace.t
     if not (times[0] - robot.period <= time_s <= times[-1] + robot.period):
         raise OutputError(
             f"--region {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
         )
     k = int(np.argmin(np.abs(times - time_s)))
-    names = robot.wheel_names
+    n = len(robot.wheels)
 
-    def row(prefix: str, index: int) -> tuple[float, ...]:
-        return tuple(float(trace[f"{prefix}_{w}"].iloc[index]) for w in names)
+    def row(values: FloatArray, index: int) -> tuple[float, ...]:
+        return tuple(float(v) for v in values[index])
 
-    if state_source == "log" and f"steer_meas_{names[0]}" in trace:
-        steer = row("steer_meas", k)
-        before = row("steer_meas", k - 1) if k > 0 else steer
+    if state_source == "log" and trace.steer_meas is not None and trace.drive_meas is not None:
+        steer = row(trace.steer_meas, k)
+        before = row(trace.steer_meas, k - 1) if k > 0 else steer
         rate = tuple((a - b) / robot.period for a, b in zip(steer, before, strict=True))
-        state = WheelState(steer, rate, row("drive_meas", k))
+        state = WheelState(steer, rate, row(trace.drive_meas, k))
     elif k > 0:
-        state = WheelState(row("steer", k - 1), row("steer_rate", k - 1), row("drive", k - 1))
+        state = WheelState(
+            row(trace.steer, k - 1), row(trace.steer_rate, k - 1), row(trace.drive, k - 1)
+        )
     else:
-        start = row("steer_meas", 0) if f"steer_meas_{names[0]}" in trace else (0.0,) * len(names)
-        state = WheelState(start, (0.0,) * len(names), (0.0,) * len(names))
+        start = row(trace.steer_meas, 0) if trace.steer_meas is not None else (0.0,) * n
+        state = WheelState(start, (0.0,) * n, (0.0,) * n)
     limiter = Limiter(robot)
     previous = (
-        Twist(*(float(trace[c].iloc[k - 1]) for c in ("vx_opt", "vy_opt", "omega_opt")))
+        Twist(float(trace.vx_opt[k - 1]), float(trace.vy_opt[k - 1]), float(trace.omega_opt[k - 1]))
         if k > 0
         else None
     )
-    desired = Twist(*(float(trace[c].iloc[k]) for c in ("vx_des", "vy_des", "omega_des")))
+    desired = Twist(float(trace.vx_des[k]), float(trace.vy_des[k]), float(trace.omega_des[k]))
     step = limit_command(limiter, desired, state, previous=previous)
     return limiter.region(state), step
 

@@ -7,24 +7,143 @@ acceleration exceeds its limit by more than :data:`VIOLATION_TOLERANCE`.
 
 ``desired`` is the inverse kinematics of the desired commands (what the wheels are asked to
 do without limiting), ``limited`` the limiter's set values.
+
+The result is a :class:`LogStats`, a typed dictionary that is exactly the ``stats.json``
+document (so it is written and read back without conversion).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 
 from wmr_limit.replay import ReplayResult
+from wmr_limit.robot import Robot
+from wmr_limit.trace import Trace
 
-__all__ = ["VIOLATION_TOLERANCE", "compute_stats", "set_value_dynamics"]
+__all__ = [
+    "VIOLATION_TOLERANCE",
+    "CommandDeviation",
+    "DesiredLimited",
+    "LimiterTimes",
+    "LogStats",
+    "StatsLimits",
+    "TotalStats",
+    "UnlimitedLimited",
+    "WheelStats",
+    "compute_stats",
+    "set_value_dynamics",
+]
 
 VIOLATION_TOLERANCE = 1e-6
 """rad/s and rad/s^2 by which a rate or acceleration may exceed its limit."""
 
 FloatArray = NDArray[np.float64]
+
+
+class DesiredLimited(TypedDict):
+    """One figure for the desired set values (no limiting) and for the limited ones."""
+
+    desired: float
+    limited: float
+
+
+class ViolationCounts(TypedDict):
+    """Violating ticks of the desired and of the limited set values."""
+
+    desired: int
+    limited: int
+
+
+class UnlimitedLimited(TypedDict):
+    """One figure for the unlimited pipeline and for the limited one."""
+
+    unlimited: float
+    limited: float
+
+
+class SaturatedTicks(TypedDict):
+    unlimited: int
+    limited: int
+
+
+class StatsLimits(TypedDict):
+    """The limits judged against: period in s, the smallest limit over the wheels (SI)."""
+
+    period: float
+    steer_rate: float
+    steer_accel: float
+    wheel_speed: float | None
+    wheel_accel: float | None
+
+
+class CommandDeviation(TypedDict):
+    """RMS of (limited - desired) command: vx, vy in m/s, omega in rad/s; ``scaled`` in m/s
+    with omega weighted by the robot's length scale L."""
+
+    vx: float
+    vy: float
+    omega: float
+    scaled: float
+
+
+class LimiterTimes(TypedDict):
+    """us per tick."""
+
+    p50: float
+    p99: float
+    max: float
+
+
+class WheelLimits(TypedDict):
+    steer_rate: float
+    steer_accel: float
+
+
+class WheelStats(TypedDict):
+    limits: WheelLimits
+    violations: ViolationCounts
+    steer_rate_max: DesiredLimited
+    steer_accel_max: DesiredLimited
+
+
+class TotalStats(TypedDict):
+    """The figures that add up over several logs (the tables' rows and the CI gates)."""
+
+    ticks: int
+    infeasible_ticks: int
+    modified_ticks: int
+    infeasible_fraction: float
+    violations: ViolationCounts
+    steer_rate_max: DesiredLimited
+    steer_accel_max: DesiredLimited
+    slip_rms: UnlimitedLimited
+    path_deviation_max_m: UnlimitedLimited
+
+
+class LogStats(TotalStats):
+    """The ``stats.json`` document of one replay (keys in the README and docs)."""
+
+    duration_s: float
+    period_s: float
+    state_source: str
+    method: str
+    servo: str
+    limits: StatsLimits
+    modified_fraction: float
+    path_deviation_final_m: UnlimitedLimited
+    command_deviation_rms: CommandDeviation
+    limiter_us: LimiterTimes
+    cases: dict[str, int]
+    flags: dict[str, int]
+    stale_command_ticks: int
+    state_gap_ticks: int
+    servo_saturated_ticks: SaturatedTicks
+    warnings: list[str]
+    per_wheel: dict[str, WheelStats]
 
 
 def set_value_dynamics(
@@ -45,57 +164,31 @@ def _max(values: NDArray[np.generic]) -> float:
     return float(np.max(np.abs(values))) if values.size else 0.0
 
 
-def compute_stats(result: ReplayResult) -> dict[str, Any]:
+class _Dynamics:
+    """Set-value rates, accelerations and where they break a limit, (ticks, wheels) each."""
+
+    def __init__(self, angles: FloatArray, initial: FloatArray, robot: Robot, period: float):
+        rate_limits = np.array([w.limits.steer_rate for w in robot.wheels])
+        accel_limits = np.array([w.limits.steer_accel for w in robot.wheels])
+        self.rates, self.accels = set_value_dynamics(angles, initial, period)
+        self.over = (np.abs(self.rates) > rate_limits + VIOLATION_TOLERANCE) | (
+            np.abs(self.accels) > accel_limits + VIOLATION_TOLERANCE
+        )
+
+
+def compute_stats(result: ReplayResult) -> LogStats:
     """The ``stats.json`` content of a replay (keys documented in the README)."""
     robot = result.robot
-    cols = result.columns
+    trace = result.trace
     period = result.period
     ticks = result.ticks
-    rate_limits = np.array([w.limits.steer_rate for w in robot.wheels])
-    accel_limits = np.array([w.limits.steer_accel for w in robot.wheels])
-    initial = result.wheel_matrix("steer")[0] - result.wheel_matrix("steer_rate")[0] * period
-    per_source: dict[str, dict[str, NDArray[np.generic]]] = {}
-    for source, prefix in (("desired", "steer_des"), ("limited", "steer_set")):
-        angles = result.wheel_matrix(prefix)
-        rates, accels = set_value_dynamics(angles, initial, period)
-        over = (np.abs(rates) > rate_limits + VIOLATION_TOLERANCE) | (
-            np.abs(accels) > accel_limits + VIOLATION_TOLERANCE
-        )
-        per_source[source] = {"rates": rates, "accels": accels, "over": over}
-
-    def paths(suffix: str) -> FloatArray:
-        return np.column_stack([cols[f"x{suffix}"], cols[f"y{suffix}"]]).astype(np.float64)
-
-    reference = paths("_des")
-    deviation = {
-        name: np.hypot(*(paths(suffix) - reference).T)
-        for name, suffix in (("unlimited", "_unl"), ("limited", ""))
-    }
-    limiter_us = np.asarray(cols["limiter_us"], dtype=np.float64)
-    feasible = np.asarray(cols["feasible"], dtype=bool)
-    modified = np.asarray(cols["modified"], dtype=bool)
-    per_wheel: dict[str, Any] = {}
-    for i, wheel in enumerate(robot.wheels):
-        per_wheel[wheel.name] = {
-            "limits": {
-                "steer_rate": wheel.limits.steer_rate,
-                "steer_accel": wheel.limits.steer_accel,
-            },
-            "violations": {
-                s: int(np.count_nonzero(per_source[s]["over"][:, i])) for s in per_source
-            },
-            "steer_rate_max": {s: _max(per_source[s]["rates"][:, i]) for s in per_source},
-            "steer_accel_max": {s: _max(per_source[s]["accels"][:, i]) for s in per_source},
-        }
-    limits: dict[str, Any] = {
-        "period": period,
-        "steer_rate": float(rate_limits.min()),
-        "steer_accel": float(accel_limits.min()),
-    }
-    speed_limits = [w.limits.wheel_speed for w in robot.wheels if w.limits.wheel_speed is not None]
-    accel_bounds = [w.limits.wheel_accel for w in robot.wheels if w.limits.wheel_accel is not None]
-    limits["wheel_speed"] = min(speed_limits) if speed_limits else None
-    limits["wheel_accel"] = min(accel_bounds) if accel_bounds else None
+    initial = trace.steer[0] - trace.steer_rate[0] * period
+    desired = _Dynamics(trace.steer_des, initial, robot, period)
+    limited = _Dynamics(trace.steer_set, initial, robot, period)
+    unlimited_dev, limited_dev = _path_deviation(trace)
+    infeasible = int(np.count_nonzero(~trace.feasible))
+    modified = int(np.count_nonzero(trace.modified))
+    counts = result.counts
     return {
         "ticks": ticks,
         "duration_s": ticks * period,
@@ -103,61 +196,104 @@ def compute_stats(result: ReplayResult) -> dict[str, Any]:
         "state_source": result.options.state_source,
         "method": result.options.method,
         "servo": result.options.servo.kind,
-        "limits": limits,
-        "infeasible_ticks": int(np.count_nonzero(~feasible)),
-        "modified_ticks": int(np.count_nonzero(modified)),
-        "infeasible_fraction": float(np.count_nonzero(~feasible) / ticks) if ticks else 0.0,
-        "modified_fraction": float(np.count_nonzero(modified) / ticks) if ticks else 0.0,
+        "limits": _limits(robot, period),
+        "infeasible_ticks": infeasible,
+        "modified_ticks": modified,
+        "infeasible_fraction": float(infeasible / ticks) if ticks else 0.0,
+        "modified_fraction": float(modified / ticks) if ticks else 0.0,
         "violations": {
-            s: int(np.count_nonzero(per_source[s]["over"].any(axis=1))) for s in per_source
+            "desired": int(np.count_nonzero(desired.over.any(axis=1))),
+            "limited": int(np.count_nonzero(limited.over.any(axis=1))),
         },
-        "steer_rate_max": {s: _max(per_source[s]["rates"]) for s in per_source},
-        "steer_accel_max": {s: _max(per_source[s]["accels"]) for s in per_source},
-        "slip_rms": {
-            "unlimited": _rms(np.asarray(cols["slip_unl"], dtype=np.float64)),
-            "limited": _rms(np.asarray(cols["slip"], dtype=np.float64)),
-        },
-        "path_deviation_max_m": {k: _max(v) for k, v in deviation.items()},
+        "steer_rate_max": {"desired": _max(desired.rates), "limited": _max(limited.rates)},
+        "steer_accel_max": {"desired": _max(desired.accels), "limited": _max(limited.accels)},
+        "slip_rms": {"unlimited": _rms(trace.slip_unl), "limited": _rms(trace.slip)},
+        "path_deviation_max_m": {"unlimited": _max(unlimited_dev), "limited": _max(limited_dev)},
         "path_deviation_final_m": {
-            k: float(v[-1]) if v.size else 0.0 for k, v in deviation.items()
+            "unlimited": _final(unlimited_dev),
+            "limited": _final(limited_dev),
         },
-        "command_deviation_rms": {
-            **{
-                axis: _rms(
-                    np.asarray(cols[f"{axis}_opt"], dtype=np.float64)
-                    - np.asarray(cols[f"{axis}_des"], dtype=np.float64)
-                )
-                for axis in ("vx", "vy", "omega")
-            },
-            # The three in one figure, omega weighted by the robot's length scale L (m/s).
-            "scaled": _rms(
-                np.sqrt(
-                    sum(
-                        np.square(
-                            (
-                                np.asarray(cols[f"{axis}_opt"], dtype=np.float64)
-                                - np.asarray(cols[f"{axis}_des"], dtype=np.float64)
-                            )
-                            * (robot.length_scale if axis == "omega" else 1.0)
-                        )
-                        for axis in ("vx", "vy", "omega")
-                    )
-                )
-            ),
-        },
-        "limiter_us": {
-            "p50": float(np.percentile(limiter_us, 50)) if ticks else 0.0,
-            "p99": float(np.percentile(limiter_us, 99)) if ticks else 0.0,
-            "max": float(limiter_us.max()) if ticks else 0.0,
-        },
-        "cases": {k[5:]: v for k, v in result.counts.items() if k.startswith("case_")},
-        "flags": {k[5:]: v for k, v in result.counts.items() if k.startswith("flag_")},
-        "stale_command_ticks": result.counts.get("stale_command_ticks", 0),
-        "state_gap_ticks": result.counts.get("state_gap_ticks", 0),
+        "command_deviation_rms": _command_deviation(trace, robot.length_scale),
+        "limiter_us": _limiter_times(trace.limiter_us),
+        "cases": dict(counts.cases),
+        "flags": dict(counts.flags),
+        "stale_command_ticks": counts.stale_command_ticks,
+        "state_gap_ticks": counts.state_gap_ticks,
         "servo_saturated_ticks": {
-            "unlimited": result.counts.get("servo_saturated_ticks_unlimited", 0),
-            "limited": result.counts.get("servo_saturated_ticks_limited", 0),
+            "unlimited": counts.servo_saturated_ticks_unlimited,
+            "limited": counts.servo_saturated_ticks_limited,
         },
         "warnings": list(result.warnings),
-        "per_wheel": per_wheel,
+        "per_wheel": _per_wheel(robot, desired, limited),
+    }
+
+
+def _final(values: FloatArray) -> float:
+    return float(values[-1]) if values.size else 0.0
+
+
+def _limits(robot: Robot, period: float) -> StatsLimits:
+    speed_limits = [w.limits.wheel_speed for w in robot.wheels if w.limits.wheel_speed is not None]
+    accel_bounds = [w.limits.wheel_accel for w in robot.wheels if w.limits.wheel_accel is not None]
+    return {
+        "period": period,
+        "steer_rate": float(min(w.limits.steer_rate for w in robot.wheels)),
+        "steer_accel": float(min(w.limits.steer_accel for w in robot.wheels)),
+        "wheel_speed": min(speed_limits) if speed_limits else None,
+        "wheel_accel": min(accel_bounds) if accel_bounds else None,
+    }
+
+
+def _path_deviation(trace: Trace) -> tuple[FloatArray, FloatArray]:
+    """m, distance of the unlimited and of the limited path from the desired one, per tick."""
+    reference = np.column_stack([trace.x_des, trace.y_des])
+    unlimited = np.column_stack([trace.x_unl, trace.y_unl]) - reference
+    limited = np.column_stack([trace.x, trace.y]) - reference
+    return np.hypot(*unlimited.T), np.hypot(*limited.T)
+
+
+def _command_deviation(trace: Trace, length_scale: float) -> CommandDeviation:
+    dvx = trace.vx_opt - trace.vx_des
+    dvy = trace.vy_opt - trace.vy_des
+    domega = trace.omega_opt - trace.omega_des
+    return {
+        "vx": _rms(dvx),
+        "vy": _rms(dvy),
+        "omega": _rms(domega),
+        # The three in one figure, omega weighted by the robot's length scale L (m/s).
+        "scaled": _rms(np.sqrt(np.square(dvx) + np.square(dvy) + np.square(domega * length_scale))),
+    }
+
+
+def _limiter_times(limiter_us: FloatArray) -> LimiterTimes:
+    if not limiter_us.size:
+        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+    return {
+        "p50": float(np.percentile(limiter_us, 50)),
+        "p99": float(np.percentile(limiter_us, 99)),
+        "max": float(limiter_us.max()),
+    }
+
+
+def _per_wheel(robot: Robot, desired: _Dynamics, limited: _Dynamics) -> dict[str, WheelStats]:
+    return {
+        wheel.name: {
+            "limits": {
+                "steer_rate": wheel.limits.steer_rate,
+                "steer_accel": wheel.limits.steer_accel,
+            },
+            "violations": {
+                "desired": int(np.count_nonzero(desired.over[:, i])),
+                "limited": int(np.count_nonzero(limited.over[:, i])),
+            },
+            "steer_rate_max": {
+                "desired": _max(desired.rates[:, i]),
+                "limited": _max(limited.rates[:, i]),
+            },
+            "steer_accel_max": {
+                "desired": _max(desired.accels[:, i]),
+                "limited": _max(limited.accels[:, i]),
+            },
+        }
+        for i, wheel in enumerate(robot.wheels)
     }

@@ -106,16 +106,16 @@ def test_replay_of_any_stream(data: st.DataObject, robot: Robot, source: str, se
         assert source == "log" and not any(isinstance(s, WheelSample) for s in samples)
         return
     stats = compute_stats(result)
-    for name, column in result.columns.items():
+    for name, column in result.trace.columns():
         if column.dtype.kind == "f":
             assert np.all(np.isfinite(column)), name
     finite_leaves(stats)
     assert result.ticks >= 1
     if source == "sim":
-        for wheel in robot.wheel_names:
-            steer = result.columns[f"steer_set_{wheel}"].astype(np.float64)
-            lo = result.columns[f"steer_lo_{wheel}"].astype(np.float64)
-            hi = result.columns[f"steer_hi_{wheel}"].astype(np.float64)
+        for i, wheel in enumerate(robot.wheel_names):
+            steer = result.trace.steer_set[:, i]
+            lo = result.trace.steer_lo[:, i]
+            hi = result.trace.steer_hi[:, i]
             assert np.all(lo <= hi + WINDOW_TOLERANCE), wheel
             assert np.all(steer >= lo - WINDOW_TOLERANCE), wheel
             assert np.all(steer <= hi + WINDOW_TOLERANCE), wheel

@@ -1,0 +1,233 @@
+"""The trace of a replay: one row per tick, every column defined once, here.
+
+:class:`Trace` holds the columns as arrays; its fields, in declaration order, are the
+registry that the replay fills, ``trace.csv`` is written and read by, and statistics and
+plots read from.  A field's metadata gives its unit, its meaning and whether it is a
+per-wheel group: a per-wheel field is a ``(ticks, wheels)`` array, written as one column
+``<group>_<wheel>`` per wheel in the robot's wheel order.
+
+Time: ``t`` is seconds since the first command of the log (the tick grid ``k T``).  Frames
+and units: REP 103, SI (m, s, rad).  ``_des`` is the desired command and its inverse
+kinematics, ``_opt`` / no suffix the limited pipeline, ``_unl`` the unlimited pipeline
+(desired -> inverse kinematics -> servo), ``_meas`` the log's measured wheel states.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "Column",
+    "Trace",
+    "trace_column_names",
+    "trace_columns",
+    "wheel_column",
+]
+
+FloatArray = NDArray[np.float64]
+ColumnKind = Literal["float", "bool", "text"]
+
+
+@dataclass(frozen=True, slots=True)
+class Column:
+    """One trace column (or per-wheel group) as the registry describes it.
+
+    Attributes:
+        name: the field name; a per-wheel group's columns are ``<name>_<wheel>``.
+        unit: SI unit (``""`` for flags and labels).
+        doc: what the column holds.
+        kind: ``float``, ``bool`` (written 0/1) or ``text``.
+        per_wheel: whether it is a ``(ticks, wheels)`` group.
+        optional: present only for some logs (the measured wheel states).
+    """
+
+    name: str
+    unit: str
+    doc: str
+    kind: ColumnKind
+    per_wheel: bool
+    optional: bool
+
+
+def column(unit: str, doc: str, kind: ColumnKind = "float") -> Any:
+    """A :class:`Trace` field for a one-value-per-tick column (the registry's entry)."""
+    return dataclasses.field(metadata={"unit": unit, "doc": doc, "kind": kind, "wheel": False})
+
+
+def wheel_group(unit: str, doc: str, *, optional: bool = False) -> Any:
+    """A :class:`Trace` field for a per-wheel group; ``optional`` ones default to None."""
+    meta = {"unit": unit, "doc": doc, "kind": "float", "wheel": True}
+    if optional:
+        return dataclasses.field(default=None, metadata={**meta, "optional": True})
+    return dataclasses.field(metadata=meta)
+
+
+@dataclass(slots=True, kw_only=True)
+class Trace:
+    """The replay's columns, one row per tick (fields in ``trace.csv`` order).
+
+    Per-wheel fields are ``(ticks, wheels)`` float arrays in the order of
+    :attr:`wheel_names`; the others are 1-D arrays of length :attr:`ticks`.
+    """
+
+    wheel_names: tuple[str, ...]
+    t: FloatArray = column("s", "time since the first command (the tick grid k T)")
+    vx_des: FloatArray = column("m/s", "desired command, x (zero-order hold; 0 when stale)")
+    vy_des: FloatArray = column("m/s", "desired command, y")
+    omega_des: FloatArray = column("rad/s", "desired command, yaw rate")
+    vx_opt: FloatArray = column("m/s", "limited (optimized) command, x")
+    vy_opt: FloatArray = column("m/s", "limited command, y")
+    omega_opt: FloatArray = column("rad/s", "limited command, yaw rate")
+    feasible: NDArray[np.bool_] = column("", "the desired command was feasible", "bool")
+    modified: NDArray[np.bool_] = column("", "the limiter changed the command", "bool")
+    case: NDArray[np.object_] = column("", "the limiter's case (feasible, border, ...)", "text")
+    steer_des: FloatArray = wheel_group("rad", "steering set value of the desired command (IK)")
+    steer_set: FloatArray = wheel_group("rad", "steering set value of the limited command")
+    steer_lo: FloatArray = wheel_group("rad", "steering window, lower bound (Eq. 11-13)")
+    steer_hi: FloatArray = wheel_group("rad", "steering window, upper bound (Eq. 11-13)")
+    steer: FloatArray = wheel_group("rad", "limited pipeline: servo steering angle")
+    steer_rate: FloatArray = wheel_group("rad/s", "limited pipeline: servo steering rate")
+    steer_accel: FloatArray = wheel_group("rad/s^2", "limited pipeline: servo steering accel")
+    drive_set: FloatArray = wheel_group("rad/s", "limited pipeline: drive joint speed set value")
+    drive: FloatArray = wheel_group("rad/s", "limited pipeline: servo drive joint speed")
+    steer_unl: FloatArray = wheel_group("rad", "unlimited pipeline: servo steering angle")
+    steer_rate_unl: FloatArray = wheel_group("rad/s", "unlimited pipeline: servo steering rate")
+    steer_accel_unl: FloatArray = wheel_group("rad/s^2", "unlimited pipeline: steering accel")
+    drive_unl: FloatArray = wheel_group("rad/s", "unlimited pipeline: servo drive joint speed")
+    steer_meas: FloatArray | None = wheel_group(
+        "rad", "measured steering angle (the log's, zero-order hold)", optional=True
+    )
+    drive_meas: FloatArray | None = wheel_group(
+        "rad/s", "measured drive joint speed (the log's)", optional=True
+    )
+    x: FloatArray = column("m", "limited pipeline: odometry path, x (start frame)")
+    y: FloatArray = column("m", "limited pipeline: odometry path, y")
+    yaw: FloatArray = column("rad", "limited pipeline: odometry heading")
+    x_des: FloatArray = column("m", "desired path (integral of the desired commands), x")
+    y_des: FloatArray = column("m", "desired path, y")
+    yaw_des: FloatArray = column("rad", "desired path, heading")
+    x_unl: FloatArray = column("m", "unlimited pipeline: odometry path, x")
+    y_unl: FloatArray = column("m", "unlimited pipeline: odometry path, y")
+    yaw_unl: FloatArray = column("rad", "unlimited pipeline: odometry heading")
+    slip: FloatArray = column("m/s", "limited pipeline: RMS wheel slip against a rigid body")
+    slip_unl: FloatArray = column("m/s", "unlimited pipeline: RMS wheel slip")
+    limiter_us: FloatArray = column("us", "time the limiter took for the tick")
+    icr_distance: FloatArray = column("rad", "angle from the desired to the chosen ICR (Eq. 27)")
+    violation: FloatArray = column("rad", "largest window violation of the chosen ICR")
+
+    @property
+    def ticks(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def measured(self) -> bool:
+        """Whether the log's measured wheel states are in the trace."""
+        return self.steer_meas is not None
+
+    def wheels(self, group: str) -> FloatArray:
+        """A per-wheel group as a ``(ticks, wheels)`` float array."""
+        value = getattr(self, group) if _is_wheel_group(group) else None
+        if value is None:
+            raise KeyError(f"the trace has no per-wheel group {group!r}")
+        return np.asarray(value, dtype=np.float64)
+
+    def columns(self) -> Iterator[tuple[str, NDArray[Any]]]:
+        """Every present column as ``(name, 1-D array)``, in ``trace.csv`` order."""
+        for spec in trace_columns():
+            value = getattr(self, spec.name)
+            if value is None:
+                continue
+            if spec.per_wheel:
+                for i, wheel in enumerate(self.wheel_names):
+                    yield wheel_column(spec.name, wheel), value[:, i]
+            else:
+                yield spec.name, value
+
+    def column_names(self) -> list[str]:
+        """The present columns' names in ``trace.csv`` order."""
+        return trace_column_names(self.wheel_names, measured=self.measured)
+
+    @classmethod
+    def from_columns(cls, columns: Mapping[str, NDArray[Any]], wheel_names: Sequence[str]) -> Trace:
+        """The trace from flat columns (a ``trace.csv`` read back, or a DataFrame).
+
+        Raises:
+            KeyError: a required column is missing (its name is the message).
+        """
+        names = tuple(wheel_names)
+        values: dict[str, Any] = {}
+        for spec in trace_columns():
+            if spec.per_wheel:
+                keys = [wheel_column(spec.name, w) for w in names]
+                if spec.optional and keys[0] not in columns:
+                    continue
+                for key in keys:
+                    if key not in columns:
+                        raise KeyError(key)
+                values[spec.name] = np.column_stack(
+                    [np.asarray(columns[k], dtype=np.float64) for k in keys]
+                ).reshape(-1, len(names))
+            else:
+                if spec.name not in columns:
+                    raise KeyError(spec.name)
+                values[spec.name] = np.asarray(columns[spec.name], dtype=_DTYPES[spec.kind])
+        return cls(wheel_names=names, **values)
+
+
+_DTYPES: dict[ColumnKind, type[Any]] = {"float": np.float64, "bool": np.bool_, "text": object}
+
+
+def trace_columns() -> tuple[Column, ...]:
+    """The registry: every trace column (group), in ``trace.csv`` order."""
+    return _REGISTRY
+
+
+def trace_column_names(wheel_names: Sequence[str], *, measured: bool = False) -> list[str]:
+    """The trace's flat column names in file order; ``measured`` adds the log's states."""
+    names: list[str] = []
+    for spec in _REGISTRY:
+        if spec.optional and not measured:
+            continue
+        if spec.per_wheel:
+            names += [wheel_column(spec.name, w) for w in wheel_names]
+        else:
+            names.append(spec.name)
+    return names
+
+
+def wheel_column(group: str, wheel: str) -> str:
+    """The flat column name of ``wheel``'s value in a per-wheel group."""
+    return f"{group}_{wheel}"
+
+
+def _registry() -> tuple[Column, ...]:
+    columns = []
+    for field in dataclasses.fields(Trace):
+        if not field.metadata:
+            continue  # wheel_names
+        meta = field.metadata
+        columns.append(
+            Column(
+                name=field.name,
+                unit=meta["unit"],
+                doc=meta["doc"],
+                kind=meta["kind"],
+                per_wheel=meta["wheel"],
+                optional=meta.get("optional", False),
+            )
+        )
+    return tuple(columns)
+
+
+_REGISTRY = _registry()
+_WHEEL_GROUPS = frozenset(c.name for c in _REGISTRY if c.per_wheel)
+
+
+def _is_wheel_group(group: str) -> bool:
+    return group in _WHEEL_GROUPS
