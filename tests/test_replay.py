@@ -9,7 +9,18 @@ import pytest
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io.base import CommandSample, WheelSample
-from wmr_limit.replay import ReplayOptions, integrate_path, replay
+from wmr_limit.limiter import WheelState
+from wmr_limit.replay import (
+    CollectedSamples,
+    ReplayOptions,
+    collect_samples,
+    hold_commands,
+    hold_states,
+    integrate_path,
+    replay,
+    run_ticks,
+    tick_grid,
+)
 from wmr_limit.robot import paper_robot
 from wmr_limit.samples import fig9_log
 from wmr_limit.servo import ServoConfig
@@ -170,3 +181,58 @@ def test_period_option_range_names_the_flag() -> None:
 
     with pytest.raises(WmrLimitError, match=r"--period must be between 1e-06 and 10 s"):
         replay(iter(straight_then_sideways()), ROBOT, ReplayOptions(period=1e-300))
+
+
+# -- the stages, each on its own --------------------------------------------------------
+
+
+def _collected(
+    commands: list[CommandSample], states: list[WheelSample] | None = None
+) -> CollectedSamples:
+    return collect_samples(iter([*commands, *(states or [])]), ROBOT, "<test>")
+
+
+def test_tick_grid_runs_from_the_first_command_to_the_last_on_the_period() -> None:
+    times = np.array([10.0, 10.02, 10.5])
+    ticks = tick_grid(times, 0.1, "<test>")
+    np.testing.assert_allclose(ticks, 10.0 + 0.1 * np.arange(6), rtol=0, atol=1e-12)
+    assert tick_grid(np.array([3.0]), 0.05, "<test>").tolist() == [3.0]
+
+
+def test_tick_grid_refuses_a_pause_of_hours_with_the_place() -> None:
+    with pytest.raises(LogReadError, match=r"jump by .* after t=1\.000000"):
+        tick_grid(np.array([0.0, 1.0, 1.0 + 7200.0]), 0.05, "<test>")
+
+
+def test_hold_commands_zeroes_stale_ticks_and_says_which() -> None:
+    data = _collected([CommandSample(0.0, 1.0, 0.0, 0.0), CommandSample(1.0, 0.0, 2.0, 0.5)])
+    ticks = np.arange(0.0, 1.05, 0.25)  # 0, .25, .5, .75, 1.0
+    desired, stale = hold_commands(data, ticks, timeout=0.3)
+    assert stale.tolist() == [False, False, True, True, False]
+    assert desired.tolist() == [[1, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0], [0, 2, 0.5]]
+
+
+def test_hold_states_fills_missing_wheels_and_counts_gaps() -> None:
+    nan = float("nan")
+    states = [
+        WheelSample(0.0, (0.1, 0.2, 0.3, 0.4), (1.0, 1.0, 1.0, 1.0)),
+        WheelSample(0.1, (nan, 0.5, nan, nan), (2.0, nan, 2.0, 2.0)),  # a partial message
+    ]
+    data = _collected([CommandSample(0.0, 0.0, 0.0, 0.0)], states)
+    measured = hold_states(data, np.array([0.0, 0.1, 0.2, 1.0]), timeout=0.5)
+    assert measured is not None
+    assert measured.steer[1].tolist() == [0.1, 0.5, 0.3, 0.4]
+    assert measured.drive[1].tolist() == [2.0, 1.0, 2.0, 2.0]
+    assert measured.gap_ticks == 1  # t = 1.0 is 0.9 s after the last state
+    np.testing.assert_allclose(measured.rates(0.1)[1], [0.0, 3.0, 0.0, 0.0])
+    assert hold_states(_collected([CommandSample(0.0, 0, 0, 0)]), np.array([0.0]), 0.5) is None
+
+
+def test_run_ticks_alone_gives_the_replays_record() -> None:
+    commands, _ = fig9_log(ROBOT)
+    whole = replay(iter(commands), ROBOT)
+    desired = np.column_stack([whole.trace.vx_des, whole.trace.vy_des, whole.trace.omega_des])
+    record = run_ticks(ROBOT, ReplayOptions(), desired, WheelState.at_rest(4), None)
+    assert np.array_equal(record.steer_set, whole.trace.steer_set)
+    assert np.array_equal(record.command[:, 1], whole.trace.vy_opt)
+    assert record.cases == whole.trace.case.tolist()
