@@ -25,7 +25,7 @@ from wmr_limit.methods import METHODS, Method
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
     Gate,
-    GateFailure,
+    StatsRow,
     check_gates,
     junit_xml,
     markdown_table,
@@ -221,7 +221,7 @@ def stats(
         LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc) for p in paths
     ]
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
-    rows: list[tuple[str, dict[str, Any], list[GateFailure]]] = []
+    rows: list[StatsRow] = []
     errors: list[tuple[str, str]] = []
     with interruptible():
         for path, outcome in zip(paths, batch.stats_all(requests, jobs=jobs), strict=True):
@@ -286,11 +286,11 @@ def plot(
             options = replay_options(period, state, servo)
             request = LogRequest(item, resolve_robot(robot), options, cmd_topic, state_topic)
             _, result, _ = batch.replay_request(request)
-            trace, model, source = trace_frame(result), result.robot, options.state_source
+            trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
         target = output if output is not None else default
         if region is None:
-            figure = plotting.fig9(trace, model, title=str(item))
+            figure = plotting.fig9(trace_frame(trace), model, title=str(item))
         else:
             figure = plotting.region_figure(model, *region_at(trace, model, region, source))
         plotting.save_figure(figure, target)

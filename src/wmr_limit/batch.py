@@ -51,7 +51,7 @@ from functools import partial
 from multiprocessing.process import BaseProcess
 from pathlib import Path
 from types import FrameType
-from typing import Any, NoReturn, TypeVar
+from typing import NoReturn, TypeVar
 
 import pandas as pd
 
@@ -68,7 +68,7 @@ from wmr_limit.run import (
     trace_frame,
     write_run,
 )
-from wmr_limit.stats import compute_stats
+from wmr_limit.stats import LogStats, compute_stats
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -274,7 +274,7 @@ def open_request(request: LogRequest) -> LogReader:
 
 def replay_log(
     reader: LogReader, robot: Robot, options: ReplayOptions, *, progress: Progress | None = None
-) -> tuple[ReplayResult, dict[str, Any]]:
+) -> tuple[ReplayResult, LogStats]:
     """Replay an opened log and compute its statistics (no files written); the reader's
     warnings come first in the result's and the statistics' warnings."""
     result = replay(reader.samples(), robot, options, source=str(reader.path), progress=progress)
@@ -286,7 +286,7 @@ def replay_log(
 
 def replay_request(
     request: LogRequest, *, progress: Progress | None = None
-) -> tuple[LogReader, ReplayResult, dict[str, Any]]:
+) -> tuple[LogReader, ReplayResult, LogStats]:
     """Open and replay one log in memory; the reader, the trace and the statistics.
 
     Raises:
@@ -304,7 +304,7 @@ def replay_request(
 
 def replay_to_folder(
     request: LogRequest, out: Path, *, force: bool = False, progress: Progress | None = None
-) -> dict[str, Any]:
+) -> LogStats:
     """Replay one log and write its run folder ``out`` (:func:`prepare_out_dir`,
     :func:`~wmr_limit.run.write_run`); the statistics."""
     prepare_out_dir(out, [request.log], force=force)
@@ -313,7 +313,7 @@ def replay_to_folder(
     return stats
 
 
-def load_or_replay_stats(request: LogRequest) -> dict[str, Any]:
+def load_or_replay_stats(request: LogRequest) -> LogStats:
     """The statistics of ``request.log``: a run folder's ``stats.json``, or those of the log
     replayed in memory.
 
@@ -336,7 +336,7 @@ class MethodRun:
     """
 
     method: Method
-    stats: dict[str, Any]
+    stats: LogStats
     trace: pd.DataFrame | None = None
 
 
@@ -348,7 +348,7 @@ def compare_methods(
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
         _, result, stats = replay_request(dataclasses.replace(request, options=options))
-        runs.append(MethodRun(method, stats, trace_frame(result) if keep_traces else None))
+        runs.append(MethodRun(method, stats, trace_frame(result.trace) if keep_traces else None))
     return runs
 
 
@@ -362,7 +362,7 @@ def replay_all(
     force: bool = False,
     jobs: int | None = None,
     progress: Progress | None = None,
-) -> Iterator[dict[str, Any] | WmrLimitError]:
+) -> Iterator[LogStats | WmrLimitError]:
     """:func:`replay_to_folder` of each request into the folder of ``outs`` at its index
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
@@ -377,13 +377,13 @@ def replay_all(
 
 def _replay_pair(
     pair: tuple[LogRequest, Path], *, force: bool, progress: Progress | None
-) -> dict[str, Any]:
+) -> LogStats:
     return replay_to_folder(*pair, force=force, progress=progress)
 
 
 def stats_all(
     requests: Sequence[LogRequest], *, jobs: int | None = None
-) -> Iterator[dict[str, Any] | WmrLimitError]:
+) -> Iterator[LogStats | WmrLimitError]:
     """:func:`load_or_replay_stats` of each request, through :func:`run_parallel`."""
     return run_parallel(load_or_replay_stats, requests, jobs=jobs, label=_log_of)
 
