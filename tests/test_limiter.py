@@ -13,9 +13,11 @@ from closed_loop import run_ideal
 from oracles import admitted, brute_closest, distances, local_grid
 from strategies import any_states, consistent_states, robots, twists
 from wmr_limit.errors import LimiterError
+from wmr_limit.io.base import CommandSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
 from wmr_limit.limiter import Limiter, LimiterOptions, StepResult, WheelState, limit_command
 from wmr_limit.region import admits_all
+from wmr_limit.replay import replay
 from wmr_limit.robot import Limits, Robot, Wheel, paper_robot
 
 ROBOT = paper_robot()
@@ -370,3 +372,181 @@ def test_slow_turn_next_to_a_wheel_passes_unchanged() -> None:
     result = Limiter(robot).step(desired, WheelState(angles, (0.0,) * 4))
     assert result.case == "feasible"
     assert result.command == desired
+
+
+# -- the branch rule (Eq. 8) when a window holds both phi and phi + pi ---------------------------
+
+# Steering limits (rad/s, rad/s^2) and period (s): two sets so fast that a window spans more
+# than pi (both branches reachable), and realistic FRC swerve modules.
+FAST_ACTUATORS = [
+    pytest.param(1000.0, 1000.0, 0.05, id="1000-T0.05"),
+    pytest.param(1e300, 1e300, 0.05, id="1e300-T0.05"),
+    pytest.param(20.0, 400.0, 0.02, id="frc-20-400-T0.02"),
+]
+
+
+def with_actuators(rate: float, accel: float, period: float) -> Robot:
+    base = ROBOT.with_limits(steer_rate=rate, steer_accel=accel)
+    return Robot(
+        name="fast",
+        period=period,
+        wheels=base.wheels,
+        reference_point=base.reference_point,
+        length_scale=base.length_scale,
+    )
+
+
+def equivalent(angle: float, heading: float) -> bool:
+    """``angle`` is ``heading + k pi`` for some integer k (within 1e-9 rad)."""
+    offset = (angle - heading) % math.pi
+    return min(offset, math.pi - offset) < 1e-9
+
+
+def assert_one_branch(results: list[StepResult], start: tuple[float, ...], period: float) -> None:
+    """No wheel turns by more than a quarter turn in a tick (Eq. 8 never needs more), so the
+    steering rate stays at or below pi/(2T), and every wheel drives one way throughout."""
+    angles = np.array([start] + [r.steer_set for r in results])
+    steps = np.abs(np.diff(angles, axis=0))
+    assert steps.max() <= math.pi / 2 + 1e-9, f"max rate {steps.max() / period:.3f} rad/s"
+    drives = np.array([r.drive_set for r in results])
+    for wheel in range(drives.shape[1]):
+        signs = np.sign(drives[:, wheel][np.abs(drives[:, wheel]) > 1e-12])
+        assert np.all(signs == signs[0]), f"wheel {wheel}: drive sign flips {signs}"
+
+
+@pytest.mark.parametrize(("rate", "accel", "period"), FAST_ACTUATORS)
+@pytest.mark.parametrize("vy", [0.4, -0.4])
+def test_constant_sideways_command_settles_on_one_branch(
+    rate: float, accel: float, period: float, vy: float
+) -> None:
+    """A constant sideways command from rest: once the wheels point sideways they stay there
+    (no pi jump per tick), and the drive keeps its sign."""
+    robot = with_actuators(rate, accel, period)
+    desired = Twist(0.0, vy, 0.0)
+    ticks = 100
+    results = run_ideal(Limiter(robot), [desired] * ticks)
+    assert_one_branch(results, (0.0,) * 4, period)
+    assert np.abs(steer_rates(results, (0.0,) * 4)).max() <= min(rate, math.pi / 2 / period) + 1e-6
+    angles = np.array([r.steer_set for r in results])
+    moving = np.flatnonzero(np.abs(np.diff(angles, axis=0)).max(axis=1) > 1e-12) + 1
+    settled = int(moving[-1]) + 1 if moving.size else 1
+    assert settled < ticks // 2, f"still turning at tick {settled}"
+    for r in results[settled:]:
+        assert r.case == "feasible" and r.command == desired
+        assert all(equivalent(a, math.copysign(math.pi / 2, vy)) for a in r.steer_set)
+
+
+@pytest.mark.parametrize(("rate", "accel", "period"), FAST_ACTUATORS)
+def test_a_turning_drive_direction_is_followed_continuously(
+    rate: float, accel: float, period: float
+) -> None:
+    """The drive direction turns at 0.3 rad/s (omega = 0): every wheel follows it smoothly on
+    one branch, at 0.3 rad/s, however much faster it could turn."""
+    robot = with_actuators(rate, accel, period)
+    turn = 0.3
+    commands = [
+        Twist(0.4 * math.cos(turn * k * period), 0.4 * math.sin(turn * k * period), 0.0)
+        for k in range(int(20.0 / period))  # turns the direction by 6 rad
+    ]
+    results = run_ideal(Limiter(robot), commands)
+    assert_one_branch(results, (0.0,) * 4, period)
+    assert np.abs(steer_rates(results, (0.0,) * 4)).max() <= turn * (1 + 1e-6)
+    assert all(r.case == "feasible" for r in results)
+
+
+def test_a_wheel_that_reached_its_heading_holds_it() -> None:
+    """The fault's second tick: with 1000 rad/s and rad/s^2 the wheels reached pi/2 in one tick
+    (rate pi/(2T)); holding pi/2 and turning on to 3 pi/2 are equally far from the window's
+    centre, and holding is the least motion."""
+    robot = with_actuators(1000.0, 1000.0, 0.05)
+    state = WheelState((math.pi / 2,) * 4, (math.pi / 2 / 0.05,) * 4, (4.0,) * 4)
+    result = Limiter(robot).step(Twist(0.0, 0.4, 0.0), state)
+    assert result.case == "feasible"
+    assert result.steer_set == pytest.approx((math.pi / 2,) * 4, abs=1e-12)
+    assert all(d > 0 for d in result.drive_set)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_out_of_reach_angle_takes_the_nearest_branch_in_the_window(direction: float) -> None:
+    """A wheel at 0 turning at 120 rad/s with 1200 rad/s^2 (T = 0.05) reaches [3, 9] rad: the
+    branches pi and 2 pi of a straight-ahead heading are both in it; pi needs the least
+    motion (it brakes), 2 pi is nearer the window's centre (6 rad)."""
+    robot = with_actuators(1000.0, 1200.0, 0.05)
+    state = WheelState((0.0,) * 4, (direction * 120.0,) * 4)
+    result = Limiter(robot).step(Twist(1.0, 0.0, 0.0), state)
+    lo, hi = sorted((direction * 3.0, direction * 9.0))
+    assert all(
+        b[0] == pytest.approx(lo) and b[1] == pytest.approx(hi) for b in result.window_bounds
+    )
+    assert result.case == "feasible"
+    assert result.steer_set == pytest.approx((direction * math.pi,) * 4, abs=1e-12)
+    assert all(d < 0 for d in result.drive_set)  # the wheel points backwards: drive reversed
+
+
+@st.composite
+def fast_robots(draw: st.DrawFn) -> Robot:
+    """Random robots whose windows may span more than pi (several branches in reach)."""
+    robot = draw(robots(max_wheels=5))
+    return robot.with_limits(
+        steer_rate=draw(st.floats(1.0, 1e4)), steer_accel=draw(st.floats(1.0, 1e5))
+    )
+
+
+@given(st.data(), st.one_of(robots(max_wheels=5), fast_robots()), twists)
+def test_set_value_is_the_least_motion_branch_in_the_window(
+    data: st.DataObject, robot: Robot, desired: Twist
+) -> None:
+    """Oracle: of the angles ``heading + k pi`` (k = -60..60) inside the window, the set value
+    is the one nearest the wheel's current angle; with none inside, it is the window edge
+    nearest one of them (the least violation)."""
+    n = len(robot.wheels)
+    angles = tuple(data.draw(st.floats(-4.0, 4.0)) for _ in range(n))
+    rates = tuple(data.draw(st.floats(-100.0, 100.0)) for _ in range(n))
+    result = Limiter(robot).step(desired, WheelState(angles, rates))
+    assume(result.chosen_icr is not None and "icr_on_wheel" not in result.flags)
+    assert result.chosen_icr is not None
+    ux, uy, uw = result.chosen_icr
+    scale = robot.length_scale
+    px, py = robot.reference_point
+    for i, wheel in enumerate(robot.wheels):
+        dx, dy = (wheel.position[0] - px) / scale, (wheel.position[1] - py) / scale
+        heading = math.atan2(uy + uw * dx, ux - uw * dy)
+        lo, hi = result.window_bounds[i][:2]
+        branches = [heading + k * math.pi for k in range(-60, 61)]
+        inside = [b for b in branches if lo - 1e-9 <= b <= hi + 1e-9]
+        value = result.steer_set[i]
+        if inside:
+            best = min(abs(b - angles[i]) for b in inside)
+            nearest = [b for b in inside if abs(b - angles[i]) <= best + 1e-9]
+            assert any(abs(value - min(max(b, lo), hi)) <= 1e-9 for b in nearest), (
+                i,
+                angles[i],
+                value,
+                inside,
+            )
+        else:
+            gap = min(min(abs(b - lo), abs(b - hi)) for b in branches)
+            assert min(abs(value - b) for b in branches) == pytest.approx(gap, abs=1e-9)
+            assert value in (lo, hi)
+
+
+@pytest.mark.parametrize(("rate", "accel", "period"), FAST_ACTUATORS)
+def test_replay_with_fast_actuators_turns_no_faster_than_the_unlimited_pipeline(
+    rate: float, accel: float, period: float
+) -> None:
+    """End to end (sim state, limited servo), as ``wmr-limit replay`` runs it: a constant
+    sideways command for 80 ticks.  The limited wheels turn no faster than the unlimited ones
+    (once, a quarter turn, or slower where the limits bind), then hold still on one branch."""
+    robot = with_actuators(rate, accel, period)
+    samples = [CommandSample(round(k * period, 9), 0.0, 0.4, 0.0) for k in range(80)]
+    result = replay(iter(samples), robot)
+    limited = np.abs(result.wheel_matrix("steer_rate"))
+    unlimited = np.abs(result.wheel_matrix("steer_rate_unl"))
+    assert limited.max() <= unlimited.max() + 1e-9
+    assert limited.max() <= min(rate, math.pi / 2 / period) + 1e-6
+    assert limited[40:].max() < 1e-9  # at rest on the sideways heading
+    steer_set = result.wheel_matrix("steer_set")
+    assert np.abs(np.diff(steer_set[40:], axis=0)).max() < 1e-12
+    drive_set = result.wheel_matrix("drive_set")
+    assert np.all(np.sign(drive_set) == np.sign(drive_set[-1]))
+    assert np.all(result.columns["violation"] == 0.0)

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from closed_loop import run_ideal
@@ -460,3 +460,72 @@ def test_closed_loop_paper_deviates_no_more_than_setpoint() -> None:
     setpoint = deviation(closed("setpoint"))
     assert paper <= setpoint
     assert deviation(closed("none")) == 0.0 and deviation(closed("per-wheel")) == 0.0
+
+
+# -- the branch rule with fast actuators (Eq. 8): every clamping method, the limiter's rule ----
+
+FAST_ACTUATORS = [
+    pytest.param(1000.0, 1000.0, 0.05, id="1000-T0.05"),
+    pytest.param(1e300, 1e300, 0.05, id="1e300-T0.05"),
+    pytest.param(20.0, 400.0, 0.02, id="frc-20-400-T0.02"),
+]
+
+
+def with_actuators(rate: float, accel: float, period: float) -> Robot:
+    base = ROBOT.with_limits(steer_rate=rate, steer_accel=accel)
+    return Robot(
+        name="fast",
+        period=period,
+        wheels=base.wheels,
+        reference_point=base.reference_point,
+        length_scale=base.length_scale,
+    )
+
+
+@pytest.mark.parametrize(("rate", "accel", "period"), FAST_ACTUATORS)
+@pytest.mark.parametrize("method", ["paper", "setpoint", "per-wheel"])
+def test_fast_actuators_keep_one_branch(
+    method: str, rate: float, accel: float, period: float
+) -> None:
+    """Sideways for 3 s, then the drive direction turns at 0.3 rad/s for 10 s: no wheel turns
+    by pi between ticks (with 1000 rad/s and rad/s^2 every window spans pi), the drive keeps
+    its sign, and once the wheels have arrived they follow the direction at 0.3 rad/s."""
+    robot = with_actuators(rate, accel, period)
+    arrive = int(3.0 / period)
+    commands = [Twist(0.0, 0.4, 0.0)] * arrive + [
+        Twist(
+            0.4 * math.cos(math.pi / 2 + 0.3 * k * period),
+            0.4 * math.sin(math.pi / 2 + 0.3 * k * period),
+            0.0,
+        )
+        for k in range(int(10.0 / period))
+    ]
+    results = run_ideal(make_limiter(method, robot), commands)
+    angles = np.array([(0.0,) * 4] + [r.steer_set for r in results])
+    steps = np.abs(np.diff(angles, axis=0))
+    assert steps.max() <= math.pi / 2 + 1e-9
+    assert steps[arrive // 2 : arrive].max() < 1e-12  # arrived and holding
+    assert steps[arrive:].max() <= 0.3 * period * (1 + 1e-6)
+    drives = np.array([r.drive_set for r in results])
+    moving = np.abs(drives) > 1e-12
+    assert moving[arrive:].all()
+    for wheel in range(4):
+        signs = np.sign(drives[moving[:, wheel], wheel])
+        assert np.all(signs == signs[-1]), f"wheel {wheel}: drive sign flips"
+
+
+@given(st.data(), robots(max_wheels=5), twists, st.floats(1.0, 1e4), st.floats(1.0, 1e5))
+def test_per_wheel_steers_a_feasible_command_as_the_limiter_does(  # type: ignore[no-untyped-def]
+    data: st.DataObject, robot: Robot, desired: Twist, rate: float, accel: float
+) -> None:
+    """One branch rule (``limiter.steering_branch``) for every method: where the desired
+    command is feasible both send it, with the same set values and drive directions, also
+    with windows wider than pi."""
+    if data.draw(st.booleans()):
+        robot = robot.with_limits(steer_rate=rate, steer_accel=accel)
+    state = data.draw(any_states(robot))
+    paper = Limiter(robot).step(desired, state)
+    assume(paper.case == "feasible" and "icr_on_wheel" not in paper.flags)
+    per_wheel = PerWheelLimiter(robot).step(desired, state)
+    assert per_wheel.steer_set == pytest.approx(paper.steer_set, abs=1e-9)
+    assert np.array_equal(np.sign(per_wheel.drive_set), np.sign(paper.drive_set))
