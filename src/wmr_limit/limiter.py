@@ -56,7 +56,15 @@ from wmr_limit.region import (
 )
 from wmr_limit.robot import Robot
 
-__all__ = ["Case", "Limiter", "LimiterOptions", "StepResult", "WheelState", "limit_command"]
+__all__ = [
+    "Case",
+    "Limiter",
+    "LimiterOptions",
+    "StepResult",
+    "WheelState",
+    "limit_command",
+    "steering_branch",
+]
 
 Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_violating"]
 """Which rule decided a tick.
@@ -540,7 +548,7 @@ class Limiter:
     ) -> tuple[list[float], list[float], bool] | None:
         """Steering set values and wheel speeds for ICR ``u`` (Eq. 5-8).
 
-        Per wheel: the set value (of phi and phi + pi the one nearest the window's centre,
+        Per wheel: the set value (of phi + k pi the one :func:`steering_branch` picks,
         clamped into the window) and the signed wheel speed per unit command size; and
         whether some wheel sits at the ICR (it holds its angle, braking).  With a
         ``tolerance``, None as soon as a wheel's heading misses its window by more (Eq. 14-15,
@@ -548,6 +556,7 @@ class Limiter:
         """
         ux, uy, uw = u
         period = self._period
+        slack = self.options.tolerance
         steer_set = []
         gains = []
         on_wheel = False
@@ -567,9 +576,16 @@ class Limiter:
                     offset = (heading - lo) % _PI
                     if width + tolerance < offset < _PI - tolerance:
                         return None
-            turns = round((0.5 * (lo + hi) - heading) / _PI)
+            # steering_branch, inlined for its common case: the branch nearest the current
+            # angle lies in the window.
+            turns = round((base - heading) / _PI)
             nearest = heading + _PI * turns
-            steer_set.append(lo if nearest < lo else hi if nearest > hi else nearest)
+            if nearest < lo or nearest > hi:
+                if nearest < lo - slack or nearest > hi + slack:
+                    turns = steering_branch(heading, lo, hi, base, slack)
+                    nearest = heading + _PI * turns
+                nearest = lo if nearest < lo else hi if nearest > hi else nearest
+            steer_set.append(nearest)
             # A half turn more or less drives the wheel the other way (Eq. 8).
             gains.append(-gain if turns & 1 else gain)
         return steer_set, gains, on_wheel
@@ -589,6 +605,7 @@ class Limiter:
         ``u``, as the general path computes them (``gain * size``, then ``/ radius``)."""
         ux, uy, uw = u
         period = self._period
+        slack = tolerance  # of the branch choice too, as in _steering
         bounds = []
         steer_set: list[float] = []
         gains: list[float] = []
@@ -632,9 +649,14 @@ class Limiter:
                 if width + tolerance < offset < _PI - tolerance:
                     admitted = False
                     continue
-            turns = round((0.5 * (lo + hi) - heading) / _PI)
+            turns = round((base - heading) / _PI)
             nearest = heading + _PI * turns
-            steer_set.append(lo if nearest < lo else hi if nearest > hi else nearest)
+            if nearest < lo or nearest > hi:
+                if nearest < lo - slack or nearest > hi + slack:
+                    turns = steering_branch(heading, lo, hi, base, slack)
+                    nearest = heading + _PI * turns
+                nearest = lo if nearest < lo else hi if nearest > hi else nearest
+            steer_set.append(nearest)
             if turns & 1:
                 gain = -gain
             gains.append(gain)
@@ -680,6 +702,49 @@ _new_result: Callable[[tuple[object, ...]], StepResult] = functools.partial(
 
 def astuple_window(window: SteeringWindow) -> tuple[float, float, float, float, float]:
     return (window.lo, window.hi, window.rate_lo, window.rate_hi, window.base)
+
+
+def steering_branch(
+    heading: float,
+    lo: float,
+    hi: float,
+    angle: float,
+    slack: float = FEASIBILITY_TOLERANCE,
+) -> int:
+    """Which of the steering angles ``heading + k pi`` to command (Eq. 8); returns k.
+
+    Every ``heading + k pi`` drives the wheel along ``heading`` (an odd k with the wheel speed
+    reversed).  Of those inside the window ``[lo, hi]`` (rad, widened by ``slack``) the one
+    nearest the wheel's current ``angle`` (rad, the prediction of Eq. 9): the least motion;
+    of two exactly as near, the even k.  With none inside (only a window narrower than pi can
+    miss them all), the one nearest the window's centre, which the caller clamps to the
+    window's edge: the least violation.
+
+    Not the one nearest the window's centre, the coasting angle ``angle + rate T``: a window
+    narrower than pi holds at most one branch, and both rules agree; a wider one (fast
+    actuators) can hold two, and a wheel turning by pi per tick keeps its centre a half turn
+    ahead, so that rule turned it by pi again on every tick, flipping the drive sign.
+    """
+    turns = round((angle - heading) / _PI)
+    nearest = heading + _PI * turns
+    low, high = lo - slack, hi + slack
+    if nearest < low:
+        # Out of reach (the wheel must move on, or cannot get there this tick): the first
+        # branch past the near edge, if that one is inside.
+        steps = (low - nearest) / _PI
+        if math.isfinite(steps):
+            up = turns + math.ceil(steps)
+            if heading + _PI * up <= high:
+                return up
+    elif nearest > high:
+        steps = (nearest - high) / _PI
+        if math.isfinite(steps):
+            down = turns - math.ceil(steps)
+            if heading + _PI * down >= low:
+                return down
+    else:
+        return turns
+    return round((0.5 * (lo + hi) - heading) / _PI)
 
 
 def limit_command(

@@ -36,10 +36,10 @@ Shared conventions.  Every method computes the same steering windows as the pape
   command differs from the desired one or a set value or wheel speed was clamped.
 * ``case``: the method's name (``"setpoint"``, ``"per_wheel"``, ``"axis"``, ``"none"``; see
   :data:`MethodCase`); the detail is in ``flags``.
-* Of the steering angles ``phi + k pi`` that realise a wheel velocity (Eq. 8), the one nearest
-  the window's centre is used and the wheel speed takes the matching sign (as the paper's
-  limiter does; it is the one nearest the current angle whenever the window lies within
-  pi/2 of it).  ``axis`` and ``none`` use :func:`~wmr_limit.kinematics.inverse_kinematics`
+* Of the steering angles ``phi + k pi`` that realise a wheel velocity (Eq. 8), the one the
+  paper's limiter uses (:func:`~wmr_limit.limiter.steering_branch`: of those in the window
+  the one nearest the current angle, else the least violation) and the wheel speed takes the
+  matching sign.  ``axis`` and ``none`` use :func:`~wmr_limit.kinematics.inverse_kinematics`
   with the current angles as reference, unchanged.
 * The previous output is the only state (``previous``); ``reset()`` clears it.  No method
   here looks at the measured wheel speeds except ``per-wheel``'s wheel acceleration bound.
@@ -54,7 +54,14 @@ from typing import Literal, Protocol, cast, runtime_checkable
 
 from wmr_limit.errors import ConfigError, LimiterError
 from wmr_limit.kinematics import AT_ICR, Twist, inverse_kinematics, twist_to_unit
-from wmr_limit.limiter import Case, Limiter, LimiterOptions, StepResult, WheelState
+from wmr_limit.limiter import (
+    Case,
+    Limiter,
+    LimiterOptions,
+    StepResult,
+    WheelState,
+    steering_branch,
+)
 from wmr_limit.limits import SteeringWindow
 from wmr_limit.region import WheelConstraint, admits_all
 from wmr_limit.robot import Robot
@@ -285,8 +292,8 @@ class _Method:
 
 
 def _branch(heading: float, window: SteeringWindow) -> float:
-    """Of ``heading + k pi`` (Eq. 8) the angle nearest the window's centre."""
-    return heading + _PI * round((0.5 * (window.lo + window.hi) - heading) / _PI)
+    """Of ``heading + k pi`` (Eq. 8) the angle the paper's limiter picks (``steering_branch``)."""
+    return heading + _PI * steering_branch(heading, window.lo, window.hi, window.base)
 
 
 def _clamp(angle: float, window: SteeringWindow) -> float:
