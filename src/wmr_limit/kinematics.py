@@ -52,9 +52,6 @@ class Twist(NamedTuple):
         """Translational speed at the reference point, m/s (paper Eq. 29)."""
         return math.hypot(self.vx, self.vy)
 
-    def is_finite(self) -> bool:
-        return math.isfinite(self.vx) and math.isfinite(self.vy) and math.isfinite(self.omega)
-
 
 def wheel_velocity(robot: Robot, twist: Twist, index: int) -> tuple[float, float]:
     """Ground velocity (m/s) of wheel ``index``'s contact point for ``twist`` (Eq. 5)."""

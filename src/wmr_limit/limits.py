@@ -50,9 +50,6 @@ class SteeringWindow:
     def width(self) -> float:
         return self.hi - self.lo
 
-    def clamp(self, angle: float) -> float:
-        return min(max(angle, self.lo), self.hi)
-
 
 def predict_steering(
     previous_angle: float, commanded_change: float, period: float

@@ -230,8 +230,8 @@ class _StopScanError(Exception):
 class FileScan:
     """One front-to-back pass over an MCAP file.
 
-    After (or during) iteration, ``channels``, ``schemas``, ``message_count`` (every message
-    record read, all topics) and ``complete`` (the footer was reached) describe what was read;
+    After (or during) iteration, ``channels``, ``schemas`` and ``message_count`` (every message
+    record read, all topics) describe what was read;
     with ``tally=True``, ``tally`` maps channel id to [count, first, last log time in ns].
     """
 
@@ -250,7 +250,6 @@ class FileScan:
         self.channels: dict[int, Channel] = {}
         self.schemas: dict[int, Schema] = {}
         self.message_count = 0
-        self.complete = False
         self.tally: dict[int, list[int]] | None = {} if tally else None
         self._data_end = False
         self._orphans = 0
@@ -338,7 +337,6 @@ class FileScan:
                         f" missing); all {self.message_count} messages were read",
                         path=self.path,
                     )
-                self.complete = True
                 return
             offset = start + length
             if stop is not None and stop():
