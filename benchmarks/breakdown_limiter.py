@@ -9,7 +9,7 @@ problems), it times, as the median over problems of the median of ``--repeat`` c
 * the fused window pass (windows, heading and cheap check; it stops steering at the first
   wheel whose window misses);
 * the border normals (``Limiter._borders``);
-* the closest-point search on its own (``region._nearest``, inputs prepared beforehand);
+* the closest-point search on its own (``region.closest_from_borders``, inputs prepared beforehand);
 * the set values for the chosen ICR (``Limiter._steering``);
 * the whole tick again with the search's answer looked up instead of computed, and with
   the normals skipped as well: the whole minus these is what the search and the normals
@@ -33,7 +33,7 @@ from typing import Any
 
 import wmr_limit.limiter as limiter_module
 from wmr_limit import Limiter, paper_robot
-from wmr_limit.region import _nearest
+from wmr_limit.region import closest_from_borders
 
 Vec3 = tuple[float, float, float]
 
@@ -97,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for p, target, size, bounds, search in prepared:
             chosen = p.result.chosen_icr
-            answer = _nearest(*search, target, tolerance)
+            answer = closest_from_borders(*search, target, tolerance)
             assert answer is not None  # edge and vertex ticks have an answer
             nearer_circles.append(
                 sum(abs(a) < math.sin(answer[1]) for a in search[2])  # along: sines
@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     False,
                 ),
                 (functools.partial(Limiter._borders, limiter, bounds, target), None, False),
-                (functools.partial(_nearest, *search, target, tolerance), None, False),
+                (functools.partial(closest_from_borders, *search, target, tolerance), None, False),
                 (functools.partial(limiter._steering, chosen, bounds, None), None, False),
                 (whole, answer, False),
                 (whole, answer, True),

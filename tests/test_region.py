@@ -15,8 +15,8 @@ from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
     WheelConstraint,
     _nearest_by_candidates,
-    _search_input,
     admits_all,
+    border_search_input,
     closest_feasible,
     max_violation,
     region_fast,
@@ -171,7 +171,7 @@ def search_input(
     constraints: tuple[WheelConstraint, ...], target: tuple[float, float, float]
 ) -> tuple[object, ...]:
     """The arguments of the private searches, as closest_feasible builds them."""
-    return (*_search_input(constraints, target), target, 1e-9)
+    return (*border_search_input(constraints, target), target, 1e-9)
 
 
 def closest_eager(

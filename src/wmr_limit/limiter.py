@@ -48,12 +48,12 @@ from wmr_limit.region import (
     Region,
     Vec3,
     WheelConstraint,
-    _nearest,
-    _Wheel,
     closest_by_candidates,
     max_violation,
     region_fast,
 )
+from wmr_limit.region import WheelTuple as _Wheel
+from wmr_limit.region import closest_from_borders as _nearest
 from wmr_limit.robot import Robot
 
 __all__ = ["Case", "Limiter", "LimiterOptions", "StepResult", "WheelState", "limit_command"]

@@ -39,15 +39,20 @@ from math import sqrt
 from typing import Literal, NamedTuple
 
 __all__ = [
+    "FEASIBILITY_TOLERANCE",
     "BorderCircle",
     "Region",
     "RegionPiece",
+    "Vec3",
     "WheelConstraint",
+    "WheelTuple",
     "admits",
     "admits_all",
     "border_circles",
+    "border_search_input",
     "closest_by_candidates",
     "closest_feasible",
+    "closest_from_borders",
     "max_violation",
     "region_fast",
     "region_reference",
@@ -133,11 +138,13 @@ def admits_all(
     return _admits(constraints, u, tolerance)
 
 
-_Wheel = tuple[float, float, float, float, float, float, float, float]
-"""A :class:`WheelConstraint`'s fields as a plain tuple (the hot path builds these)."""
+WheelTuple = tuple[float, float, float, float, float, float, float, float]
+"""A :class:`WheelConstraint`'s fields as a plain tuple: ``(dx, dy, lo, hi, cos_lo, sin_lo,
+cos_hi, sin_hi)`` (L and rad).  A WheelConstraint is one; the limiter's hot path builds them
+directly, without the objects."""
 
 
-def _admits(wheels: Sequence[_Wheel], u: Vec3, tolerance: float) -> bool:
+def _admits(wheels: Sequence[WheelTuple], u: Vec3, tolerance: float) -> bool:
     """:func:`admits_all` on plain tuples ``(dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi)``."""
     ux, uy, uw = u
     for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in wheels:
@@ -442,7 +449,7 @@ def closest_feasible(
     The nearest point of the region to an outside point is the projection onto one border
     circle or a crossing of two.  Circles are visited nearest first; a circle farther than the
     best point found cannot hold a nearer one, which ends the search early (see
-    :func:`_nearest` for the search on each circle).
+    :func:`closest_from_borders` for the search on each circle).
 
     Returns:
         ``(u, angle, kind)`` with ``u . target >= 0``, the angle in rad and ``kind`` saying
@@ -450,7 +457,7 @@ def closest_feasible(
         region ("vertex", Fig. 6b); None when no ICR is admitted by every wheel.  A ``target``
         that is admitted comes back itself (callers test that first).
     """
-    return _nearest(*_search_input(constraints, target), target, tolerance)
+    return closest_from_borders(*border_search_input(constraints, target), target, tolerance)
 
 
 def closest_by_candidates(
@@ -464,15 +471,20 @@ def closest_by_candidates(
     region is often empty (the bisection of the least-violating command), where the
     per-circle search would find nothing and hand over to it anyway.
     """
-    return _nearest_by_candidates(*_search_input(constraints, target), target, tolerance)
+    return _nearest_by_candidates(*border_search_input(constraints, target), target, tolerance)
 
 
-def _search_input(
+def border_search_input(
     constraints: Sequence[WheelConstraint], target: Vec3
-) -> tuple[list[_Wheel], list[Vec3], list[float]]:
-    """The constrained wheels, their border normals (lo, hi) and the normals' dot products
-    with ``target``: what the searches take."""
-    wheels: list[_Wheel] = []
+) -> tuple[list[WheelTuple], list[Vec3], list[float]]:
+    """The input of :func:`closest_from_borders` for ``constraints`` and ``target``.
+
+    Returns:
+        ``(wheels, normals, along)``: the constrained wheels (free ones, which admit every
+        ICR, left out), their border normals (lo then hi per wheel, unit vectors) and the
+        normals' dot products with ``target`` (the sines of the angular distances, rad).
+    """
+    wheels: list[WheelTuple] = []
     normals: list[Vec3] = []
     tx, ty, tw = target
     for c in constraints:
@@ -485,13 +497,14 @@ def _search_input(
 
 
 def _nearest_by_candidates(
-    wheels: Sequence[_Wheel],
+    wheels: Sequence[WheelTuple],
     normals: Sequence[Vec3],
     along: Sequence[float],
     target: Vec3,
     tolerance: float,
 ) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
-    """The candidate search: the fallback of :func:`_nearest`, same arguments and result.
+    """The candidate search: the fallback of :func:`closest_from_borders`, same arguments and
+    result.
 
     The candidates are the projections onto the circles and the crossings of two circles;
     the answer is the nearest one that :func:`_admits` (with its tolerance) accepts, the
@@ -570,16 +583,26 @@ def _nearest_by_candidates(
     return None
 
 
-def _nearest(
-    wheels: Sequence[_Wheel],
+def closest_from_borders(
+    wheels: Sequence[WheelTuple],
     normals: Sequence[Vec3],
     along: Sequence[float],
     target: Vec3,
     tolerance: float,
 ) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
-    """:func:`closest_feasible` for the constrained wheels as plain tuples (see
-    :func:`_admits`), their border normals (lo, hi per wheel, in that order) and the
-    normals' dot products with ``target`` (``along``, the sines of the distances).
+    """:func:`closest_feasible` (Eq. 26-28) on prepared input, for callers in a hot loop.
+
+    Args:
+        wheels: the constrained wheels as :data:`WheelTuple` (windows narrower than pi).
+        normals: their border normals, lo then hi per wheel, in that order (unit vectors).
+        along: the normals' dot products with ``target`` (the sines of the distances).
+        target: the homogeneous ICR to approach, a unit vector.
+        tolerance: the admission tolerance (rad, as a sine) of the final check.
+
+    :func:`border_search_input` builds the first three from :class:`WheelConstraint` objects;
+    :class:`~wmr_limit.limiter.Limiter` builds them straight from its window bounds.  Returns
+    what :func:`closest_feasible` returns.  The body is one long loop on purpose: the limiter
+    calls it on every infeasible tick, and splitting it costs calls per circle and per wheel.
 
     The region meets border circle i (wheel p) where every other wheel admits the point;
     wheel p admits all of it.  Parametrise the circle from the foot of the perpendicular
@@ -606,6 +629,7 @@ def _nearest(
     ill-conditioned in either (about 1e-16 rad over the angle between them), so on exact
     ties and in such cases the two may return different, equally near points.
     """
+    # -- setup: circles nearest first, normals paired by wheel --------------------------
     tx, ty, tw = target
     count = len(normals)
     offsets = [abs(a) for a in along]
@@ -616,6 +640,7 @@ def _nearest(
     best_circle = -1  # the circle of the best point so far
     best_other = -1  # the circle it crosses there, or -1 for the foot
     for index in order:
+        # -- circle i: stop when it is no nearer than the best point; set up u(s) ----------
         sine = offsets[index]
         square = 1.0 - sine * sine
         if square <= 0.0:
@@ -644,6 +669,7 @@ def _nearest(
             lo_s, hi_s = -limit, limit
         holes: list[tuple[float, float, int, int]] | None = None
         own = index & ~1  # this wheel's lo circle
+        # -- narrow the admitted s wheel by wheel (an interval, or holes cut out of it) -----
         for k, (o0, o1, o2), (q0, q1, q2) in pairs:
             if k == own:
                 continue
@@ -695,7 +721,8 @@ def _nearest(
                     break
         if lo_s > hi_s:
             continue
-        # The admitted s nearest 0, and the circle crossed there (-1 at the foot, s = 0).
+        # -- the admitted s nearest 0, outside the holes; keep it if it is the best so far --
+        # ``other`` is the circle crossed there (-1 at the foot, s = 0).
         if lo_s <= 0.0 <= hi_s:
             s, other = 0.0, -1
         elif lo_s > 0.0:
@@ -721,6 +748,7 @@ def _nearest(
         key = cos_i / sqrt(1.0 + s * s)
         if key > best_cos:
             best_cos, best_circle, best_other = key, index, other
+    # -- build the best point and check it (else the candidate search decides) ------------
     if best_circle < 0:
         return _nearest_by_candidates(wheels, normals, along, target, tolerance)
     # The point itself, as the candidate search forms it: the projection onto the circle or
