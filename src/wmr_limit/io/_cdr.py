@@ -1,8 +1,16 @@
-"""Fast CDR decoding of the three standard messages the ROS 2 reader needs (private).
+"""CDR encoding and fast decoding of the three standard messages wmr-limit reads and writes
+(private).
 
-``mcap_ros2``'s generic decoder builds an object per nested message and reads every number
-through several Python calls (about 60 us for an 8-joint JointState); with it the ROS 2 path
-of a replay falls below 10,000 ticks/s.  These decoders read the fields that matter with
+Encoding (:func:`encode_twist`, :func:`encode_twist_stamped`, :func:`encode_joint_state`)
+writes plain little-endian CDR (encapsulation ``00 01 00 00``), byte for byte what ROS 2's
+rmw and ``mcap_ros2``'s writer produce for the same values (tests/io checks both, and that
+``mcap_ros2``'s decoder and rosbags read them back).  The writers use these rather than a
+dynamic encoder: one :mod:`struct` call per message instead of several Python calls per
+field, and no dependence on another package's internals.
+
+Decoding: ``mcap_ros2``'s generic decoder builds an object per nested message and reads every
+number through several Python calls (about 60 us for an 8-joint JointState); with it the ROS 2
+path of a replay falls below 10,000 ticks/s.  These decoders read the fields that matter with
 :mod:`struct` in one pass (a few us).  They are used only when
 
 * the channel's schema text has exactly the standard fields of ``geometry_msgs/msg/Twist``,
@@ -12,18 +20,24 @@ of a replay falls below 10,000 ticks/s.  These decoders read the fields that mat
   a little-endian machine writes;
 
 anything else goes to ``mcap_ros2``.  The reader also checks each channel's first message
-against ``mcap_ros2`` and keeps the generic decoder if they disagree.  Layout: CDR aligns
-each primitive to its size, counted from the byte after the 4-byte encapsulation header;
-strings are a uint32 length (including the NUL) and the bytes; sequences a uint32 count and
-the elements (no alignment for an empty one, as ``mcap_ros2`` reads it).
+against ``mcap_ros2`` and keeps the generic decoder if they disagree.
+
+Layout: CDR aligns each primitive to its size, counted from the byte after the 4-byte
+encapsulation header; strings are a uint32 length (including the NUL) and the bytes;
+sequences a uint32 count and the elements (no alignment for an empty one, as ``mcap_ros2``
+reads and writes it).
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 
 __all__ = [
     "LITTLE_ENDIAN_CDR",
+    "encode_joint_state",
+    "encode_twist",
+    "encode_twist_stamped",
     "joint_state",
     "standard_layout",
     "twist",
@@ -31,10 +45,14 @@ __all__ = [
 ]
 
 LITTLE_ENDIAN_CDR = b"\x00\x01"
+#: The encapsulation header of what we write: plain CDR, little endian, no options.
+_ENCAPSULATION = LITTLE_ENDIAN_CDR + b"\x00\x00"
+_NANOSECONDS = 1_000_000_000
 
 _U32 = struct.Struct("<I")
 _TWIST = struct.Struct("<6d")  # linear x y z, angular x y z
 _STAMP_AND_FRAME = struct.Struct("<iII")  # sec, nanosec, frame_id length
+_SEC_NANOSEC = struct.Struct("<iI")  # builtin_interfaces/Time
 _ORIGIN = 4  # alignment is counted from the end of the encapsulation header
 
 _VECTOR3 = [("float64", "x"), ("float64", "y"), ("float64", "z")]
@@ -154,3 +172,88 @@ def joint_state(
         else:
             arrays.append(())
     return tuple(names), arrays[0], arrays[1]
+
+
+# -- encoding ---------------------------------------------------------------------------------
+
+
+def encode_twist(vx: float, vy: float, omega: float) -> bytes:
+    """A ``geometry_msgs/msg/Twist`` of a planar command: linear (vx, vy, 0) m/s, angular
+    (0, 0, omega) rad/s."""
+    return _ENCAPSULATION + _TWIST.pack(vx, vy, 0.0, 0.0, 0.0, omega)
+
+
+def encode_twist_stamped(stamp: int, frame_id: str, vx: float, vy: float, omega: float) -> bytes:
+    """A ``geometry_msgs/msg/TwistStamped``: header (``stamp`` in ns, ``frame_id``) and the
+    planar twist of :func:`encode_twist`.
+
+    Raises:
+        struct.error: the stamp's seconds do not fit ``builtin_interfaces/Time.sec`` (int32).
+    """
+    frame = frame_id.encode("utf-8") + b"\x00"
+    head = _STAMP_AND_FRAME.pack(stamp // _NANOSECONDS, stamp % _NANOSECONDS, len(frame)) + frame
+    padding = b"\x00" * (-len(head) % 8)
+    return _ENCAPSULATION + head + padding + _TWIST.pack(vx, vy, 0.0, 0.0, 0.0, omega)
+
+
+def encode_joint_state(
+    stamp: int,
+    frame_id: str,
+    name: Sequence[str],
+    position: Sequence[float],
+    velocity: Sequence[float],
+    effort: Sequence[float] = (),
+) -> bytes:
+    """A ``sensor_msgs/msg/JointState``: header (``stamp`` in ns, ``frame_id``), joint names,
+    positions (rad or m), velocities (rad/s or m/s) and efforts (N m or N), as given.
+
+    Raises:
+        struct.error: the stamp's seconds do not fit int32.
+    """
+    out = _CdrWriter()
+    out.time(stamp)
+    out.string(frame_id)
+    out.strings(name)
+    out.float64s(position)
+    out.float64s(velocity)
+    out.float64s(effort)
+    return out.getvalue()
+
+
+class _CdrWriter:
+    """A little-endian CDR payload being built, aligned as :mod:`mcap_ros2` and rmw align."""
+
+    __slots__ = ("_parts", "_size")
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = [_ENCAPSULATION]
+        self._size = 0  # bytes after the encapsulation header, which alignment counts from
+
+    def _put(self, data: bytes, alignment: int) -> None:
+        padding = -self._size % alignment
+        if padding:
+            self._parts.append(b"\x00" * padding)
+        self._parts.append(data)
+        self._size += padding + len(data)
+
+    def time(self, stamp: int) -> None:
+        """``builtin_interfaces/Time`` (int32 sec, uint32 nanosec) of ``stamp`` ns."""
+        self._put(_SEC_NANOSEC.pack(stamp // _NANOSECONDS, stamp % _NANOSECONDS), 4)
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8") + b"\x00"
+        self._put(_U32.pack(len(data)), 4)
+        self._put(data, 1)
+
+    def strings(self, texts: Sequence[str]) -> None:
+        self._put(_U32.pack(len(texts)), 4)
+        for text in texts:
+            self.string(text)
+
+    def float64s(self, values: Sequence[float]) -> None:
+        self._put(_U32.pack(len(values)), 4)
+        if values:
+            self._put(struct.pack(f"<{len(values)}d", *values), 8)
+
+    def getvalue(self) -> bytes:
+        return b"".join(self._parts)

@@ -18,6 +18,7 @@ __all__ = [
     "LIBRARY",
     "LIMITER_DIAGNOSTICS",
     "LIMITER_DIAGNOSTICS_SCHEMA",
+    "ROS2_MSGDEFS",
     "TWIST",
     "TWIST_MSGDEF",
     "TWIST_STAMPED",
@@ -71,6 +72,13 @@ JOINT_STATE_MSGDEF = (
     + _section("std_msgs/Header", _HEADER)
     + _section("builtin_interfaces/Time", _TIME)
 )
+
+#: ROS 2 type name -> its concatenated message definition (schema encoding ``ros2msg``).
+ROS2_MSGDEFS = {
+    TWIST: TWIST_MSGDEF,
+    TWIST_STAMPED: TWIST_STAMPED_MSGDEF,
+    JOINT_STATE: JOINT_STATE_MSGDEF,
+}
 
 _NUMBER_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
 

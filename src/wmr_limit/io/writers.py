@@ -3,6 +3,10 @@
 Every writer writes a temporary file beside the target and renames it only when complete
 (:func:`wmr_limit.io.atomic.atomic_path`), so an exception leaves no file under the name.
 
+ROS 2 files go through the ``mcap`` package's public :class:`mcap.writer.Writer`: the
+``ros2msg`` schemas are the definitions of :mod:`wmr_limit.io._msgdefs`, the CDR payloads are
+encoded by :mod:`wmr_limit.io._cdr` (tests/io decodes them with ``mcap_ros2`` and rosbags).
+
 Output is byte-for-byte deterministic for the same input: no wall-clock time anywhere, the
 MCAP header's profile and library strings are fixed (library ``"wmr-limit"``, no versions),
 the chunk size is fixed, floats are written as Python's shortest round-trip ``repr``.  Input
@@ -19,8 +23,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import struct
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -28,20 +32,18 @@ import numpy as np
 import numpy.typing as npt
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from mcap_ros2.writer import Writer as Ros2Writer
 
+from wmr_limit.io import _cdr
 from wmr_limit.io._msgdefs import (
     CHASSIS_COMMAND,
     CHASSIS_COMMAND_SCHEMA,
     JOINT_STATE,
-    JOINT_STATE_MSGDEF,
     LIBRARY,
     LIMITER_DIAGNOSTICS,
     LIMITER_DIAGNOSTICS_SCHEMA,
+    ROS2_MSGDEFS,
     TWIST,
-    TWIST_MSGDEF,
     TWIST_STAMPED,
-    TWIST_STAMPED_MSGDEF,
     WHEEL_STATES,
     WHEEL_STATES_SCHEMA,
     normalize_ros_type,
@@ -158,33 +160,26 @@ def write_log_mcap_json(
     _check_inputs(robot, commands, wheel_states, mcap=True)
     names = list(robot.wheel_names)
     with _mcap_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
-        cmd_channel = _json_channel(writer, "/wmr/cmd", CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA)
-        wheel_channel = (
-            _json_channel(writer, "/wmr/wheels", WHEEL_STATES, WHEEL_STATES_SCHEMA)
-            if wheel_states
-            else 0
+        channels = _Channels(writer)
+        channels.register(
+            "/wmr/cmd", _json_schema(writer, CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA), "json"
         )
-        sequence = {cmd_channel: 0, wheel_channel: 0}
+        if wheel_states:
+            channels.register(
+                "/wmr/wheels", _json_schema(writer, WHEEL_STATES, WHEEL_STATES_SCHEMA), "json"
+            )
         for sample in _merged(commands, wheel_states):
             if isinstance(sample, CommandSample):
-                channel = cmd_channel
+                topic = "/wmr/cmd"
                 body: dict[str, Any] = {"vx": sample.vx, "vy": sample.vy, "omega": sample.omega}
             else:
-                channel = wheel_channel
+                topic = "/wmr/wheels"
                 body = {
                     "name": names,
                     "steer": [_json_float(v) for v in sample.steer],
                     "drive": [_json_float(v) for v in sample.drive],
                 }
-            stamp = _nanoseconds(sample.t)
-            writer.add_message(
-                channel_id=channel,
-                log_time=stamp,
-                data=_json_bytes(body),
-                publish_time=stamp,
-                sequence=sequence[channel],
-            )
-            sequence[channel] += 1
+            channels.add(topic, _nanoseconds(sample.t), _json_bytes(body))
 
 
 def write_log_mcap_ros2(
@@ -208,61 +203,78 @@ def write_log_mcap_ros2(
     its backward difference (rad/s, 0 for the first message); drive joints get velocity =
     drive (rad/s) and position = its trapezoidal integral from 0 (rad), so that ROS tools see
     complete joint states (the reader uses only steer positions and drive velocities).
-    Log time = publish time = header stamp = t.
+    Log time = publish time = header stamp = t.  Each channel record is written just before
+    its topic's first message, as rosbag2 does.
 
     Raises:
-        ValueError: as :func:`write_log_mcap_json`.
+        ValueError: as :func:`write_log_mcap_json`, or the same topic for commands and
+            wheel states.
     """
     _check_inputs(robot, commands, wheel_states, mcap=True)
-    names = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
-    count = len(robot.wheels)
-    with _ros2_output(
+    if wheel_states and cmd_topic == state_topic:
+        raise ValueError(f"cmd_topic and state_topic are both {cmd_topic!r}; give two topics")
+    encode_command = _stamped_twist_cdr if stamped else _plain_twist_cdr
+    encode_state = _JointStates(robot)
+    with _mcap_output(
         path, chunk_size=chunk_size, compression=compression, profile="ros2"
     ) as writer:
-        if stamped:
-            cmd_schema = writer.register_msgdef(TWIST_STAMPED, TWIST_STAMPED_MSGDEF)
-        else:
-            cmd_schema = writer.register_msgdef(TWIST, TWIST_MSGDEF)
-        state_schema = (
-            writer.register_msgdef(JOINT_STATE, JOINT_STATE_MSGDEF) if wheel_states else None
-        )
-        sequence = {cmd_topic: 0, state_topic: 0}
-        previous: WheelSample | None = None
-        angle = [0.0] * count
+        cmd_schema = _ros2_schema(writer, TWIST_STAMPED if stamped else TWIST)
+        state_schema = _ros2_schema(writer, JOINT_STATE) if wheel_states else 0
+        channels = _Channels(writer)
         for sample in _merged(commands, wheel_states):
             stamp = _nanoseconds(sample.t)
             if isinstance(sample, CommandSample):
                 topic, schema = cmd_topic, cmd_schema
-                message = _twist_message(sample.vx, sample.vy, sample.omega, stamp, stamped)
+                data = encode_command(sample.vx, sample.vy, sample.omega, stamp)
             else:
-                assert state_schema is not None
                 topic, schema = state_topic, state_schema
-                steer_rate = [0.0] * count
-                if previous is not None:
-                    dt = sample.t - previous.t
-                    for k in range(count):
-                        steer_rate[k] = (
-                            (sample.steer[k] - previous.steer[k]) / dt if dt > 0 else 0.0
-                        )
-                        step = 0.5 * (previous.drive[k] + sample.drive[k]) * dt
-                        if math.isfinite(step):
-                            angle[k] += step
-                drive_angle = [
-                    a if math.isfinite(d) else math.nan
-                    for a, d in zip(angle, sample.drive, strict=True)
-                ]
-                message = {
-                    "header": _header(stamp, ""),
-                    "name": names,
-                    "position": [*map(float, sample.steer), *drive_angle],
-                    "velocity": [*steer_rate, *map(float, sample.drive)],
-                    "effort": [],
-                }
-                previous = sample
-            writer.write_message(
-                topic, schema, message, log_time=stamp, publish_time=stamp, sequence=sequence[topic]
-            )
-            sequence[topic] += 1
+                data = encode_state(sample, stamp)
+            channels.register(topic, schema, "cdr")
+            channels.add(topic, stamp, data)
+
+
+class _JointStates:
+    """The ``sensor_msgs/msg/JointState`` payloads of one wheel-state stream, in time order.
+
+    Steering joints: position = steer (rad), velocity = its backward difference (rad/s, 0
+    for the first message and after a zero time step).  Drive joints: velocity = drive
+    (rad/s), position = the trapezoidal integral of drive from 0 (rad; a non-finite step is
+    left out, NaN where drive is NaN).
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.names = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
+        self.count = len(robot.wheels)
+        self.previous: WheelSample | None = None
+        self.angle = [0.0] * self.count  # drive angle, rad
+
+    def __call__(self, sample: WheelSample, stamp: int) -> bytes:
+        steer_rate = self._advance(sample)
+        drive_angle = [
+            a if math.isfinite(d) else math.nan
+            for a, d in zip(self.angle, sample.drive, strict=True)
+        ]
+        return _cdr.encode_joint_state(
+            stamp,
+            "",
+            self.names,
+            [*map(float, sample.steer), *drive_angle],
+            [*steer_rate, *map(float, sample.drive)],
+        )
+
+    def _advance(self, sample: WheelSample) -> list[float]:
+        """Steering rates from the previous sample (rad/s); moves the drive angles on."""
+        previous, self.previous = self.previous, sample
+        steer_rate = [0.0] * self.count
+        if previous is None:
+            return steer_rate
+        dt = sample.t - previous.t
+        for k in range(self.count):
+            steer_rate[k] = (sample.steer[k] - previous.steer[k]) / dt if dt > 0 else 0.0
+            step = 0.5 * (previous.drive[k] + sample.drive[k]) * dt
+            if math.isfinite(step):
+                self.angle[k] += step
+        return steer_rate
 
 
 # -- limiter outputs --------------------------------------------------------------------------
@@ -330,86 +342,128 @@ def write_commands_mcap(
             diagnostics that is neither 0 nor n.
     """
     t, cmd = _as_columns(times, commands)
-    if encoding not in ("json", "ros2"):
-        raise ValueError(f"encoding must be 'json' or 'ros2', got {encoding!r}")
-    if encoding == "json" and message_type != CHASSIS_COMMAND:
-        raise ValueError(f"JSON commands are {CHASSIS_COMMAND}, got message_type {message_type!r}")
-    kind = normalize_ros_type(message_type)
-    if encoding == "ros2" and kind not in (TWIST, TWIST_STAMPED):
-        raise ValueError(f"ROS 2 commands must be {TWIST} or {TWIST_STAMPED}, got {message_type!r}")
-    stamped = kind == TWIST_STAMPED
+    command = _CommandFormat.of(encoding, message_type)
     stamps = [_nanoseconds(x) for x in t.tolist()]
-    end = object()
-    pending = iter(diagnostics)
-    with _ros2_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
-        mcap = writer.mcap
-        if encoding == "ros2":
-            schema = writer.register_msgdef(kind, TWIST_STAMPED_MSGDEF if stamped else TWIST_MSGDEF)
-            # Encoded here rather than by mcap_ros2's dynamic encoder: a third of the replay's
-            # time went there. tests/io decodes these with mcap_ros2 to check the bytes.
-            cmd_channel = mcap.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=schema.id
-            )
-        else:
-            cmd_channel = _json_channel(mcap, topic, CHASSIS_COMMAND, CHASSIS_COMMAND_SCHEMA)
-        first = next(pending, end)
+    pending = _Diagnostics(diagnostics, len(stamps))
+    with _mcap_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
+        cmd_channel = command.register(writer, topic)
         diag_channel = 0
-        if first is not end:
-            diag_channel = _json_channel(
-                mcap, DIAGNOSTICS_TOPIC, LIMITER_DIAGNOSTICS, LIMITER_DIAGNOSTICS_SCHEMA
+        if pending.given:
+            diag_channel = writer.register_channel(
+                topic=DIAGNOSTICS_TOPIC,
+                message_encoding="json",
+                schema_id=_json_schema(writer, LIMITER_DIAGNOSTICS, LIMITER_DIAGNOSTICS_SCHEMA),
             )
+        encode = command.encode
+        add = writer.add_message
         for k, (stamp, (vx, vy, omega)) in enumerate(zip(stamps, cmd.tolist(), strict=True)):
-            if encoding == "ros2":
-                data = _twist_cdr(vx, vy, omega, stamp, stamped)
-            else:
-                data = _json_bytes({"vx": vx, "vy": vy, "omega": omega})
-            mcap.add_message(cmd_channel, log_time=stamp, data=data, publish_time=stamp, sequence=k)
+            add(
+                cmd_channel,
+                log_time=stamp,
+                data=encode(vx, vy, omega, stamp),
+                publish_time=stamp,
+                sequence=k,
+            )
             if diag_channel:
-                item = first if k == 0 else next(pending, end)
-                if item is end:
-                    raise ValueError(f"diagnostics has {k} entries for {len(stamps)} ticks")
-                mcap.add_message(
+                add(
                     diag_channel,
                     log_time=stamp,
-                    data=item if isinstance(item, bytes) else _json_bytes(item),
+                    data=pending.take(k),
                     publish_time=stamp,
                     sequence=k,
                 )
-        if diag_channel and next(pending, end) is not end:
-            raise ValueError(f"diagnostics has more entries than the {len(stamps)} ticks")
-        if not stamps and first is not end:
+        pending.finish()
+
+
+@dataclass(frozen=True, slots=True)
+class _CommandFormat:
+    """How :func:`write_commands_mcap` writes a command: schema, encoding and payload."""
+
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+    #: (vx, vy, omega, stamp in ns) -> payload
+    encode: Callable[[float, float, float, int], bytes]
+
+    @classmethod
+    def of(cls, encoding: str, message_type: str) -> _CommandFormat:
+        """The format for ``encoding`` and ``message_type``, checked (ValueError)."""
+        if encoding not in ("json", "ros2"):
+            raise ValueError(f"encoding must be 'json' or 'ros2', got {encoding!r}")
+        if encoding == "json":
+            if message_type != CHASSIS_COMMAND:
+                raise ValueError(
+                    f"JSON commands are {CHASSIS_COMMAND}, got message_type {message_type!r}"
+                )
+            return cls(
+                CHASSIS_COMMAND,
+                "jsonschema",
+                schema_bytes(CHASSIS_COMMAND_SCHEMA),
+                "json",
+                _json_command,
+            )
+        kind = normalize_ros_type(message_type)
+        if kind not in (TWIST, TWIST_STAMPED):
+            raise ValueError(
+                f"ROS 2 commands must be {TWIST} or {TWIST_STAMPED}, got {message_type!r}"
+            )
+        stamped = kind == TWIST_STAMPED
+        return cls(
+            kind,
+            "ros2msg",
+            ROS2_MSGDEFS[kind].encode(),
+            "cdr",
+            _stamped_twist_cdr if stamped else _plain_twist_cdr,
+        )
+
+    def register(self, writer: McapWriter, topic: str) -> int:
+        """Register the schema and the channel of ``topic``; returns the channel id."""
+        schema_id = writer.register_schema(
+            name=self.schema_name, encoding=self.schema_encoding, data=self.schema_data
+        )
+        channel_id: int = writer.register_channel(
+            topic=topic, message_encoding=self.message_encoding, schema_id=schema_id
+        )
+        return channel_id
+
+
+class _Diagnostics:
+    """The per-tick diagnostics of :func:`write_commands_mcap`, taken lazily and counted."""
+
+    _END = object()
+
+    def __init__(self, diagnostics: Iterable[dict[str, Any] | bytes], ticks: int) -> None:
+        self._items = iter(diagnostics)
+        self._ticks = ticks
+        self._first: object = next(self._items, self._END)
+        #: Whether there are diagnostics at all (then one per tick is required).
+        self.given = self._first is not self._END
+
+    def take(self, k: int) -> bytes:
+        """The JSON of tick ``k``'s diagnostics (ValueError when they run out)."""
+        item = self._first if k == 0 else next(self._items, self._END)
+        if item is self._END:
+            raise ValueError(f"diagnostics has {k} entries for {self._ticks} ticks")
+        return item if isinstance(item, bytes) else _json_bytes(item)
+
+    def finish(self) -> None:
+        """Check that no diagnostics are left over (ValueError)."""
+        if self.given and next(self._items, self._END) is not self._END:
+            raise ValueError(f"diagnostics has more entries than the {self._ticks} ticks")
+        if self.given and not self._ticks:
             raise ValueError("diagnostics given for zero ticks")
 
 
 # -- helpers ----------------------------------------------------------------------------------
 
 
-class _Ros2McapWriter(Ros2Writer):
-    """``mcap_ros2.writer.Writer`` with a fixed MCAP header.
-
-    Its ``__init__`` starts the file with a library string naming the installed mcap and
-    mcap-ros2-support versions, so the bytes would change with them.  This sets up the same
-    state around an MCAP writer already started with our fixed strings (:func:`_mcap_output`);
-    ``register_msgdef`` and ``write_message`` are the package's, unchanged.  (tests/io checks
-    the header.)
-    """
-
-    def __init__(self, writer: McapWriter) -> None:
-        self._writer = writer
-        self._encoders = {}
-        self._channel_ids = {}
-        self._finished = False
-
-    @property
-    def mcap(self) -> McapWriter:
-        """The underlying MCAP writer, for the JSON channels of mixed files."""
-        return self._writer
-
-
 @contextlib.contextmanager
 def _mcap_output(
     path: Path | str, *, chunk_size: int, compression: Compression, profile: str
 ) -> Iterator[McapWriter]:
+    """An MCAP writer on a temporary file beside ``path``, started with our fixed header
+    strings, finished and renamed into place when the block ends without an exception."""
     with atomic_path(path) as temporary, temporary.open("wb") as stream:
         writer = McapWriter(
             stream, chunk_size=chunk_size, compression=_COMPRESSION[compression], enable_crcs=True
@@ -419,54 +473,62 @@ def _mcap_output(
         writer.finish()  # type: ignore[no-untyped-call]
 
 
-@contextlib.contextmanager
-def _ros2_output(
-    path: Path | str, *, chunk_size: int, compression: Compression, profile: str
-) -> Iterator[_Ros2McapWriter]:
-    with _mcap_output(
-        path, chunk_size=chunk_size, compression=compression, profile=profile
-    ) as writer:
-        yield _Ros2McapWriter(writer)
+class _Channels:
+    """The channels of one MCAP output by topic, and the next sequence number of each."""
+
+    def __init__(self, writer: McapWriter) -> None:
+        self._writer = writer
+        self._ids: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+
+    def register(self, topic: str, schema_id: int, message_encoding: str) -> None:
+        """Write the channel record of ``topic``, unless it has one already."""
+        if topic not in self._ids:
+            self._ids[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=message_encoding, schema_id=schema_id
+            )
+            self._sequence[topic] = 0
+
+    def add(self, topic: str, stamp: int, data: bytes) -> None:
+        """A message on the registered ``topic``; log time = publish time = ``stamp`` (ns)."""
+        sequence = self._sequence[topic]
+        self._writer.add_message(
+            channel_id=self._ids[topic],
+            log_time=stamp,
+            data=data,
+            publish_time=stamp,
+            sequence=sequence,
+        )
+        self._sequence[topic] = sequence + 1
 
 
-def _json_channel(writer: McapWriter, topic: str, name: str, schema: dict[str, Any]) -> int:
-    schema_id = writer.register_schema(name=name, encoding="jsonschema", data=schema_bytes(schema))
-    channel_id: int = writer.register_channel(
-        topic=topic, message_encoding="json", schema_id=schema_id
+def _json_schema(writer: McapWriter, name: str, schema: dict[str, Any]) -> int:
+    schema_id: int = writer.register_schema(
+        name=name, encoding="jsonschema", data=schema_bytes(schema)
     )
-    return channel_id
+    return schema_id
 
 
-def _twist_message(vx: float, vy: float, omega: float, stamp: int, stamped: bool) -> dict[str, Any]:
-    twist = {
-        "linear": {"x": float(vx), "y": float(vy), "z": 0.0},
-        "angular": {"x": 0.0, "y": 0.0, "z": float(omega)},
-    }
-    if stamped:
-        return {"header": _header(stamp, COMMAND_FRAME), "twist": twist}
-    return twist
+def _ros2_schema(writer: McapWriter, type_name: str) -> int:
+    """Register the ``ros2msg`` schema of a standard type (:data:`ROS2_MSGDEFS`)."""
+    schema_id: int = writer.register_schema(
+        name=type_name, encoding="ros2msg", data=ROS2_MSGDEFS[type_name].encode()
+    )
+    return schema_id
 
 
-_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
-_TWIST_BODY = struct.Struct("<6d")
-_STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
+def _plain_twist_cdr(vx: float, vy: float, omega: float, stamp: int) -> bytes:
+    """CDR of geometry_msgs/msg/Twist (``stamp`` unused: Twist has no header)."""
+    return _cdr.encode_twist(vx, vy, omega)
 
 
-def _twist_cdr(vx: float, vy: float, omega: float, stamp: int, stamped: bool) -> bytes:
-    """CDR bytes of geometry_msgs/msg/Twist (or TwistStamped, frame ``base_link``)."""
-    body = _TWIST_BODY.pack(vx, vy, 0.0, 0.0, 0.0, omega)
-    if not stamped:
-        return _CDR_LE + body
-    frame = COMMAND_FRAME.encode("utf-8") + b"\x00"
-    head = _STAMP.pack(stamp // 1_000_000_000, stamp % 1_000_000_000, len(frame)) + frame
-    return _CDR_LE + head + b"\x00" * (-len(head) % 8) + body
+def _stamped_twist_cdr(vx: float, vy: float, omega: float, stamp: int) -> bytes:
+    """CDR of geometry_msgs/msg/TwistStamped in frame ``base_link``, header stamp ``stamp``."""
+    return _cdr.encode_twist_stamped(stamp, COMMAND_FRAME, vx, vy, omega)
 
 
-def _header(stamp: int, frame_id: str) -> dict[str, Any]:
-    return {
-        "stamp": {"sec": stamp // _NANOSECONDS, "nanosec": stamp % _NANOSECONDS},
-        "frame_id": frame_id,
-    }
+def _json_command(vx: float, vy: float, omega: float, stamp: int) -> bytes:
+    return _json_bytes({"vx": vx, "vy": vy, "omega": omega})
 
 
 def _nanoseconds(t: float) -> int:
