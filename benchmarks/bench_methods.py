@@ -103,8 +103,8 @@ def quality(paths: int) -> None:
     rows: dict[str, list[dict[str, float]]] = {m: [] for m in METHODS}
     for method in METHODS:
         options = ReplayOptions(method=method)
-        reader = open_log(ROOT / "sample_logs" / "fig9.mcap", robot)
-        _, stats = replay_log(reader, robot, options)
+        with open_log(ROOT / "sample_logs" / "fig9.mcap", robot) as reader:
+            _, stats = replay_log(reader, robot, options)
         rows[method].append(_figures(stats))
         for _, commands in logs:
             rows[method].append(_figures(compute_stats(replay(iter(commands), robot, options))))

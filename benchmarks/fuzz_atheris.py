@@ -67,11 +67,13 @@ def fuzz_one_input(data: bytes) -> None:
     path.write_bytes(body)
     robot = paper_robot()
     try:
-        reader = open_log(path, robot, strict=bool(options & 4), validate_crc=bool(options & 8))
-        samples = list(reader.samples())
-        for sample in samples:
-            _check_sample(sample)
-        reader.info()
+        with open_log(
+            path, robot, strict=bool(options & 4), validate_crc=bool(options & 8)
+        ) as reader:
+            samples = list(reader.samples())
+            for sample in samples:
+                _check_sample(sample)
+            reader.info()
         if _REPLAY and samples:
             from wmr_limit.replay import replay
             from wmr_limit.stats import compute_stats

@@ -56,8 +56,8 @@ def assert_close(actual: Any, expected: Any, where: str = "") -> None:
 @pytest.mark.parametrize(("name", "state"), CASES, ids=[f"{n}-{s}" for n, s in CASES])
 def test_sample_stats_match_the_golden_file(name: str, state: str) -> None:
     robot = paper_robot()
-    reader = open_log(ROOT / "sample_logs" / name, robot)
-    _, stats = replay_log(reader, robot, ReplayOptions(state_source=state))  # type: ignore[arg-type]
+    with open_log(ROOT / "sample_logs" / name, robot) as reader:
+        _, stats = replay_log(reader, robot, ReplayOptions(state_source=state))  # type: ignore[arg-type]
     actual = json.loads(json.dumps(without_timings(stats)))
     golden = GOLDEN / f"{name.replace('.', '_')}_{state}.json"
     if os.environ.get("WMR_LIMIT_UPDATE_GOLDEN"):

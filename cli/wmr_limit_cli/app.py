@@ -799,7 +799,7 @@ def info(
 
     Example: wmr-limit info my_bag/ --robot my_robot.toml
     """
-    from wmr_limit.run import describe_log
+    from wmr_limit.describe import describe_log
 
     try:
         typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic))

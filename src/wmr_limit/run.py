@@ -422,6 +422,7 @@ class LogRequest:
 
 
 def open_request(request: LogRequest) -> LogReader:
+    """Open the request's log; close the reader (``with open_request(request) as log:``)."""
     from wmr_limit.io.detect import open_log
 
     return open_log(
@@ -437,9 +438,10 @@ def open_request(request: LogRequest) -> LogReader:
 def replay_request(
     request: LogRequest, *, progress: Callable[[int, int], None] | None = None
 ) -> tuple[LogReader, ReplayResult, dict[str, Any]]:
-    """Open and replay one log in memory; returns the reader, the trace and the statistics."""
-    reader = open_request(request)
-    result, stats = replay_log(reader, request.robot, request.options, progress=progress)
+    """Open and replay one log in memory; returns the reader (closed, its attributes
+    describe the input), the trace and the statistics."""
+    with open_request(request) as reader:
+        result, stats = replay_log(reader, request.robot, request.options, progress=progress)
     if request.strict and reader.warnings:
         raise LogReadError(
             f"{reader.warnings[0]} (and --strict is set; drop it to accept the recovery)",
@@ -509,50 +511,3 @@ def region_at(
     desired = Twist(*(float(trace[c].iloc[k]) for c in ("vx_des", "vy_des", "omega_des")))
     step = limit_command(limiter, desired, state, previous=previous)
     return limiter.region(state), step
-
-
-def describe_log(
-    log: Path, robot: Robot, cmd_topic: str | None = None, state_topic: str | None = None
-) -> str:
-    """What ``wmr-limit info`` prints: topics, types, counts, rates, joints, and their use."""
-    from wmr_limit.io.detect import open_log
-
-    reader = open_log(log, robot, cmd_topic=cmd_topic, state_topic=state_topic)
-    summary = reader.info()
-    lines = [
-        f"{log}",
-        f"  format     {summary.format}",
-        f"  duration   {summary.duration:.3f} s",
-    ]
-    if summary.start_time is not None:
-        lines.append(f"  start      {summary.start_time:.9f} s (log clock)")
-    lines.append("  topics")
-    width = max((len(t.name) for t in summary.topics), default=5)
-    for topic in summary.topics:
-        rate = f"{topic.rate_hz:.1f} Hz" if topic.rate_hz is not None else "-"
-        lines.append(
-            f"    {topic.name.ljust(width)}  {topic.message_type}  ({topic.encoding})"
-            f"  {topic.count} messages  {rate}"
-        )
-    lines.append(f"  commands   from {reader.command_topic} ({reader.command_type})")
-    if reader.has_wheel_states:
-        lines.append("  wheel states: yes")
-    else:
-        lines.append("  wheel states: none (only --state sim is possible)")
-    if summary.joint_names:
-        lines.append(f"  joints     {', '.join(summary.joint_names)}")
-        used = []
-        seen = set(summary.joint_names)
-        for wheel in robot.wheels:
-            for role, joint in (("steer", wheel.steer_joint), ("drive", wheel.drive_joint)):
-                mark = "ok" if joint in seen else "MISSING"
-                used.append(f"    {wheel.name} {role}: {joint} [{mark}]")
-        lines.append(f"  robot '{robot.name}' uses")
-        lines += used
-    if summary.wheel_names:
-        lines.append(f"  wheels     {', '.join(summary.wheel_names)}")
-    for note in summary.notes:
-        lines.append(f"  note: {note}")
-    for warning in reader.warnings:
-        lines.append(f"  warning: {warning}")
-    return "\n".join(lines)

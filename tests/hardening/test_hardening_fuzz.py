@@ -98,13 +98,13 @@ def read_everything(path: Path, rng: random.Random) -> str:
     strict = rng.random() < 0.2
     validate_crc = rng.random() < 0.5
     try:
-        reader = open_log(path, ROBOT, strict=strict, validate_crc=validate_crc)
-        samples = list(reader.samples())
-        check_samples(samples)
-        assert all("\n" not in w for w in reader.warnings), reader.warnings
-        info = reader.info()
-        assert all(t.count >= 0 for t in info.topics)
-        assert all("\n" not in note for note in info.notes), info.notes
+        with open_log(path, ROBOT, strict=strict, validate_crc=validate_crc) as reader:
+            samples = list(reader.samples())
+            check_samples(samples)
+            assert all("\n" not in w for w in reader.warnings), reader.warnings
+            info = reader.info()
+            assert all(t.count >= 0 for t in info.topics)
+            assert all("\n" not in note for note in info.notes), info.notes
     except WmrLimitError as err:
         assert "\n" not in str(err), str(err)
         return "error"
@@ -143,8 +143,8 @@ def test_fuzzed_logs_only_raise_log_errors(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["fig9.mcap", "fig9_ros2.mcap", "fig9.csv"])
 def test_unmutated_seeds_read_cleanly(name: str) -> None:
-    reader = open_log(SAMPLES / name, ROBOT, strict=True, validate_crc=True)
-    samples = list(reader.samples())
+    with open_log(SAMPLES / name, ROBOT, strict=True, validate_crc=True) as reader:
+        samples = list(reader.samples())
     check_samples(samples)
     assert reader.warnings == []
     assert len(samples) == 2 * 580

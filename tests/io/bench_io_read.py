@@ -45,10 +45,10 @@ def main(repeat: int = 5) -> None:
         for label, path in files.items():
             best = math.inf
             for _ in range(repeat):
-                reader = open_log(path, robot)
-                start = time.perf_counter()
-                count = sum(1 for _ in reader.samples())
-                best = min(best, time.perf_counter() - start)
+                with open_log(path, robot) as reader:
+                    start = time.perf_counter()
+                    count = sum(1 for _ in reader.samples())
+                    best = min(best, time.perf_counter() - start)
             print(f"{label:24s} {count / best:10.0f} messages/s  ({best * 1e3:.0f} ms)")
 
 

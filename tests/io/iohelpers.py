@@ -11,6 +11,7 @@ from numpy.testing import assert_allclose
 from ros_messages import joint_state as joint_state
 from ros_messages import twist as twist
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
+from wmr_limit.io.detect import open_log
 from wmr_limit.robot import Robot, paper_robot
 
 ROBOT: Robot = paper_robot()
@@ -18,6 +19,14 @@ JOINTS = tuple(w.steer_joint for w in ROBOT.wheels) + tuple(w.drive_joint for w 
 
 #: Log times go through integer nanoseconds: t comes back within half a nanosecond.
 T_ATOL = 1e-9
+
+
+def read_samples(path: object, robot: Robot | None = None, **options: object) -> list[Sample]:
+    """Open ``path`` with open_log (``options`` are its keywords), read every sample, close."""
+    from pathlib import Path
+
+    with open_log(Path(str(path)), robot or ROBOT, **options) as log:  # type: ignore[arg-type]
+        return list(log.samples())
 
 
 def make_log(

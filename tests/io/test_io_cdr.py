@@ -153,7 +153,8 @@ def test_reader_falls_back_for_big_endian_payloads(tmp_path: Path) -> None:
                 raw = bytes(TS.serialize_cdr(message, type_name, little_endian=k != 1))
                 writer.add_message(ids[topic], log_time=k * 1000, data=raw, publish_time=0)
         writer.finish()
-    samples = list(open_log(path, ROBOT).samples())
+    with open_log(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert [s.t for s in samples] == [0.0, 0.0, 1e-6, 1e-6, 2e-6, 2e-6]
     for k in range(3):
         command, state = samples[2 * k], samples[2 * k + 1]

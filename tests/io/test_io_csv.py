@@ -22,7 +22,8 @@ def write(tmp_path: Path, text: str, name: str = "log.csv") -> Path:
 
 
 def read(path: Path, **kwargs: bool) -> list[object]:
-    return list(CsvLogReader(path, ROBOT, **kwargs).samples())
+    with CsvLogReader(path, ROBOT, **kwargs) as reader:
+        return list(reader.samples())
 
 
 def test_streams_and_empty_cells(tmp_path: Path) -> None:
@@ -36,16 +37,16 @@ def test_streams_and_empty_cells(tmp_path: Path) -> None:
         "# a comment row\n"
         "0.1,1.5,-0.25,0,,,,y\n",
     )
-    reader = CsvLogReader(path, ROBOT)
-    assert reader.has_wheel_states
     expected = [
         CommandSample(0.0, 1.0, 0.0, 0.5),
         WheelSample(0.0, (0.1, NAN, NAN, NAN), (NAN, NAN, NAN, 2.0)),
         WheelSample(0.05, (NAN, NAN, NAN, NAN), (NAN, NAN, NAN, 3.0)),
         CommandSample(0.1, 1.5, -0.25, 0.0),
     ]
-    assert_samples_equal(reader.samples(), expected, t_atol=0)
-    info = reader.info()
+    with CsvLogReader(path, ROBOT) as reader:
+        assert reader.has_wheel_states
+        assert_samples_equal(reader.samples(), expected, t_atol=0)
+        info = reader.info()
     assert info.wheel_names == ("fl", "fr", "rr")
     assert [t.count for t in info.topics] == [2, 2]
     assert any("ignored columns: note" in n for n in info.notes)
@@ -59,8 +60,8 @@ def test_utf8_bom_and_crlf(tmp_path: Path) -> None:
 
 def test_rows_with_only_t_are_counted(tmp_path: Path) -> None:
     path = write(tmp_path, "t,vx,vy,omega\n0,1,0,0\n1,,,\n2,,,\n3,1,0,0\n")
-    reader = CsvLogReader(path, ROBOT)
-    assert len(list(reader.samples())) == 2
+    with CsvLogReader(path, ROBOT) as reader:
+        assert len(list(reader.samples())) == 2
     assert reader.warnings == ["log.csv: skipped 2 rows with only t (first at line 3)"]
     with pytest.raises(LogReadError, match=r"line 3.*only t"):
         read(path, strict=True)
@@ -109,16 +110,17 @@ def test_not_utf8(tmp_path: Path) -> None:
 
 
 def test_header_only_is_an_empty_log(tmp_path: Path) -> None:
-    reader = CsvLogReader(write(tmp_path, "t,vx,vy,omega\n"), ROBOT)
-    assert list(reader.samples()) == []
-    assert reader.info().start_time is None
+    with CsvLogReader(write(tmp_path, "t,vx,vy,omega\n"), ROBOT) as reader:
+        assert list(reader.samples()) == []
+        assert reader.info().start_time is None
 
 
 def test_streams_without_reading_everything(tmp_path: Path) -> None:
     rows = "".join(f"{k * 0.01!r},1,0,0\n" for k in range(1000))
     path = write(tmp_path, "t,vx,vy,omega\n" + rows + "bad,row\n")
-    stream = CsvLogReader(path, ROBOT).samples()
-    first = next(stream)  # the broken last row is not touched yet
-    assert first == CommandSample(0.0, 1.0, 0.0, 0.0)
-    with pytest.raises(LogReadError, match="line 1002"):
-        list(stream)
+    with CsvLogReader(path, ROBOT) as reader:
+        stream = reader.samples()
+        first = next(stream)  # the broken last row is not touched yet
+        assert first == CommandSample(0.0, 1.0, 0.0, 0.0)
+        with pytest.raises(LogReadError, match="line 1002"):
+            list(stream)

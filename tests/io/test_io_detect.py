@@ -33,10 +33,10 @@ def test_content_decides_not_the_name(
     commands, states = make_log(30)
     path = tmp_path / name
     write(path, ROBOT, commands, states)  # type: ignore[operator]
-    reader = open_log(path, ROBOT)
-    assert type(reader) is reader_type
-    assert_samples_equal(reader.samples(), merged(commands, states))
-    notes = reader.info().notes
+    with open_log(path, ROBOT) as reader:
+        assert type(reader) is reader_type
+        assert_samples_equal(reader.samples(), merged(commands, states))
+        notes = reader.info().notes
     if note is None:
         assert not any("named" in n for n in notes)
     else:
@@ -60,8 +60,8 @@ def test_csv_topic_options_are_noted(tmp_path: Path) -> None:
     commands, _ = make_log(3)
     path = tmp_path / "log.csv"
     writers.write_log_csv(path, ROBOT, commands, [])
-    reader = open_log(path, ROBOT, cmd_topic="/cmd_vel")
-    assert any("cmd_topic ignored" in n for n in reader.info().notes)
+    with open_log(path, ROBOT, cmd_topic="/cmd_vel") as reader:
+        assert any("cmd_topic ignored" in n for n in reader.info().notes)
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,7 @@ from iohelpers import (
     joint_state,
     make_log,
     merged,
+    read_samples,
     twist,
     write_json,
     write_ros2,
@@ -68,22 +69,22 @@ def test_missing_command_topic_lists_what_the_log_has(tmp_path: Path) -> None:
     assert "/base/cmd (geometry_msgs/msg/Twist, cdr)" in message
     assert "/joint_states (sensor_msgs/msg/JointState, cdr)" in message
     assert "pass cmd_topic (or --cmd-topic) to choose one of /base/cmd" in message
-    reader = open_log(path, ROBOT, cmd_topic="/base/cmd")
-    assert reader.command_topic == "/base/cmd"
-    assert [type(s) for s in reader.samples()] == [CommandSample, WheelSample]
+    with open_log(path, ROBOT, cmd_topic="/base/cmd") as reader:
+        assert reader.command_topic == "/base/cmd"
+        assert [type(s) for s in reader.samples()] == [CommandSample, WheelSample]
 
 
 def test_state_topic_missing(tmp_path: Path) -> None:
     path = tmp_path / "log.mcap"
     basic_ros2(path, state="/robot/joint_states")
-    reader = open_log(path, ROBOT)  # the default state topic is optional
-    assert not reader.has_wheel_states
-    assert "/robot/joint_states carries sensor_msgs/msg/JointState" in reader.warnings[0]
-    assert [type(s) for s in reader.samples()] == [CommandSample]
+    with open_log(path, ROBOT) as reader:  # the default state topic is optional
+        assert not reader.has_wheel_states
+        assert "/robot/joint_states carries sensor_msgs/msg/JointState" in reader.warnings[0]
+        assert [type(s) for s in reader.samples()] == [CommandSample]
     with pytest.raises(LogReadError, match=r"no wheel-state topic '/js'.*/robot/joint_states"):
         open_log(path, ROBOT, state_topic="/js")
-    reader = open_log(path, ROBOT, state_topic="/robot/joint_states")
-    assert reader.has_wheel_states and reader.warnings == []
+    with open_log(path, ROBOT, state_topic="/robot/joint_states") as reader:
+        assert reader.has_wheel_states and reader.warnings == []
 
 
 def test_wrong_type_on_the_command_topic(tmp_path: Path) -> None:
@@ -135,9 +136,8 @@ def test_missing_joint_lists_the_joints_seen(tmp_path: Path) -> None:
     wheels = list(ROBOT.wheels)
     wheels[2] = dataclasses.replace(wheels[2], steer_joint="rear_left_steer")
     robot = dataclasses.replace(ROBOT, wheels=tuple(wheels))
-    reader = open_log(path, robot)
     with pytest.raises(LogReadError) as caught:
-        list(reader.samples())
+        read_samples(path, robot)
     message = str(caught.value)
     assert "topic /joint_states: no joints rear_left_steer in the first 1 messages" in message
     assert "joints seen: " + ", ".join(JOINTS) in message
@@ -160,12 +160,14 @@ def test_missing_joint_is_reported_after_the_check_window(tmp_path: Path) -> Non
         ]
         + [("/cmd_vel", "geometry_msgs/msg/Twist", twist(1.0), n * MS)],
     )
-    stream = open_log(path, ROBOT).samples()
     got = []
-    with pytest.raises(
-        LogReadError, match=f"no joints fl_steer_joint in the first {NAME_CHECK_MESSAGES}"
+    with (
+        open_log(path, ROBOT) as reader,
+        pytest.raises(
+            LogReadError, match=f"no joints fl_steer_joint in the first {NAME_CHECK_MESSAGES}"
+        ),
     ):
-        got.extend(stream)
+        got.extend(reader.samples())
     assert len(got) == NAME_CHECK_MESSAGES - 1  # stops early, not at the end of the log
 
 
@@ -190,7 +192,7 @@ def test_split_joint_messages_give_nan_for_the_other_joints(tmp_path: Path) -> N
         ],
     )
     assert_samples_equal(
-        open_log(path, ROBOT).samples(),
+        read_samples(path),
         [
             CommandSample(0.001, 1.0, 0.0, 0.0),
             WheelSample(0.002, (0.1, 0.2, 0.3, 0.4), (NAN,) * 4),
@@ -211,8 +213,8 @@ def test_joint_arrays_of_different_lengths_are_skipped(tmp_path: Path) -> None:
             for k in range(1, 8)
         ],
     )
-    reader = open_log(path, ROBOT)
-    samples = list(reader.samples())
+    with open_log(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert len(samples) == 1 + 5
     assert len(reader.warnings) == 1
     assert (
@@ -221,9 +223,8 @@ def test_joint_arrays_of_different_lengths_are_skipped(tmp_path: Path) -> None:
     )
     assert "(name 8, position 7, velocity 8)" in reader.warnings[0]
     assert "first at t=0.003 s" in reader.warnings[0]
-    strict = open_log(path, ROBOT, strict=True)
     with pytest.raises(LogReadError, match=r"/joint_states at t=0.003 s.*arrays differ.*strict"):
-        list(strict.samples())
+        read_samples(path, strict=True)
 
 
 def test_non_finite_and_out_of_order_commands_are_skipped(tmp_path: Path) -> None:
@@ -237,9 +238,9 @@ def test_non_finite_and_out_of_order_commands_are_skipped(tmp_path: Path) -> Non
             ("/cmd_vel", "geometry_msgs/msg/Twist", twist(4.0), 4 * MS),
         ],
     )
-    reader = open_log(path, ROBOT)
-    # Within a chunk messages are put in log-time order: 1, 2 (NaN), 4, 5 ms.
-    assert [s.t for s in reader.samples()] == [0.001, 0.004, 0.005]
+    with open_log(path, ROBOT) as reader:
+        # Within a chunk messages are put in log-time order: 1, 2 (NaN), 4, 5 ms.
+        assert [s.t for s in reader.samples()] == [0.001, 0.004, 0.005]
     assert len(reader.warnings) == 1
     assert reader.warnings[0].startswith(
         "log.mcap: skipped 1 messages on /cmd_vel: non-finite command value (first at t=0.002 s"
@@ -255,8 +256,8 @@ def test_out_of_order_across_chunks_is_skipped(tmp_path: Path) -> None:
         path,
         [("/cmd_vel", "geometry_msgs/msg/Twist", twist(c.vx), round(c.t * 1e9)) for c in commands],
     )
-    reader = open_log(path, ROBOT)
-    samples = list(reader.samples())
+    with open_log(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert len(samples) == 400
     assert all(a.t <= b.t for a, b in itertools.pairwise(samples))
     assert (
@@ -279,8 +280,8 @@ def test_json_unknown_wheel_name_is_an_error(tmp_path: Path) -> None:
             ),
         ],
     )
-    with pytest.raises(LogReadError) as caught:
-        list(McapJsonReader(path, ROBOT).samples())
+    with McapJsonReader(path, ROBOT) as reader, pytest.raises(LogReadError) as caught:
+        list(reader.samples())
     assert (
         "/wmr/wheels at t=0.001 s: wheel name(s) front are not wheels of the robot (fl, fr, rl, rr)"
         in str(caught.value)
@@ -306,8 +307,8 @@ def test_json_malformed_messages_are_skipped(tmp_path: Path) -> None:
         ]
         + [("/wmr/wheels", "wmr_limit.WheelStates", wheels, k * MS) for k in range(7, 9)],
     )
-    reader = McapJsonReader(path, ROBOT)
-    samples = list(reader.samples())
+    with McapJsonReader(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert_samples_equal(
         samples,
         [CommandSample(0.001, 1.0, 0.0, 0.0)]
@@ -400,12 +401,13 @@ def _write_rosbag(folder: Path, stamped: bool) -> list[object]:
 def test_rosbags_bag_reads_the_same_as_ours(tmp_path: Path, stamped: bool) -> None:
     folder = tmp_path / "bag"
     expected = _write_rosbag(folder, stamped)
-    reader = open_log(folder, ROBOT)
-    assert reader.format == "rosbag2"
-    assert reader.command_type == (
-        "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
-    )
-    from_bag = list(reader.samples())
+    with open_log(folder, ROBOT) as reader:
+        assert reader.format == "rosbag2"
+        assert reader.command_type == (
+            "geometry_msgs/msg/TwistStamped" if stamped else "geometry_msgs/msg/Twist"
+        )
+        from_bag = list(reader.samples())
+        info = reader.info()
     assert reader.warnings == []
     assert_samples_equal(from_bag, expected)  # type: ignore[arg-type]
     # The same data through our writer reads identically.
@@ -413,12 +415,11 @@ def test_rosbags_bag_reads_the_same_as_ours(tmp_path: Path, stamped: bool) -> No
     states = [s for s in expected if isinstance(s, WheelSample)]
     ours = tmp_path / "ours.mcap"
     writers.write_log_mcap_ros2(ours, ROBOT, commands, states, stamped=stamped)
-    assert_samples_equal(open_log(ours, ROBOT).samples(), from_bag)  # type: ignore[arg-type]
+    assert_samples_equal(read_samples(ours), from_bag)  # type: ignore[arg-type]
     # The bag's MCAP file alone reads the same, too.
-    inner = open_log(folder / "bag.mcap", ROBOT)
-    assert inner.format == "mcap-ros2"
-    assert_samples_equal(inner.samples(), from_bag)  # type: ignore[arg-type]
-    info = reader.info()
+    with open_log(folder / "bag.mcap", ROBOT) as inner:
+        assert inner.format == "mcap-ros2"
+        assert_samples_equal(inner.samples(), from_bag)  # type: ignore[arg-type]
     assert {t.name: t.count for t in info.topics} == {
         "/cmd_vel": len(commands),
         "/joint_states": len(states),
@@ -476,14 +477,14 @@ def _split_bag(folder: Path, *, listed: list[str] | None = None, extra: str = ""
 
 def test_rosbag2_folder_with_several_files(tmp_path: Path) -> None:
     expected = _split_bag(tmp_path / "bag")
-    reader = open_log(tmp_path / "bag", ROBOT)
-    assert_samples_equal(reader.samples(), expected)  # type: ignore[arg-type]
-    assert sum(t.count for t in reader.info().topics) == len(expected)
+    with open_log(tmp_path / "bag", ROBOT) as reader:
+        assert_samples_equal(reader.samples(), expected)  # type: ignore[arg-type]
+        assert sum(t.count for t in reader.info().topics) == len(expected)
 
 
 def test_rosbag2_without_file_list_uses_natural_order(tmp_path: Path) -> None:
     expected = _split_bag(tmp_path / "bag", listed=[])
-    assert_samples_equal(open_log(tmp_path / "bag", ROBOT).samples(), expected)  # type: ignore[arg-type]
+    assert_samples_equal(read_samples(tmp_path / "bag"), expected)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
@@ -532,13 +533,13 @@ def test_reader_streams_a_large_log_in_bounded_memory(tmp_path: Path) -> None:
     commands, states = make_log(6000, with_nan=False)
     path = tmp_path / "big.mcap"
     writers.write_log_mcap_ros2(path, ROBOT, commands, states)
-    reader = open_log(path, ROBOT)
-    tracemalloc.start()
-    count = 0
-    for _ in reader.samples():
-        count += 1
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    with open_log(path, ROBOT) as reader:
+        tracemalloc.start()
+        count = 0
+        for _ in reader.samples():
+            count += 1
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
     assert count == 12000
     assert path.stat().st_size > 2_500_000
     assert peak < 1_000_000  # about one chunk (64 KiB) and the decoders, not the file
@@ -549,4 +550,5 @@ def test_copied_bag_keeps_working(tmp_path: Path) -> None:
     expected = _split_bag(folder)
     copy = tmp_path / "copy"
     shutil.copytree(folder, copy)
-    assert_samples_equal(McapRos2Reader(copy, ROBOT).samples(), expected)  # type: ignore[arg-type]
+    with McapRos2Reader(copy, ROBOT) as reader:
+        assert_samples_equal(reader.samples(), expected)  # type: ignore[arg-type]

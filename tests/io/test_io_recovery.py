@@ -6,7 +6,7 @@ import io
 from pathlib import Path
 
 import pytest
-from iohelpers import ROBOT, assert_samples_equal, make_log, merged, write_json
+from iohelpers import ROBOT, assert_samples_equal, make_log, merged, read_samples, write_json
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -77,7 +77,9 @@ def test_truncated_anywhere_recovers_whole_chunks(tmp_path: Path, kind: str) -> 
             assert readable == 0, cut
             assert "truncated" in str(err), (cut, str(err))
             continue
-        samples = list(reader.samples())
+        with reader:
+            samples = list(reader.samples())
+            info = reader.info()
         assert len(samples) == readable, cut
         assert_samples_equal(samples, expected[:readable])  # type: ignore[arg-type]
         assert len(reader.warnings) == 1, (cut, reader.warnings)
@@ -89,8 +91,7 @@ def test_truncated_anywhere_recovers_whole_chunks(tmp_path: Path, kind: str) -> 
             assert f"truncated at byte {cut}; read {readable} messages; the rest is lost" in warning
         recovered_some += readable > 0
         with pytest.raises(LogReadError, match=f"truncated at byte {cut}.*strict mode"):
-            list(open_log(cut_path, ROBOT, strict=True).samples())
-        info = reader.info()
+            read_samples(cut_path, strict=True)
         assert sum(t.count for t in info.topics) == readable
         assert any("truncated" in note for note in info.notes)
     assert recovered_some > len(cuts) // 2
@@ -120,10 +121,10 @@ def test_crc_mismatch(tmp_path: Path) -> None:
     path = tmp_path / "crc.mcap"
     path.write_bytes(bytes(data))
     with pytest.raises(LogReadError, match=f"chunk at byte {start}: CRC mismatch") as caught:
-        list(open_log(path, ROBOT, validate_crc=True).samples())
+        read_samples(path, validate_crc=True)
     assert "re-copy or re-record" in str(caught.value)
-    reader = open_log(path, ROBOT)
-    samples = list(reader.samples())
+    with open_log(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert len(samples) == len(expected)
     changed = [
         i
@@ -137,7 +138,7 @@ def test_crc_mismatch(tmp_path: Path) -> None:
     assert f"chunk at byte {start}: CRC mismatch" in reader.warnings[0]
     assert "read what decodes" in reader.warnings[0]
     with pytest.raises(LogReadError, match=r"CRC mismatch.*strict"):
-        list(open_log(path, ROBOT, strict=True).samples())
+        read_samples(path, strict=True)
 
 
 def test_undecompressable_chunk_is_skipped(tmp_path: Path) -> None:
@@ -149,8 +150,8 @@ def test_undecompressable_chunk_is_skipped(tmp_path: Path) -> None:
     data[middle : middle + 32] = bytes(32)
     path = tmp_path / "bad.mcap"
     path.write_bytes(bytes(data))
-    reader = open_log(path, ROBOT)
-    samples = list(reader.samples())
+    with open_log(path, ROBOT) as reader:
+        samples = list(reader.samples())
     assert len(reader.warnings) >= 1
     assert f"chunk at byte {start}" in reader.warnings[0]
     before = sum(n for _, _, n in chunks[:2])
@@ -168,7 +169,7 @@ def test_unknown_chunk_compression_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(
         LogReadError, match=f"chunk at byte {first}: chunk compression 'brz' is not supported"
     ):
-        list(open_log(path, ROBOT).samples())
+        read_samples(path)
 
 
 @pytest.mark.parametrize("chunked", [True, False])
@@ -199,11 +200,11 @@ def test_file_without_summary(tmp_path: Path, chunked: bool) -> None:
     )
     with bare.open("rb") as handle:
         assert make_reader(handle).get_summary() is None
-    reader = open_log(bare, ROBOT)
-    assert reader.format == "mcap-json"
-    assert_samples_equal(reader.samples(), commands)
-    assert reader.warnings == []
-    info, reference = reader.info(), open_log(indexed, ROBOT).info()
+    with open_log(bare, ROBOT) as reader, open_log(indexed, ROBOT) as other:
+        assert reader.format == "mcap-json"
+        assert_samples_equal(reader.samples(), commands)
+        assert reader.warnings == []
+        info, reference = reader.info(), other.info()
     assert info.topics == reference.topics
     assert (info.start_time, info.end_time) == (reference.start_time, reference.end_time)
     assert any("no summary section" in note for note in info.notes)
@@ -221,10 +222,10 @@ def test_reading_twice_gives_the_same_warnings(tmp_path: Path) -> None:
     data = full.read_bytes()
     path = tmp_path / "cut.mcap"
     path.write_bytes(data[: len(data) // 2])
-    reader = open_log(path, ROBOT)
-    first = list(reader.samples())
-    warnings = list(reader.warnings)
-    assert first and warnings
-    assert_samples_equal(reader.samples(), first)  # type: ignore[arg-type]
-    assert reader.warnings == warnings
+    with open_log(path, ROBOT) as reader:
+        first = list(reader.samples())
+        warnings = list(reader.warnings)
+        assert first and warnings
+        assert_samples_equal(reader.samples(), first)  # type: ignore[arg-type]
+        assert reader.warnings == warnings
     assert isinstance(first[0], CommandSample)

@@ -32,14 +32,14 @@ def test_round_trip(tmp_path: Path, kind: str) -> None:
     commands, states = make_log()
     path = tmp_path / f"log{suffix}"
     write(path, ROBOT, commands, states)
-    reader = open_log(path, ROBOT)
-    assert reader.format == fmt
-    assert reader.has_wheel_states
-    samples = list(reader.samples())
-    assert reader.warnings == []
+    with open_log(path, ROBOT) as reader:
+        assert reader.format == fmt
+        assert reader.has_wheel_states
+        samples = list(reader.samples())
+        assert reader.warnings == []
+        info = reader.info()
     # t within 1 ns (integer-ns log times; CSV is exact), every value bit-exact, NaN kept.
     assert_samples_equal(samples, merged(commands, states))
-    info = reader.info()
     assert info.format == fmt
     assert [t.count for t in info.topics] == [len(commands), len(states)]
     assert info.start_time == pytest.approx(commands[0].t, abs=1e-9)
@@ -52,12 +52,12 @@ def test_round_trip_twist_stamped_and_custom_topics(tmp_path: Path) -> None:
     writers.write_log_mcap_ros2(
         path, ROBOT, commands, states, cmd_topic="/base/cmd", state_topic="/js", stamped=True
     )
-    reader = McapRos2Reader(path, ROBOT, cmd_topic="/base/cmd", state_topic="/js")
-    assert reader.command_type == "geometry_msgs/msg/TwistStamped"
-    assert_samples_equal(reader.samples(), merged(commands, states))
-    assert reader.info().joint_names == tuple(
-        [w.steer_joint for w in ROBOT.wheels] + [w.drive_joint for w in ROBOT.wheels]
-    )
+    with McapRos2Reader(path, ROBOT, cmd_topic="/base/cmd", state_topic="/js") as reader:
+        assert reader.command_type == "geometry_msgs/msg/TwistStamped"
+        assert_samples_equal(reader.samples(), merged(commands, states))
+        assert reader.info().joint_names == tuple(
+            [w.steer_joint for w in ROBOT.wheels] + [w.drive_joint for w in ROBOT.wheels]
+        )
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
@@ -72,9 +72,9 @@ def test_round_trip_compression_and_small_chunks(
     with path.open("rb") as handle:
         summary = make_reader(handle).get_summary()
     assert summary is not None and len(summary.chunk_indexes) > 5
-    reader = open_log(path, ROBOT)
-    assert_samples_equal(reader.samples(), merged(commands, states))
-    assert reader.warnings == []
+    with open_log(path, ROBOT) as reader:
+        assert_samples_equal(reader.samples(), merged(commands, states))
+        assert reader.warnings == []
 
 
 def test_commands_only_logs(tmp_path: Path) -> None:
@@ -82,9 +82,9 @@ def test_commands_only_logs(tmp_path: Path) -> None:
     for kind, (write, suffix, _) in WRITERS.items():
         path = tmp_path / f"{kind}{suffix}"
         write(path, ROBOT, commands, [])
-        reader = open_log(path, ROBOT)
-        assert not reader.has_wheel_states
-        assert_samples_equal(reader.samples(), commands)
+        with open_log(path, ROBOT) as reader:
+            assert not reader.has_wheel_states
+            assert_samples_equal(reader.samples(), commands)
 
 
 def test_csv_drops_a_wheel_state_without_any_value(tmp_path: Path) -> None:
@@ -93,7 +93,8 @@ def test_csv_drops_a_wheel_state_without_any_value(tmp_path: Path) -> None:
     states = [WheelSample(0.0, nan4, nan4), WheelSample(0.5, (0.1,) * 4, nan4)]
     path = tmp_path / "log.csv"
     writers.write_log_csv(path, ROBOT, commands, states)
-    assert_samples_equal(CsvLogReader(path, ROBOT).samples(), [commands[0], states[1]])
+    with CsvLogReader(path, ROBOT) as reader:
+        assert_samples_equal(reader.samples(), [commands[0], states[1]])
 
 
 @pytest.mark.parametrize("kind", sorted(WRITERS))
@@ -230,12 +231,12 @@ def test_write_commands_mcap(tmp_path: Path, encoding: str, message_type: str) -
         diagnostics=iter(_diagnostics(len(times))),
     )
     reader_type = McapRos2Reader if encoding == "ros2" else McapJsonReader
-    reader = reader_type(path, ROBOT, cmd_topic=topic)
-    assert reader.command_type == message_type
     expected = [
         CommandSample(float(t), *map(float, c)) for t, c in zip(times, commands, strict=True)
     ]
-    assert_samples_equal(reader.samples(), expected)
+    with reader_type(path, ROBOT, cmd_topic=topic) as reader:
+        assert reader.command_type == message_type
+        assert_samples_equal(reader.samples(), expected)
     with path.open("rb") as handle:
         rows = [
             (channel, schema, message)

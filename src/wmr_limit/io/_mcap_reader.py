@@ -17,12 +17,14 @@ from typing import ClassVar
 from mcap.records import Channel, Schema
 
 from wmr_limit.errors import LogReadError
+from wmr_limit.io._logfile import LogFile, ReaderFiles
 from wmr_limit.io._mcap_scan import (
     FileScan,
     McapFile,
     Problems,
     TopicChannels,
     collect_channels,
+    open_mcap,
 )
 from wmr_limit.io.base import (
     MAX_ABS_SPEED,
@@ -152,8 +154,45 @@ class _TopicTally:
         )
 
 
-class McapReaderBase:
-    """Streams commands and wheel states from MCAP files (one, or a rosbag2 folder's)."""
+def _tally_from_summary(mcap: McapFile, tallies: dict[str, _TopicTally]) -> None:
+    """Add an indexed file's per-topic counts and times (its summary and message indexes)."""
+    summary = mcap.summary
+    assert summary is not None and summary.statistics is not None
+    counts = summary.statistics.channel_message_counts
+    times = mcap.topic_times()
+    for channel in summary.channels.values():
+        tally = tallies.setdefault(
+            channel.topic, _TopicTally.of(channel, summary.schemas.get(channel.schema_id))
+        )
+        tally.add(counts.get(channel.id, 0), *times.get(channel.id, (None, None)))
+
+
+def _tally_by_scan(mcap: McapFile, tallies: dict[str, _TopicTally]) -> list[str]:
+    """Add a file's per-topic counts and times by reading it through; returns the warnings
+    of the scan (a truncated file, corrupt chunks) as notes."""
+    scan_warnings: list[str] = []
+    scan = FileScan(mcap, Problems(mcap.path, scan_warnings, strict=False), tally=True)
+    for _ in scan.messages(()):
+        pass
+    counted = scan.tally or {}
+    for channel in scan.channels.values():
+        tally = tallies.setdefault(
+            channel.topic, _TopicTally.of(channel, scan.schemas.get(channel.schema_id))
+        )
+        if channel.id in counted:
+            count, first, last = counted[channel.id]
+            tally.add(count, first, last)
+    return scan_warnings
+
+
+class McapReaderBase(ReaderFiles):
+    """Streams commands and wheel states from MCAP files (one, or a rosbag2 folder's).
+
+    The files are opened once, here, and read through those handles by every
+    :meth:`samples` and :meth:`info` call until :meth:`close` (or the end of a ``with``
+    block).  ``file`` is ``path`` already opened (single files only; see
+    :func:`~wmr_limit.io.detect.open_log`): the reader owns it from here on.
+    """
 
     default_cmd_topic: ClassVar[str]
     default_state_topic: ClassVar[str]
@@ -172,6 +211,7 @@ class McapReaderBase:
         strict: bool = False,
         validate_crc: bool = False,
         notes: Sequence[str] = (),
+        file: LogFile | None = None,
     ) -> None:
         self.path = Path(path)
         self.format: LogFormat = format
@@ -182,12 +222,24 @@ class McapReaderBase:
         self._strict = strict
         self._validate_crc = validate_crc
         self._notes = list(notes)
-        self._files = [McapFile(Path(f)) for f in (files if files is not None else [self.path])]
         self._init_warnings: list[str] = []
+        self._open_files = [] if file is None else [file]
+        try:
+            if file is None:
+                for name in files if files is not None else [self.path]:
+                    self._open_files.append(open_mcap(Path(name)))
+            self._files = [McapFile(f) for f in self._open_files]
+            self._resolve_topics(explicit_state_topic=state_topic is not None)
+        except BaseException:
+            self.close()
+            raise
+        self.warnings.extend(self._init_warnings)
 
+    def _resolve_topics(self, *, explicit_state_topic: bool) -> None:
+        """Find the command and state topics and check their types (LogReadError)."""
         topics, scan_notes = collect_channels(
             self._files,
-            validate_crc=validate_crc,
+            validate_crc=self._validate_crc,
             wanted=(self.command_topic, self.state_topic),
         )
         self._notes += scan_notes
@@ -200,18 +252,21 @@ class McapReaderBase:
         if self.has_wheel_states:
             for channel, schema in topics[self.state_topic]:
                 self._state_type(channel, schema)
-        elif state_topic is not None:
+        elif explicit_state_topic:
             raise self._missing_topic("wheel-state", self.state_topic, "state_topic", topics)
         else:
-            others = [t for t, chs in topics.items() if self._is_state(*chs[0])]
-            if others:
-                self._init_warnings.append(
-                    f"no wheel states read: topic '{self.state_topic}' is not in the log, but"
-                    f" {', '.join(others)} carries {self.state_what}; pass state_topic (or"
-                    " --state-topic) to use it"
-                )
-            self._notes.append(f"no wheel states: no topic '{self.state_topic}'")
-        self.warnings.extend(self._init_warnings)
+            self._note_other_state_topics(topics)
+
+    def _note_other_state_topics(self, topics: TopicChannels) -> None:
+        """No default state topic: a warning naming the topics that could be it."""
+        others = [t for t, chs in topics.items() if self._is_state(*chs[0])]
+        if others:
+            self._init_warnings.append(
+                f"no wheel states read: topic '{self.state_topic}' is not in the log, but"
+                f" {', '.join(others)} carries {self.state_what}; pass state_topic (or"
+                " --state-topic) to use it"
+            )
+        self._notes.append(f"no wheel states: no topic '{self.state_topic}'")
 
     # -- what a subclass provides ------------------------------------------------------------
 
@@ -315,110 +370,25 @@ class McapReaderBase:
         Messages whose log time is earlier than the previous one on the same topic are
         skipped (counted in :attr:`warnings`), so each stream is non-decreasing in time.
         """
+        self._check_open()
         self.warnings[:] = list(self._init_warnings)
         problems = Problems(self.path, self.warnings, strict=self._strict)
-        skips = _Skips(problems)
-        cmd_topic, state_topic = self.command_topic, self.state_topic
-        topics = frozenset({cmd_topic, state_topic} if self.has_wheel_states else {cmd_topic})
-        command_decoders: dict[tuple[int, int], CommandDecoder] = {}
-        state_decoders: dict[tuple[int, int], StateDecoder] = {}
-        expected = self._expected_names()
-        seen_names: dict[str, None] = {}
-        names_checked = False
-        state_count = 0
-        last_cmd = last_state = -1
-        isfinite = math.isfinite
-        isinf = math.isinf
-        max_speed, max_steer = MAX_ABS_SPEED, MAX_ABS_STEER
-        absurd_command = f"command value beyond +-{MAX_ABS_SPEED:g} (m/s, rad/s)"
-        absurd_state = (
-            f"wheel value beyond +-{MAX_ABS_STEER:g} rad (steer) or +-{MAX_ABS_SPEED:g} rad/s"
-            " (drive)"
-        )
+        stream = _SamplePass(self, problems)
+        cmd_topic = self.command_topic
+        topics = frozenset({cmd_topic, self.state_topic} if self.has_wheel_states else {cmd_topic})
+        command, state = stream.command, stream.state
         for file_index, mcap in enumerate(self._files):
-            if not mcap.path.is_file():
-                raise LogReadError("the file is missing; check the rosbag2 folder", path=mcap.path)
             scan = FileScan(mcap, problems, validate_crc=self._validate_crc)
             for channel, schema, log_time, data, offset in scan.messages(topics):
-                key = (file_index, channel.id)
                 if channel.topic == cmd_topic:
-                    command = command_decoders.get(key)
-                    if command is None:
-                        self._command_type(channel, schema)
-                        command = self._command_decoder(file_index, channel, schema)
-                        command_decoders[key] = command
-                    try:
-                        vx, vy, omega = command(data)
-                    except SkipMessageError as skip:
-                        skips.add(cmd_topic, skip.reason, log_time, offset)
-                        continue
-                    except Exception as err:  # a decoder of corrupt bytes can raise anything
-                        skips.add(cmd_topic, f"cannot decode ({err})", log_time, offset)
-                        continue
-                    if not (isfinite(vx) and isfinite(vy) and isfinite(omega)):
-                        skips.add(cmd_topic, "non-finite command value", log_time, offset)
-                        continue
-                    if not (
-                        -max_speed <= vx <= max_speed
-                        and -max_speed <= vy <= max_speed
-                        and -max_speed <= omega <= max_speed
-                    ):
-                        skips.add(cmd_topic, absurd_command, log_time, offset)
-                        continue
-                    if log_time < last_cmd:
-                        skips.add(
-                            cmd_topic, "log time earlier than the message before", log_time, offset
-                        )
-                        continue
-                    last_cmd = log_time
-                    yield CommandSample(log_time / _NANOSECONDS, vx, vy, omega)
+                    sample: Sample | None = command(
+                        file_index, channel, schema, log_time, data, offset
+                    )
                 else:
-                    state = state_decoders.get(key)
-                    if state is None:
-                        self._state_type(channel, schema)
-                        state = self._state_decoder(file_index, channel, schema)
-                        state_decoders[key] = state
-                    try:
-                        steer, drive, names = state(data)
-                    except SkipMessageError as skip:
-                        skips.add(state_topic, skip.reason, log_time, offset)
-                        continue
-                    except BadMessageError as err:
-                        raise LogReadError(
-                            str(err),
-                            path=self.path,
-                            where=f"{state_topic} at t={log_time / _NANOSECONDS:.9g} s",
-                        ) from err
-                    except Exception as err:  # a decoder of corrupt bytes can raise anything
-                        skips.add(state_topic, f"cannot decode ({err})", log_time, offset)
-                        continue
-                    if any(isinf(v) for v in steer) or any(isinf(v) for v in drive):
-                        skips.add(state_topic, "infinite wheel value", log_time, offset)
-                        continue
-                    if any(abs(v) > max_steer for v in steer) or any(
-                        abs(v) > max_speed for v in drive
-                    ):
-                        skips.add(state_topic, absurd_state, log_time, offset)
-                        continue
-                    if log_time < last_state:
-                        skips.add(
-                            state_topic,
-                            "log time earlier than the message before",
-                            log_time,
-                            offset,
-                        )
-                        continue
-                    last_state = log_time
-                    if not names_checked:
-                        seen_names.update(dict.fromkeys(names))
-                        state_count += 1
-                        if state_count >= NAME_CHECK_MESSAGES:
-                            self._check_names(expected, seen_names, state_count)
-                            names_checked = True
-                    yield WheelSample(log_time / _NANOSECONDS, steer, drive)
-        if not names_checked and state_count:
-            self._check_names(expected, seen_names, state_count)
-        skips.flush()
+                    sample = state(file_index, channel, schema, log_time, data, offset)
+                if sample is not None:
+                    yield sample
+        stream.finish()
 
     def _check_names(self, expected: Sequence[str], seen: dict[str, None], count: int) -> None:
         missing = [name for name in expected if name not in seen]
@@ -436,34 +406,14 @@ class McapReaderBase:
     def info(self) -> LogInfo:
         """Topics, types, counts and times from the summaries (scanning files without one),
         and the wheel/joint names in the first state messages."""
+        self._check_open()
         notes = list(self._notes)
         tallies: dict[str, _TopicTally] = {}
         for mcap in self._files:
-            mcap.load()
-            summary = mcap.summary
-            if summary is not None and summary.statistics is not None and mcap.indexed:
-                counts = summary.statistics.channel_message_counts
-                times = mcap.topic_times()
-                for channel in summary.channels.values():
-                    tally = tallies.setdefault(
-                        channel.topic,
-                        _TopicTally.of(channel, summary.schemas.get(channel.schema_id)),
-                    )
-                    tally.add(counts.get(channel.id, 0), *times.get(channel.id, (None, None)))
-                continue
-            scan_warnings: list[str] = []
-            scan = FileScan(mcap, Problems(mcap.path, scan_warnings, strict=False), tally=True)
-            for _ in scan.messages(()):
-                pass
-            notes += scan_warnings
-            counted = scan.tally or {}
-            for channel in scan.channels.values():
-                tally = tallies.setdefault(
-                    channel.topic, _TopicTally.of(channel, scan.schemas.get(channel.schema_id))
-                )
-                if channel.id in counted:
-                    count, first, last = counted[channel.id]
-                    tally.add(count, first, last)
+            if mcap.load().indexed:
+                _tally_from_summary(mcap, tallies)
+            else:
+                notes += _tally_by_scan(mcap, tallies)
         names = self._names_in_first_states() if self.has_wheel_states else ()
         joint_names, wheel_names = self._split_names(names)
         firsts = [t.first for t in tallies.values() if t.first is not None]
@@ -512,3 +462,134 @@ class McapReaderBase:
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> Callable[[bytes], Sequence[str]]:
         raise NotImplementedError
+
+
+_EARLIER = "log time earlier than the message before"
+_ABSURD_COMMAND = f"command value beyond +-{MAX_ABS_SPEED:g} (m/s, rad/s)"
+_ABSURD_STATE = (
+    f"wheel value beyond +-{MAX_ABS_STEER:g} rad (steer) or +-{MAX_ABS_SPEED:g} rad/s (drive)"
+)
+
+
+def _command_problem(vx: float, vy: float, omega: float) -> str | None:
+    """Why a decoded command cannot be used (the bounds of :mod:`wmr_limit.io.base`), or None."""
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
+        return "non-finite command value"
+    bound = MAX_ABS_SPEED
+    if not (-bound <= vx <= bound and -bound <= vy <= bound and -bound <= omega <= bound):
+        return _ABSURD_COMMAND
+    return None
+
+
+def _state_problem(steer: Sequence[float], drive: Sequence[float]) -> str | None:
+    """Why decoded wheel values cannot be used (NaN is "no value" and passes), or None."""
+    if any(math.isinf(v) for v in steer) or any(math.isinf(v) for v in drive):
+        return "infinite wheel value"
+    if any(abs(v) > MAX_ABS_STEER for v in steer) or any(abs(v) > MAX_ABS_SPEED for v in drive):
+        return _ABSURD_STATE
+    return None
+
+
+class _SamplePass:
+    """One :meth:`McapReaderBase.samples` pass: a decoder per channel, the last log time per
+    stream, the skip counts and the check that the configured names appear."""
+
+    def __init__(self, reader: McapReaderBase, problems: Problems) -> None:
+        self.reader = reader
+        self.skips = _Skips(problems)
+        self.command_decoders: dict[tuple[int, int], CommandDecoder] = {}
+        self.state_decoders: dict[tuple[int, int], StateDecoder] = {}
+        self.expected = reader._expected_names()
+        self.seen_names: dict[str, None] = {}
+        self.names_checked = False
+        self.state_count = 0
+        self.last_command = -1  # log time, ns
+        self.last_state = -1
+
+    def command(
+        self,
+        file_index: int,
+        channel: Channel,
+        schema: Schema | None,
+        log_time: int,
+        data: bytes,
+        offset: int,
+    ) -> CommandSample | None:
+        """The message as a command, or None when it is skipped (and counted)."""
+        decode = self.command_decoders.get((file_index, channel.id))
+        if decode is None:
+            self.reader._command_type(channel, schema)
+            decode = self.reader._command_decoder(file_index, channel, schema)
+            self.command_decoders[(file_index, channel.id)] = decode
+        topic = channel.topic
+        try:
+            vx, vy, omega = decode(data)
+        except SkipMessageError as skip:
+            self.skips.add(topic, skip.reason, log_time, offset)
+            return None
+        except Exception as err:  # a decoder of corrupt bytes can raise anything
+            self.skips.add(topic, f"cannot decode ({err})", log_time, offset)
+            return None
+        problem = _command_problem(vx, vy, omega)
+        if problem is None and log_time < self.last_command:
+            problem = _EARLIER
+        if problem is not None:
+            self.skips.add(topic, problem, log_time, offset)
+            return None
+        self.last_command = log_time
+        return CommandSample(log_time / _NANOSECONDS, vx, vy, omega)
+
+    def state(
+        self,
+        file_index: int,
+        channel: Channel,
+        schema: Schema | None,
+        log_time: int,
+        data: bytes,
+        offset: int,
+    ) -> WheelSample | None:
+        """The message as wheel states, or None when it is skipped (and counted)."""
+        decode = self.state_decoders.get((file_index, channel.id))
+        if decode is None:
+            self.reader._state_type(channel, schema)
+            decode = self.reader._state_decoder(file_index, channel, schema)
+            self.state_decoders[(file_index, channel.id)] = decode
+        topic = channel.topic
+        try:
+            steer, drive, names = decode(data)
+        except SkipMessageError as skip:
+            self.skips.add(topic, skip.reason, log_time, offset)
+            return None
+        except BadMessageError as err:
+            raise LogReadError(
+                str(err),
+                path=self.reader.path,
+                where=f"{topic} at t={log_time / _NANOSECONDS:.9g} s",
+            ) from err
+        except Exception as err:  # a decoder of corrupt bytes can raise anything
+            self.skips.add(topic, f"cannot decode ({err})", log_time, offset)
+            return None
+        problem = _state_problem(steer, drive)
+        if problem is None and log_time < self.last_state:
+            problem = _EARLIER
+        if problem is not None:
+            self.skips.add(topic, problem, log_time, offset)
+            return None
+        self.last_state = log_time
+        if not self.names_checked:
+            self._note_names(names)
+        return WheelSample(log_time / _NANOSECONDS, steer, drive)
+
+    def _note_names(self, names: Sequence[str]) -> None:
+        """Collect names until NAME_CHECK_MESSAGES state messages, then check them."""
+        self.seen_names.update(dict.fromkeys(names))
+        self.state_count += 1
+        if self.state_count >= NAME_CHECK_MESSAGES:
+            self.reader._check_names(self.expected, self.seen_names, self.state_count)
+            self.names_checked = True
+
+    def finish(self) -> None:
+        """At the end of the log: check the names if not done yet, report the skips."""
+        if not self.names_checked and self.state_count:
+            self.reader._check_names(self.expected, self.seen_names, self.state_count)
+        self.skips.flush()

@@ -40,6 +40,7 @@ from mcap.stream_reader import get_chunk_data_stream
 from mcap.summary import Summary
 
 from wmr_limit.errors import LogReadError
+from wmr_limit.io._logfile import LogFile
 from wmr_limit.io.base import printable
 
 __all__ = [
@@ -116,15 +117,30 @@ class Problems:
         self.warnings.append(f"{place}: {where}: {message}" if where else f"{place}: {message}")
 
 
+def open_mcap(path: Path) -> LogFile:
+    """Open an MCAP file for reading (:class:`LogReadError` when it cannot be)."""
+    try:
+        return LogFile(path)
+    except OSError as err:
+        raise LogReadError(f"cannot read the file: {err.strerror}", path=path) from err
+
+
 @dataclass
 class McapFile:
-    """One MCAP file and, when its footer and summary are intact, its summary."""
+    """One open MCAP file and, when its footer and summary are intact, its summary.
 
-    path: Path
+    Every read goes through ``file`` (opened once by the reader, closed by it).
+    """
+
+    file: LogFile
     summary: Summary | None = None
     summary_note: str | None = None
     size: int = 0
     _loaded: bool = field(default=False, repr=False)
+
+    @property
+    def path(self) -> Path:
+        return self.file.path
 
     def load(self) -> McapFile:
         """Read the footer and summary (once); a missing or broken summary is only a note."""
@@ -132,8 +148,8 @@ class McapFile:
             return self
         self._loaded = True
         try:
-            with self.path.open("rb") as handle:
-                self.size = os.fstat(handle.fileno()).st_size
+            with self.file.stream() as handle:
+                self.size = self.file.size()
                 self.summary, self.summary_note = _read_summary(handle, self.size)
         except OSError as err:
             raise LogReadError(f"cannot read the file: {err.strerror}", path=self.path) from err
@@ -167,7 +183,7 @@ class McapFile:
                 last[channel_id] = offset
         times: dict[int, tuple[int, int]] = {}
         try:
-            with self.path.open("rb") as handle:
+            with self.file.stream() as handle:
                 for channel_id, offset in first.items():
                     early = _message_index_times(handle, offset)
                     late = early if last[channel_id] == offset else None
@@ -272,7 +288,7 @@ class FileScan:
         """
         self._on_channel = on_channel
         try:
-            with self.path.open("rb") as handle:
+            with self.mcap.file.stream() as handle:
                 yield from self._records(handle, topics, stop)
         except _StopScanError:
             return
@@ -448,25 +464,51 @@ class FileScan:
         """Parse a chunk's records (``whole``) or one top-level message record's body.
 
         Messages whose log time is outside ``time_range`` (ns, inclusive) are skipped and
-        reported once for the chunk.
+        reported once for the chunk.  The messages come back sorted by log time.
         """
+        spans = self._chunk_records(data, offset) if whole else [(Opcode.MESSAGE, 0, len(data))]
+        found, outside = self._messages(data, spans, offset, topics, time_range)
+        if outside:
+            assert time_range is not None
+            low, high = time_range
+            self.problems.report(
+                f"skipped {outside} messages whose log time lies outside the chunk's time range"
+                f" ({low / 1e9:.9g} to {high / 1e9:.9g} s): the chunk is damaged",
+                path=self.path,
+                where=f"chunk at byte {offset}",
+            )
+        if any(a.log_time > b.log_time for a, b in itertools.pairwise(found)):
+            found.sort(key=lambda m: m.log_time)
+        return found
+
+    def _chunk_records(self, data: bytes, offset: int) -> list[tuple[int, int, int]]:
+        """The records of decompressed chunk data; a corrupt tail is reported and dropped."""
+        spans = _chunk_spans(data)
+        if spans and spans[-1][0] < 0:
+            spans = spans[:-1]
+            self.problems.report(
+                "records inside the chunk are corrupt; the rest of the chunk is lost",
+                path=self.path,
+                where=f"chunk at byte {offset}",
+            )
+        return spans
+
+    def _messages(
+        self,
+        data: bytes,
+        spans: Sequence[tuple[int, int, int]],
+        offset: int,
+        topics: Container[str] | None,
+        time_range: tuple[int, int] | None,
+    ) -> tuple[list[RawMessage], int]:
+        """The messages on ``topics`` among ``spans`` (schema and channel records are taken
+        in on the way), and how many were outside ``time_range``.  The hot loop of reading."""
         found: list[RawMessage] = []
         outside = 0
         low, high = time_range if time_range is not None else (0, 0)
-        tally = self.tally
         channels = self.channels
         schemas = self.schemas
-        if not whole:
-            spans: Sequence[tuple[int, int, int]] = ((Opcode.MESSAGE, 0, len(data)),)
-        else:
-            spans = _chunk_spans(data)
-            if spans and spans[-1][0] < 0:
-                spans = spans[:-1]
-                self.problems.report(
-                    "records inside the chunk are corrupt; the rest of the chunk is lost",
-                    path=self.path,
-                    where=f"chunk at byte {offset}",
-                )
+        counting = self.tally is not None
         head_size = _MESSAGE_HEAD.size
         for opcode, start, end in spans:
             if opcode == Opcode.MESSAGE:
@@ -479,18 +521,10 @@ class FileScan:
                     continue
                 channel = channels.get(channel_id)
                 if channel is None:
-                    if not self._orphans:
-                        self._orphan_offset = offset
-                    self._orphans += 1
+                    self._orphan(offset)
                     continue
-                if tally is not None:
-                    entry = tally.get(channel_id)
-                    if entry is None:
-                        tally[channel_id] = [1, log_time, log_time]
-                    else:
-                        entry[0] += 1
-                        entry[1] = min(entry[1], log_time)
-                        entry[2] = max(entry[2], log_time)
+                if counting:
+                    self._count(channel_id, log_time)
                 if topics is None or channel.topic in topics:
                     schema = schemas.get(channel.schema_id)
                     found.append(
@@ -498,16 +532,24 @@ class FileScan:
                     )
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 self._definition(opcode, data[start:end], offset)
-        if outside:
-            self.problems.report(
-                f"skipped {outside} messages whose log time lies outside the chunk's time range"
-                f" ({low / 1e9:.9g} to {high / 1e9:.9g} s): the chunk is damaged",
-                path=self.path,
-                where=f"chunk at byte {offset}",
-            )
-        if any(a.log_time > b.log_time for a, b in itertools.pairwise(found)):
-            found.sort(key=lambda m: m.log_time)
-        return found
+        return found, outside
+
+    def _orphan(self, offset: int) -> None:
+        """Count a message whose channel id has no channel record (reported at the end)."""
+        if not self._orphans:
+            self._orphan_offset = offset
+        self._orphans += 1
+
+    def _count(self, channel_id: int, log_time: int) -> None:
+        """Add a message to ``tally``: [count, first, last log time in ns] per channel."""
+        assert self.tally is not None
+        entry = self.tally.get(channel_id)
+        if entry is None:
+            self.tally[channel_id] = [1, log_time, log_time]
+        else:
+            entry[0] += 1
+            entry[1] = min(entry[1], log_time)
+            entry[2] = max(entry[2], log_time)
 
 
 def _chunk_spans(data: bytes) -> list[tuple[int, int, int]]:

@@ -5,6 +5,9 @@ the file (log time for MCAP, row order for CSV); it never holds the whole log.  
 seconds (float) on the log's own clock.  Wheel arrays are in the robot's wheel order, with
 NaN where a message carried no value for that wheel.
 
+A reader holds its file open from when it is made until it is closed, and is a context
+manager (``with open_log(path, robot) as log:``); see :class:`LogReader`.
+
 Readers collect recoverable problems (a truncated file, skipped rows) as human-readable
 strings in :attr:`LogReader.warnings` while they stream, and raise
 :class:`~wmr_limit.errors.LogReadError` for anything that stops them.
@@ -23,7 +26,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, NamedTuple, Protocol
+from types import TracebackType
+from typing import Literal, NamedTuple, Protocol, TypeVar
 
 __all__ = [
     "MAX_ABS_SPEED",
@@ -50,6 +54,8 @@ MAX_ABS_STEER = 1e3
 MAX_ABS_TIME = 1e11
 
 LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+
+_Reader = TypeVar("_Reader", bound="LogReader")
 
 
 class CommandSample(NamedTuple):
@@ -127,7 +133,18 @@ def printable(value: object, limit: int = 80) -> str:
 
 
 class LogReader(Protocol):
-    """A log of desired commands and (optionally) measured wheel states.
+    """A log of desired commands and (optionally) measured wheel states, open for reading.
+
+    A reader opens its file (each file of a rosbag2 folder) once, when it is made, and holds
+    it until :meth:`close`; use it as a context manager::
+
+        with open_log(path, robot) as log:
+            for sample in log.samples():
+                ...
+
+    Every :meth:`samples` or :meth:`info` call reads the log from its start through that one
+    open handle, with a read position of its own (calls may come one after another or
+    interleave).  After :meth:`close` the attributes stay; reading raises ValueError.
 
     Attributes:
         path: the file or rosbag2 folder.
@@ -136,7 +153,8 @@ class LogReader(Protocol):
         command_type: message type of the commands (e.g. ``geometry_msgs/msg/Twist``), so
             writers can answer in the input's encoding.
         has_wheel_states: whether the log carries measured wheel states at all.
-        warnings: recoverable problems met so far, each with counts.
+        warnings: recoverable problems met on opening and by the latest :meth:`samples`
+            pass so far, each with counts.
     """
 
     path: Path
@@ -152,4 +170,19 @@ class LogReader(Protocol):
 
     def info(self) -> LogInfo:
         """Summarise the log (topics, types, counts, rates, joint names)."""
+        ...
+
+    def close(self) -> None:
+        """Release the open file(s); closing again does nothing."""
+        ...
+
+    def __enter__(self: _Reader) -> _Reader: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        """Close the reader (:meth:`close`)."""
         ...

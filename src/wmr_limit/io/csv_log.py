@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import TextIO
 
 from wmr_limit.errors import LogReadError
+from wmr_limit.io._logfile import LogFile, ReaderFiles
 from wmr_limit.io.base import (
     MAX_ABS_SPEED,
     MAX_ABS_STEER,
@@ -56,59 +57,17 @@ _COMMAND_COLUMNS = ("vx", "vy", "omega")
 
 
 class _Layout:
-    """Which column index holds what."""
+    """Which column index holds what, from the header row (checked: errors name line 1)."""
 
     def __init__(self, header: Sequence[str], robot: Robot, path: Path) -> None:
         names = [name.strip() for name in header]
         self.names = names
         #: The names as messages show them (control characters escaped).
         self.shown = [printable(name) for name in names]
-        seen: dict[str, int] = {}
-        for index, name in enumerate(names):
-            if name and name in seen:
-                raise LogReadError(
-                    f"column '{self.shown[index]}' appears twice (columns {seen[name] + 1} and"
-                    f" {index + 1}); give every column its own name",
-                    path=path,
-                    where="line 1",
-                )
-            seen[name] = index
-        if "t" not in seen:
-            raise LogReadError(
-                f"no 't' column in the header (found:"
-                f" {printable(', '.join(names), 200) or 'nothing'}); the first row must name the"
-                " columns, with t in seconds, vx, vy and omega",
-                path=path,
-                where="line 1",
-            )
-        present = [c for c in _COMMAND_COLUMNS if c in seen]
-        if not present:
-            raise LogReadError(
-                f"no command columns (found: {printable(', '.join(names), 200)}); a CSV log needs"
-                " vx, vy (m/s) and omega (rad/s)",
-                path=path,
-                where="line 1",
-            )
-        if len(present) < len(_COMMAND_COLUMNS):
-            missing = [c for c in _COMMAND_COLUMNS if c not in seen]
-            raise LogReadError(
-                f"missing command column(s) {', '.join(missing)}; a command needs vx, vy and"
-                " omega (write 0 for an axis the robot does not use)",
-                path=path,
-                where="line 1",
-            )
+        seen = _column_indices(names, self.shown, path)
+        _check_command_columns(names, seen, path)
         wheel_names = robot.wheel_names
-        wheel_columns = [n for n in names if n.startswith(("steer_", "drive_"))]
-        unknown = [n for n in wheel_columns if n.split("_", 1)[1] not in wheel_names]
-        if unknown:
-            raise LogReadError(
-                f"column(s) {printable(', '.join(unknown), 200)} name wheels the robot does not"
-                f" have; the robot's wheels are {', '.join(wheel_names)} and the file's wheel"
-                f" columns are {printable(', '.join(wheel_columns), 200)}; rename the columns or"
-                " use the robot description the log was recorded with",
-                path=path,
-                where="line 1",
-            )
+        wheel_columns = _wheel_columns(names, wheel_names, path)
         self.t = seen["t"]
         self.command = tuple(seen[c] for c in _COMMAND_COLUMNS)
         self.steer = tuple(seen.get(f"steer_{w}", -1) for w in wheel_names)
@@ -123,14 +82,78 @@ class _Layout:
         self.ignored = tuple(n for n in names if n not in known)
 
 
-class CsvLogReader:
+def _column_indices(names: Sequence[str], shown: Sequence[str], path: Path) -> dict[str, int]:
+    """Column name -> index; a name given twice is an error."""
+    seen: dict[str, int] = {}
+    for index, name in enumerate(names):
+        if name and name in seen:
+            raise LogReadError(
+                f"column '{shown[index]}' appears twice (columns {seen[name] + 1} and"
+                f" {index + 1}); give every column its own name",
+                path=path,
+                where="line 1",
+            )
+        seen[name] = index
+    return seen
+
+
+def _check_command_columns(names: Sequence[str], seen: dict[str, int], path: Path) -> None:
+    """t, vx, vy and omega must all be there."""
+    if "t" not in seen:
+        raise LogReadError(
+            f"no 't' column in the header (found:"
+            f" {printable(', '.join(names), 200) or 'nothing'}); the first row must name the"
+            " columns, with t in seconds, vx, vy and omega",
+            path=path,
+            where="line 1",
+        )
+    present = [c for c in _COMMAND_COLUMNS if c in seen]
+    if not present:
+        raise LogReadError(
+            f"no command columns (found: {printable(', '.join(names), 200)}); a CSV log needs"
+            " vx, vy (m/s) and omega (rad/s)",
+            path=path,
+            where="line 1",
+        )
+    if len(present) < len(_COMMAND_COLUMNS):
+        missing = [c for c in _COMMAND_COLUMNS if c not in seen]
+        raise LogReadError(
+            f"missing command column(s) {', '.join(missing)}; a command needs vx, vy and"
+            " omega (write 0 for an axis the robot does not use)",
+            path=path,
+            where="line 1",
+        )
+
+
+def _wheel_columns(names: Sequence[str], wheel_names: Sequence[str], path: Path) -> list[str]:
+    """The steer_/drive_ columns; one naming a wheel the robot does not have is an error."""
+    wheel_columns = [n for n in names if n.startswith(("steer_", "drive_"))]
+    unknown = [n for n in wheel_columns if n.split("_", 1)[1] not in wheel_names]
+    if unknown:
+        raise LogReadError(
+            f"column(s) {printable(', '.join(unknown), 200)} name wheels the robot does not"
+            f" have; the robot's wheels are {', '.join(wheel_names)} and the file's wheel"
+            f" columns are {printable(', '.join(wheel_columns), 200)}; rename the columns or"
+            " use the robot description the log was recorded with",
+            path=path,
+            where="line 1",
+        )
+    return wheel_columns
+
+
+class CsvLogReader(ReaderFiles):
     """Streams a CSV log (see the module docstring for the columns and the errors).
+
+    The file is opened once, here, and read through that handle by every :meth:`samples` and
+    :meth:`info` call until :meth:`close` (or the end of a ``with`` block).
 
     Args:
         path: the CSV file.
         robot: gives the wheel names that steer_/drive_ columns may use, and their order.
         strict: a skipped row (only ``t``) is an error instead of a warning.
         notes: extra notes for :meth:`info` (e.g. from format detection).
+        file: ``path`` already opened (as :func:`~wmr_limit.io.detect.open_log` passes it);
+            the reader owns it from here on and closes it.
 
     Raises:
         LogReadError: the file cannot be read or its header is unusable.
@@ -143,6 +166,7 @@ class CsvLogReader:
         *,
         strict: bool = False,
         notes: Sequence[str] = (),
+        file: LogFile | None = None,
     ) -> None:
         self.path = Path(path)
         self.format: LogFormat = "csv"
@@ -152,20 +176,19 @@ class CsvLogReader:
         self.robot = robot
         self._strict = strict
         self._notes = list(notes)
-        with self._open() as handle:
-            header = self._header(handle)
-        self._layout = _Layout(header, robot, self.path)
+        self._file = file if file is not None else _open(self.path)
+        self._open_files = [self._file]
+        try:
+            self._layout = _Layout(self._header(), robot, self.path)
+        except BaseException:
+            self.close()
+            raise
         self.has_wheel_states = bool(self._layout.wheel_cells)
 
-    def _open(self) -> TextIO:
-        try:
-            return self.path.open(encoding="utf-8-sig", newline="")
-        except OSError as err:
-            raise LogReadError(f"cannot open the file: {err.strerror}", path=self.path) from err
-
-    def _header(self, handle: TextIO) -> list[str]:
-        for _, row in self._rows(handle):
-            return row
+    def _header(self) -> list[str]:
+        with self._file.text() as handle:
+            for _, row in self._rows(handle):
+                return row
         raise LogReadError(
             "the file is empty; a CSV log needs a header row (t, vx, vy, omega, ...)",
             path=self.path,
@@ -220,91 +243,20 @@ class CsvLogReader:
 
     def _parse(self) -> Iterator[Sample | int]:
         """Samples, and the line number of each row that has only t."""
-        layout = self._layout
-        names = layout.shown
-        width = len(names)
-        t_at = layout.t
-        vx_at, vy_at, omega_at = layout.command
-        steer_at, drive_at = layout.steer, layout.drive
-        wheel_cells = layout.wheel_cells
-        path = self.path
-        previous = -math.inf
-        nan = math.nan
-
-        def number(text: str, line: int, column: int, bound: float = MAX_ABS_SPEED) -> float:
-            try:
-                value = float(text)
-            except ValueError as err:
-                raise LogReadError(
-                    f"'{printable(text.strip())}' is not a number",
-                    path=path,
-                    where=f"line {line}, column '{names[column]}'",
-                ) from err
-            if not -bound <= value <= bound:
-                raise LogReadError(
-                    _out_of_bounds(text, value, bound),
-                    path=path,
-                    where=f"line {line}, column '{names[column]}'",
-                )
-            return value
-
-        with self._open() as handle:
+        self._check_open()
+        parse = _RowParser(self._layout, self.path)
+        with self._file.text() as handle:
             rows = self._rows(handle)
             next(rows)  # the header, checked in __init__
             for line, row in rows:
-                if len(row) != width:
-                    raise LogReadError(
-                        f"the row has {len(row)} cells, the header {width} columns; every row"
-                        " needs one cell per column (empty cells are fine)",
-                        path=path,
-                        where=f"line {line}",
-                    )
-                cell = row[t_at]
-                if not cell.strip():
-                    raise LogReadError(
-                        "t is empty; every row needs its time in s",
-                        path=path,
-                        where=f"line {line}, column 't'",
-                    )
-                t = number(cell, line, t_at, MAX_ABS_TIME)
-                if t < previous:
-                    raise LogReadError(
-                        f"t = {t!r} s is earlier than the row before ({previous!r} s); sort the"
-                        " rows by t",
-                        path=path,
-                        where=f"line {line}, column 't'",
-                    )
-                previous = t
-                vx, vy, omega = row[vx_at].strip(), row[vy_at].strip(), row[omega_at].strip()
-                produced = False
-                if vx or vy or omega:
-                    for text, column in ((vx, vx_at), (vy, vy_at), (omega, omega_at)):
-                        if not text:
-                            raise LogReadError(
-                                "the row has a command but this cell is empty; give vx, vy and"
-                                " omega together",
-                                path=path,
-                                where=f"line {line}, column '{names[column]}'",
-                            )
-                    yield CommandSample(
-                        t,
-                        number(vx, line, vx_at),
-                        number(vy, line, vy_at),
-                        number(omega, line, omega_at),
-                    )
-                    produced = True
-                if wheel_cells and any(row[i].strip() for i in wheel_cells):
-                    steer = tuple(
-                        number(row[i], line, i, MAX_ABS_STEER) if i >= 0 and row[i].strip() else nan
-                        for i in steer_at
-                    )
-                    drive = tuple(
-                        number(row[i], line, i) if i >= 0 and row[i].strip() else nan
-                        for i in drive_at
-                    )
-                    yield WheelSample(t, steer, drive)
-                    produced = True
-                if not produced:
+                t = parse.time(line, row)
+                command = parse.command(line, row, t)
+                if command is not None:
+                    yield command
+                wheels = parse.wheels(line, row, t)
+                if wheels is not None:
+                    yield wheels
+                elif command is None:
                     yield line
 
     def info(self) -> LogInfo:
@@ -353,6 +305,104 @@ class CsvLogReader:
             end_time=max(lasts.values()) if lasts else None,
             notes=tuple(notes),
         )
+
+
+def _open(path: Path) -> LogFile:
+    try:
+        return LogFile(path)
+    except OSError as err:
+        raise LogReadError(f"cannot open the file: {err.strerror}", path=path) from err
+
+
+class _RowParser:
+    """The checks and conversions of one pass over the data rows (see the module docstring).
+
+    Each method raises :class:`LogReadError` naming the line and column.
+    """
+
+    def __init__(self, layout: _Layout, path: Path) -> None:
+        self.layout = layout
+        self.path = path
+        self.previous = -math.inf  # t of the row before, s
+
+    def time(self, line: int, row: list[str]) -> float:
+        """The row's t (s), after checking its width and that time does not go back."""
+        width = len(self.layout.names)
+        if len(row) != width:
+            raise LogReadError(
+                f"the row has {len(row)} cells, the header {width} columns; every row"
+                " needs one cell per column (empty cells are fine)",
+                path=self.path,
+                where=f"line {line}",
+            )
+        cell = row[self.layout.t]
+        if not cell.strip():
+            raise LogReadError(
+                "t is empty; every row needs its time in s",
+                path=self.path,
+                where=f"line {line}, column 't'",
+            )
+        t = self.number(cell, line, self.layout.t, MAX_ABS_TIME)
+        if t < self.previous:
+            raise LogReadError(
+                f"t = {t!r} s is earlier than the row before ({self.previous!r} s); sort the"
+                " rows by t",
+                path=self.path,
+                where=f"line {line}, column 't'",
+            )
+        self.previous = t
+        return t
+
+    def command(self, line: int, row: list[str], t: float) -> CommandSample | None:
+        """The row's command, or None when vx, vy and omega are all empty."""
+        vx_at, vy_at, omega_at = self.layout.command
+        vx, vy, omega = row[vx_at].strip(), row[vy_at].strip(), row[omega_at].strip()
+        if not (vx or vy or omega):
+            return None
+        for text, column in ((vx, vx_at), (vy, vy_at), (omega, omega_at)):
+            if not text:
+                raise LogReadError(
+                    "the row has a command but this cell is empty; give vx, vy and omega together",
+                    path=self.path,
+                    where=f"line {line}, column '{self.layout.shown[column]}'",
+                )
+        number = self.number
+        return CommandSample(
+            t, number(vx, line, vx_at), number(vy, line, vy_at), number(omega, line, omega_at)
+        )
+
+    def wheels(self, line: int, row: list[str], t: float) -> WheelSample | None:
+        """The row's wheel states (NaN for empty cells), or None when all are empty."""
+        layout = self.layout
+        if not layout.wheel_cells or not any(row[i].strip() for i in layout.wheel_cells):
+            return None
+        number, nan = self.number, math.nan
+        steer = tuple(
+            number(row[i], line, i, MAX_ABS_STEER) if i >= 0 and row[i].strip() else nan
+            for i in layout.steer
+        )
+        drive = tuple(
+            number(row[i], line, i) if i >= 0 and row[i].strip() else nan for i in layout.drive
+        )
+        return WheelSample(t, steer, drive)
+
+    def number(self, text: str, line: int, column: int, bound: float = MAX_ABS_SPEED) -> float:
+        """The cell as a float within +-``bound``."""
+        try:
+            value = float(text)
+        except ValueError as err:
+            raise LogReadError(
+                f"'{printable(text.strip())}' is not a number",
+                path=self.path,
+                where=f"line {line}, column '{self.layout.shown[column]}'",
+            ) from err
+        if not -bound <= value <= bound:
+            raise LogReadError(
+                _out_of_bounds(text, value, bound),
+                path=self.path,
+                where=f"line {line}, column '{self.layout.shown[column]}'",
+            )
+        return value
 
 
 def _out_of_bounds(text: str, value: float, bound: float) -> str:

@@ -12,13 +12,15 @@ a note in :meth:`~wmr_limit.io.base.LogReader.info`.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NoReturn
 
 from mcap.records import Channel, Schema
 
 from wmr_limit.errors import LogReadError
+from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_scan import MAGIC, FileScan, McapFile, Problems
 from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
 from wmr_limit.io.base import LogReader, printable
@@ -50,6 +52,12 @@ def open_log(
 ) -> LogReader:
     """Open a log with the reader its content calls for.
 
+    The file is opened once: the format is told from it and the reader keeps it open until
+    it is closed, so use the reader as a context manager::
+
+        with open_log(path, robot) as log:
+            result = replay(log.samples(), robot, options)
+
     Args:
         path: an MCAP file, a rosbag2 folder or a CSV file.
         robot: the robot description (wheel names and joint names).
@@ -62,27 +70,41 @@ def open_log(
 
     Raises:
         LogReadError: the path is missing, empty, not a log, or the log lacks what the
-            reader needs; the message says what to pass instead.
+            reader needs; the message says what to pass instead.  Nothing stays open.
     """
     path = Path(path)
-    kind, notes = detect_format(path, cmd_topic=cmd_topic, validate_crc=validate_crc)
-    if kind == "csv":
-        ignored = [
-            name for name, v in (("cmd_topic", cmd_topic), ("state_topic", state_topic)) if v
-        ]
-        if ignored:
-            notes.append(f"{' and '.join(ignored)} ignored: a CSV log has columns, not topics")
-        return CsvLogReader(path, robot, strict=strict, notes=notes)
-    reader_type = McapJsonReader if kind == "mcap-json" else McapRos2Reader
-    return reader_type(
-        path,
-        robot,
-        cmd_topic=cmd_topic,
-        state_topic=state_topic,
-        strict=strict,
-        validate_crc=validate_crc,
-        notes=notes,
-    )
+    topics = {"cmd_topic": cmd_topic, "state_topic": state_topic}
+    if path.is_dir():
+        return McapRos2Reader(
+            path,
+            robot,
+            cmd_topic=cmd_topic,
+            state_topic=state_topic,
+            strict=strict,
+            validate_crc=validate_crc,
+        )
+    file = _open(path)
+    try:
+        kind, notes = _detect_file(file, cmd_topic=cmd_topic, validate_crc=validate_crc)
+        if kind == "csv":
+            ignored = [name for name, value in topics.items() if value]
+            if ignored:
+                notes.append(f"{' and '.join(ignored)} ignored: a CSV log has columns, not topics")
+            return CsvLogReader(path, robot, strict=strict, notes=notes, file=file)
+        reader_type = McapJsonReader if kind == "mcap-json" else McapRos2Reader
+        return reader_type(
+            path,
+            robot,
+            cmd_topic=cmd_topic,
+            state_topic=state_topic,
+            strict=strict,
+            validate_crc=validate_crc,
+            notes=notes,
+            file=file,
+        )
+    except BaseException:
+        file.close()
+        raise
 
 
 def detect_format(
@@ -97,21 +119,49 @@ def detect_format(
     if path.is_dir():
         rosbag2_files(path)  # raises with what to do when it is not a usable bag
         return "rosbag2", []
+    with contextlib.closing(_open(path)) as file:
+        return _detect_file(file, cmd_topic=cmd_topic, validate_crc=validate_crc)
+
+
+def _open(path: Path) -> LogFile:
     try:
-        with path.open("rb") as handle:
-            head = handle.read(_SNIFF_BYTES)
+        return LogFile(path)
     except FileNotFoundError as err:
         raise LogReadError(
             f"no such file or folder; check the path ({_WHAT_TO_PASS})", path=path
         ) from err
     except OSError as err:
         raise LogReadError(f"cannot read: {err.strerror}", path=path) from err
-    suffix = path.suffix.lower()
+
+
+def _detect_file(
+    file: LogFile, *, cmd_topic: str | None, validate_crc: bool
+) -> tuple[Kind, list[str]]:
+    """:func:`detect_format` of an open file."""
+    path = file.path
+    try:
+        with file.stream() as handle:
+            head = handle.read(_SNIFF_BYTES)
+    except OSError as err:
+        raise LogReadError(f"cannot read: {err.strerror}", path=path) from err
     if not head:
         raise LogReadError(f"the file is empty; {_WHAT_TO_PASS}", path=path)
+    suffix = path.suffix.lower()
     if head.startswith(MAGIC) or (len(head) < len(MAGIC) and MAGIC.startswith(head)):
         notes = [] if suffix == ".mcap" else [f"named '{path.name}' but holds MCAP; read as MCAP"]
-        return _mcap_kind(path, cmd_topic, validate_crc), notes
+        return _mcap_kind(file, cmd_topic, validate_crc), notes
+    _refuse_known_binaries(head, path)
+    text = _as_text(head)
+    if text is None:
+        _refuse_binary(head, path)
+    header = _first_row(text)
+    _check_csv_header(header, path)
+    notes = [] if suffix == ".csv" else [f"named '{path.name}' but holds CSV text; read as CSV"]
+    return "csv", notes
+
+
+def _refuse_known_binaries(head: bytes, path: Path) -> None:
+    """A SQLite bag or a zstd file: an error saying how to convert it."""
     if head.startswith(_SQLITE_MAGIC):
         raise LogReadError(
             "a SQLite file (rosbag2 .db3 storage?), which is not supported; convert the bag to"
@@ -123,24 +173,30 @@ def detect_format(
             "a zstd-compressed file; decompress it first (zstd -d) and pass the result",
             path=path,
         )
-    text = _as_text(head)
-    if text is None:
-        if b"\x00" not in head and "t" in _first_row(head.decode("latin-1")):
-            try:
-                head.decode("utf-8-sig")
-            except UnicodeDecodeError as err:
-                raise LogReadError(
-                    f"a CSV log, but not UTF-8 text (byte {err.start} is {head[err.start]:#04x});"
-                    " save the CSV as UTF-8",
-                    path=path,
-                ) from err
-        named = (
-            " (named .mcap, but it does not start with the MCAP magic bytes)"
-            if suffix == ".mcap"
-            else ""
-        )
-        raise LogReadError(f"not a log wmr-limit can read{named}; {_WHAT_TO_PASS}", path=path)
-    header = _first_row(text)
+
+
+def _refuse_binary(head: bytes, path: Path) -> NoReturn:
+    """Not text: a CSV in another encoding gets its own message, anything else the general
+    one."""
+    if b"\x00" not in head and "t" in _first_row(head.decode("latin-1")):
+        try:
+            head.decode("utf-8-sig")
+        except UnicodeDecodeError as err:
+            raise LogReadError(
+                f"a CSV log, but not UTF-8 text (byte {err.start} is {head[err.start]:#04x});"
+                " save the CSV as UTF-8",
+                path=path,
+            ) from err
+    named = (
+        " (named .mcap, but it does not start with the MCAP magic bytes)"
+        if path.suffix.lower() == ".mcap"
+        else ""
+    )
+    raise LogReadError(f"not a log wmr-limit can read{named}; {_WHAT_TO_PASS}", path=path)
+
+
+def _check_csv_header(header: list[str], path: Path) -> None:
+    """Text must have a ``t`` column to be a CSV log."""
     if path.name == "metadata.yaml" and "t" not in header:
         raise LogReadError(
             f"this is a rosbag2 bag's metadata; pass the bag folder ({path.parent}) instead",
@@ -153,8 +209,6 @@ def detect_format(
             path=path,
             where="line 1",
         )
-    notes = [] if suffix == ".csv" else [f"named '{path.name}' but holds CSV text; read as CSV"]
-    return "csv", notes
 
 
 def _as_text(head: bytes) -> str | None:
@@ -181,7 +235,7 @@ def _first_row(text: str) -> list[str]:
         return []
 
 
-def _mcap_kind(path: Path, cmd_topic: str | None, validate_crc: bool) -> Kind:
+def _mcap_kind(file: LogFile, cmd_topic: str | None, validate_crc: bool) -> Kind:
     """JSON or ROS 2, from the channels (the summary's, else the first ones in the file)."""
     decided: list[Kind] = []
     any_json = False
@@ -204,12 +258,12 @@ def _mcap_kind(path: Path, cmd_topic: str | None, validate_crc: bool) -> Kind:
         elif encoding == "cdr":
             decided.append("mcap-ros2")
 
-    mcap = McapFile(path).load()
+    mcap = McapFile(file).load()
     if mcap.summary is not None:
         for channel in mcap.summary.channels.values():
             judge(channel, mcap.summary.schemas.get(channel.schema_id))
     else:
-        scan = FileScan(mcap, Problems(path, [], strict=False), validate_crc=validate_crc)
+        scan = FileScan(mcap, Problems(file.path, [], strict=False), validate_crc=validate_crc)
         for _ in scan.messages((), stop=lambda: bool(decided), on_channel=judge):
             pass
     if decided:

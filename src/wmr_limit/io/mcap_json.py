@@ -27,6 +27,7 @@ from pathlib import Path
 
 from mcap.records import Channel, Schema
 
+from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_reader import (
     BadMessageError,
     CommandDecoder,
@@ -53,6 +54,8 @@ class McapJsonReader(McapReaderBase):
         strict: raise instead of warning when data are lost.
         validate_crc: a chunk CRC mismatch is an error instead of a warning.
         notes: extra notes for :meth:`info`.
+        file: ``path`` already opened, as :func:`~wmr_limit.io.detect.open_log` passes it;
+            the reader owns it from here on.
 
     Raises:
         LogReadError: the command topic is missing or not ``wmr_limit.ChassisCommand`` JSON
@@ -74,6 +77,7 @@ class McapJsonReader(McapReaderBase):
         strict: bool = False,
         validate_crc: bool = False,
         notes: Sequence[str] = (),
+        file: LogFile | None = None,
     ) -> None:
         self._wheel_index = {name: i for i, name in enumerate(robot.wheel_names)}
         super().__init__(
@@ -85,6 +89,7 @@ class McapJsonReader(McapReaderBase):
             strict=strict,
             validate_crc=validate_crc,
             notes=notes,
+            file=file,
         )
         self.command_type = self.command_type or CHASSIS_COMMAND
 

@@ -50,6 +50,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io import _cdr
+from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_reader import (
     CommandDecoder,
     McapReaderBase,
@@ -78,6 +79,8 @@ class McapRos2Reader(McapReaderBase):
             skipped messages).
         validate_crc: a chunk CRC mismatch is an error instead of a warning.
         notes: extra notes for :meth:`info` (e.g. from format detection).
+        file: ``path`` (a single file) already opened, as
+            :func:`~wmr_limit.io.detect.open_log` passes it; the reader owns it from here on.
 
     Raises:
         LogReadError: the command topic is missing or has another type (the message lists the
@@ -100,6 +103,7 @@ class McapRos2Reader(McapReaderBase):
         strict: bool = False,
         validate_crc: bool = False,
         notes: Sequence[str] = (),
+        file: LogFile | None = None,
     ) -> None:
         path = Path(path)
         self._factories: dict[int, DecoderFactory] = {}
@@ -116,6 +120,7 @@ class McapRos2Reader(McapReaderBase):
             strict=strict,
             validate_crc=validate_crc,
             notes=notes,
+            file=file,
         )
 
     # -- types ------------------------------------------------------------------------------
