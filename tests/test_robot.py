@@ -118,3 +118,73 @@ def test_missing_required_limit_names_the_wheel() -> None:
 
 def test_length_scale_defaults_to_farthest_wheel() -> None:
     assert paper_robot().length_scale == pytest.approx(math.hypot(0.30, 0.25))
+
+
+def _wheel(name: str, x: float, y: float, **keys: object) -> dict[str, object]:
+    return {"name": name, "position": [x, y], "radius": 0.1, **keys}
+
+
+_BASE = {"name": "r", "period": 0.05, "limits": {"steer_rate": 1.0, "steer_accel": 2.0}}
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (
+            {**_BASE, "wheels": [_wheel("a", 0, 0.3), _wheel("a", 1e9, 0)]},
+            "key 'wheels[1].name': duplicate wheel name 'a' (also wheels[0])",
+        ),
+        (
+            {**_BASE, "wheels": [_wheel("a b", 0, 0.3, radius=-1), _wheel("c", 1, 0)]},
+            "key 'wheels[0].name': wheel name 'a b' may hold only letters",
+        ),
+        (
+            {**_BASE, "wheels": [_wheel("a", 0, 0), {"name": "c", "position": "x", "radius": "y"}]},
+            "key 'wheels[1].position': must be [x, y] in metres, got 'x'",
+        ),
+        ({**_BASE, "limits": 3}, "key 'limits': must be a table [limits]"),
+        (
+            {
+                **_BASE,
+                "wheels": [_wheel("a", 0, 0), {"name": "c", "position": "x", "steer_joint": ""}],
+            },
+            "key 'wheels[1].steer_joint': must be a non-empty string, got ''",
+        ),
+        (
+            {**_BASE, "period": 100.0, "wheels": [_wheel("a", 0, 0.3)]},
+            "key 'period': control period must be between 1e-06 and 10 s, got 100.0",
+        ),
+        (
+            {
+                **_BASE,
+                "wheels": [_wheel("a", 0, 0, steer_rate="fast", drive_joint=3), _wheel("c", 1, 0)],
+            },
+            "key 'wheels[0].steer_rate': must be a number, got 'fast'",
+        ),
+        (
+            {
+                **_BASE,
+                "limits": {"steer_rate": -1.0, "steer_accel": 2.0},
+                "wheels": [_wheel("a", 0, 0.3, radius=0.0), _wheel("c", 1, 0)],
+            },
+            "key 'wheels[0].radius': wheel radius must be a positive number of metres",
+        ),
+        (
+            {**_BASE, "wheels": [_wheel("a", 0, 0), _wheel("c", 0, 0)]},
+            "key 'length_scale': must be a positive length in m (at most 1000), got 0.0 (wheels"
+            " all on the reference point?)",
+        ),
+        (
+            {**_BASE, "wheels": [_wheel("a", 0, 0.3), _wheel("c", 0, 0.3)]},
+            "key 'wheels': wheels 'a' and 'c' are at the same position [0.0, 0.3]",
+        ),
+    ],
+)
+def test_of_several_problems_the_first_checked_is_reported(
+    data: dict[str, object], message: str
+) -> None:
+    """The order of the checks (parse, then validate) decides which error a file with
+    several problems gets; these are the messages the checks gave before they were split."""
+    with pytest.raises(ConfigError) as caught:
+        parse_robot(data)
+    assert str(caught.value).startswith(message)

@@ -130,19 +130,7 @@ class Robot:
 
     def validate(self, path: Path | None = None) -> None:
         """Raise :class:`ConfigError` with the key and the fix when the description is unusable."""
-        if not _is_positive_finite(self.period):
-            raise ConfigError(
-                f"control period must be a positive number of seconds, got {self.period!r}",
-                path=path,
-                key="period",
-            )
-        if not MIN_PERIOD <= self.period <= MAX_PERIOD:
-            raise ConfigError(
-                f"control period must be between {MIN_PERIOD:g} and {MAX_PERIOD:g} s, got"
-                f" {self.period!r}; give it in seconds (0.05 for 20 Hz)",
-                path=path,
-                key="period",
-            )
+        _check_period(self.period, path)
         if len(self.wheels) < 2:
             raise ConfigError(
                 f"a steered robot needs at least two [[wheels]], got {len(self.wheels)}",
@@ -159,15 +147,7 @@ class Robot:
         seen: dict[str, int] = {}
         for index, wheel in enumerate(self.wheels):
             key = f"wheels[{index}]"
-            if not wheel.name or not isinstance(wheel.name, str):
-                raise ConfigError("every wheel needs a non-empty name", path=path, key=key)
-            if not _WHEEL_NAME.fullmatch(wheel.name):
-                raise ConfigError(
-                    f"wheel name {wheel.name!r} may hold only letters, digits, '_', '.'"
-                    " and '-' (it names the CSV columns steer_<name> and drive_<name>)",
-                    path=path,
-                    key=f"{key}.name",
-                )
+            _check_wheel_name(wheel, key, path)
             if wheel.name in seen:
                 raise ConfigError(
                     f"duplicate wheel name '{wheel.name}' (also wheels[{seen[wheel.name]}]);"
@@ -176,29 +156,7 @@ class Robot:
                     key=f"{key}.name",
                 )
             seen[wheel.name] = index
-            if not _is_point(wheel.position):
-                raise ConfigError(
-                    f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
-                    f" {list(wheel.position)}",
-                    path=path,
-                    key=f"{key}.position",
-                )
-            if not (_is_positive_finite(wheel.radius) and wheel.radius <= MAX_LENGTH):
-                raise ConfigError(
-                    f"wheel radius must be a positive number of metres (at most {MAX_LENGTH:g}),"
-                    f" got {wheel.radius!r}",
-                    path=path,
-                    key=f"{key}.radius",
-                )
-            for joint_key in ("steer_joint", "drive_joint"):
-                joint = getattr(wheel, joint_key)
-                if not isinstance(joint, str) or not joint or not joint.isprintable():
-                    raise ConfigError(
-                        f"must be a non-empty string of printable characters, got {joint!r}",
-                        path=path,
-                        key=f"{key}.{joint_key}",
-                    )
-            wheel.limits.validate(key=key, path=path)
+            _check_wheel_module(wheel, key, path)
         if not (_is_positive_finite(self.length_scale) and self.length_scale <= MAX_LENGTH):
             raise ConfigError(
                 f"must be a positive length in m (at most {MAX_LENGTH:g}), got"
@@ -207,15 +165,7 @@ class Robot:
                 path=path,
                 key="length_scale",
             )
-        for i, a in enumerate(self.wheels):
-            for b in self.wheels[i + 1 :]:
-                if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
-                    raise ConfigError(
-                        f"wheels '{a.name}' and '{b.name}' are at the same position"
-                        f" {list(a.position)}; every steering axis needs its own place",
-                        path=path,
-                        key="wheels",
-                    )
+        _check_distinct_positions(self.wheels, path)
 
     def with_limits(self, **overrides: float | None) -> Robot:
         """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
@@ -224,6 +174,76 @@ class Robot:
             for w in self.wheels
         )
         return replace(self, wheels=wheels)
+
+
+def _check_period(period: float, path: Path | None) -> None:
+    """The control period: a plausible positive number of seconds."""
+    if not _is_positive_finite(period):
+        raise ConfigError(
+            f"control period must be a positive number of seconds, got {period!r}",
+            path=path,
+            key="period",
+        )
+    if not MIN_PERIOD <= period <= MAX_PERIOD:
+        raise ConfigError(
+            f"control period must be between {MIN_PERIOD:g} and {MAX_PERIOD:g} s, got"
+            f" {period!r}; give it in seconds (0.05 for 20 Hz)",
+            path=path,
+            key="period",
+        )
+
+
+def _check_wheel_name(wheel: Wheel, key: str, path: Path | None) -> None:
+    """A wheel name: non-empty, and fit for a CSV column name."""
+    if not wheel.name or not isinstance(wheel.name, str):
+        raise ConfigError("every wheel needs a non-empty name", path=path, key=key)
+    if not _WHEEL_NAME.fullmatch(wheel.name):
+        raise ConfigError(
+            f"wheel name {wheel.name!r} may hold only letters, digits, '_', '.'"
+            " and '-' (it names the CSV columns steer_<name> and drive_<name>)",
+            path=path,
+            key=f"{key}.name",
+        )
+
+
+def _check_wheel_module(wheel: Wheel, key: str, path: Path | None) -> None:
+    """A wheel's position, radius, joint names and limits."""
+    if not _is_point(wheel.position):
+        raise ConfigError(
+            f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
+            f" {list(wheel.position)}",
+            path=path,
+            key=f"{key}.position",
+        )
+    if not (_is_positive_finite(wheel.radius) and wheel.radius <= MAX_LENGTH):
+        raise ConfigError(
+            f"wheel radius must be a positive number of metres (at most {MAX_LENGTH:g}),"
+            f" got {wheel.radius!r}",
+            path=path,
+            key=f"{key}.radius",
+        )
+    for joint_key in ("steer_joint", "drive_joint"):
+        joint = getattr(wheel, joint_key)
+        if not isinstance(joint, str) or not joint or not joint.isprintable():
+            raise ConfigError(
+                f"must be a non-empty string of printable characters, got {joint!r}",
+                path=path,
+                key=f"{key}.{joint_key}",
+            )
+    wheel.limits.validate(key=key, path=path)
+
+
+def _check_distinct_positions(wheels: Sequence[Wheel], path: Path | None) -> None:
+    """No two steering axes at the same place (within 1e-6 m)."""
+    for i, a in enumerate(wheels):
+        for b in wheels[i + 1 :]:
+            if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
+                raise ConfigError(
+                    f"wheels '{a.name}' and '{b.name}' are at the same position"
+                    f" {list(a.position)}; every steering axis needs its own place",
+                    path=path,
+                    key="wheels",
+                )
 
 
 def paper_robot() -> Robot:
@@ -283,66 +303,16 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     period = _number(data, "period", path, required=True)
     reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
     length_scale = _number(data, "length_scale", path, required=False)
-    limits_table = data.get("limits", {})
-    if not isinstance(limits_table, Mapping):
-        raise ConfigError("must be a table [limits]", path=path, key="limits")
-    _reject_unknown(limits_table, _LIMIT_KEYS, "limits", path)
-    wheels_data = data.get("wheels")
-    if not isinstance(wheels_data, list) or not wheels_data:
-        raise ConfigError(
-            "no [[wheels]] found; add one [[wheels]] table per steered wheel (at least two)",
-            path=path,
-            key="wheels",
-        )
-    wheels = []
-    for index, entry in enumerate(wheels_data):
-        key = f"wheels[{index}]"
-        if not isinstance(entry, Mapping):
-            raise ConfigError("must be a table [[wheels]]", path=path, key=key)
-        _reject_unknown(entry, _WHEEL_KEYS, key, path)
-        wheel_name = entry.get("name")
-        if not isinstance(wheel_name, str) or not wheel_name:
-            raise ConfigError('every wheel needs a name = "..."', path=path, key=f"{key}.name")
-        merged = {k: entry.get(k, limits_table.get(k)) for k in _LIMIT_KEYS}
-        for required in ("steer_rate", "steer_accel"):
-            if merged[required] is None:
-                raise ConfigError(
-                    f"missing; set {required} ({_unit(required)}) in [limits] or in this wheel",
-                    path=path,
-                    key=f"{key}.{required}",
-                )
-        limit_values: dict[str, float | None] = {}
-        for k, v in merged.items():
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
-                raise ConfigError(f"must be a number, got {v!r}", path=path, key=f"{key}.{k}")
-            limit_values[k] = None if v is None else float(v)
-        steer_joint = entry.get("steer_joint", f"{wheel_name}_steer_joint")
-        drive_joint = entry.get("drive_joint", f"{wheel_name}_drive_joint")
-        for jkey, jval in (("steer_joint", steer_joint), ("drive_joint", drive_joint)):
-            if not isinstance(jval, str) or not jval:
-                raise ConfigError(
-                    f"must be a non-empty string, got {jval!r}", path=path, key=f"{key}.{jkey}"
-                )
-        wheels.append(
-            Wheel(
-                name=wheel_name,
-                position=_pair(entry.get("position"), f"{key}.position", path),
-                radius=_number(entry, "radius", path, required=True, prefix=key),
-                steer_joint=steer_joint,
-                drive_joint=drive_joint,
-                limits=Limits(
-                    steer_rate=limit_values["steer_rate"],  # type: ignore[arg-type]
-                    steer_accel=limit_values["steer_accel"],  # type: ignore[arg-type]
-                    wheel_speed=limit_values["wheel_speed"],
-                    wheel_accel=limit_values["wheel_accel"],
-                ),
-            )
-        )
+    limits_table = _limits_table(data, path)
+    wheels = tuple(
+        _parse_wheel(entry, f"wheels[{index}]", limits_table, path)
+        for index, entry in enumerate(_wheel_tables(data, path))
+    )
     try:
         return Robot(
             name=name,
             period=period,
-            wheels=tuple(wheels),
+            wheels=wheels,
             reference_point=reference,
             length_scale=length_scale or 0.0,
         )
@@ -350,6 +320,83 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
         if path is None or err.path is not None:
             raise
         raise ConfigError(str(err), path=path) from err
+
+
+def _limits_table(data: Mapping[str, Any], path: Path | None) -> Mapping[str, Any]:
+    """The robot's ``[limits]`` (every wheel's unless it overrides a key)."""
+    table = data.get("limits", {})
+    if not isinstance(table, Mapping):
+        raise ConfigError("must be a table [limits]", path=path, key="limits")
+    _reject_unknown(table, _LIMIT_KEYS, "limits", path)
+    return table
+
+
+def _wheel_tables(data: Mapping[str, Any], path: Path | None) -> list[Any]:
+    """The ``[[wheels]]`` array (at least one entry; each is checked by _parse_wheel)."""
+    wheels = data.get("wheels")
+    if not isinstance(wheels, list) or not wheels:
+        raise ConfigError(
+            "no [[wheels]] found; add one [[wheels]] table per steered wheel (at least two)",
+            path=path,
+            key="wheels",
+        )
+    return wheels
+
+
+def _parse_wheel(
+    entry: object, key: str, limits_table: Mapping[str, Any], path: Path | None
+) -> Wheel:
+    """One ``[[wheels]]`` table, its limits merged over ``[limits]``."""
+    if not isinstance(entry, Mapping):
+        raise ConfigError("must be a table [[wheels]]", path=path, key=key)
+    _reject_unknown(entry, _WHEEL_KEYS, key, path)
+    wheel_name = entry.get("name")
+    if not isinstance(wheel_name, str) or not wheel_name:
+        raise ConfigError('every wheel needs a name = "..."', path=path, key=f"{key}.name")
+    limits = _wheel_limits(entry, limits_table, key, path)
+    steer_joint = entry.get("steer_joint", f"{wheel_name}_steer_joint")
+    drive_joint = entry.get("drive_joint", f"{wheel_name}_drive_joint")
+    for jkey, jval in (("steer_joint", steer_joint), ("drive_joint", drive_joint)):
+        if not isinstance(jval, str) or not jval:
+            raise ConfigError(
+                f"must be a non-empty string, got {jval!r}", path=path, key=f"{key}.{jkey}"
+            )
+    return Wheel(
+        name=wheel_name,
+        position=_pair(entry.get("position"), f"{key}.position", path),
+        radius=_number(entry, "radius", path, required=True, prefix=key),
+        steer_joint=steer_joint,
+        drive_joint=drive_joint,
+        limits=limits,
+    )
+
+
+def _wheel_limits(
+    entry: Mapping[str, Any], limits_table: Mapping[str, Any], key: str, path: Path | None
+) -> Limits:
+    """A wheel's limits: its own keys, else the robot's ``[limits]``; steer_rate and
+    steer_accel are required, wheel_speed and wheel_accel optional (unbounded)."""
+    merged = {k: entry.get(k, limits_table.get(k)) for k in _LIMIT_KEYS}
+    for required in ("steer_rate", "steer_accel"):
+        if merged[required] is None:
+            raise ConfigError(
+                f"missing; set {required} ({_unit(required)}) in [limits] or in this wheel",
+                path=path,
+                key=f"{key}.{required}",
+            )
+    values: dict[str, float | None] = {}
+    for k, v in merged.items():
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise ConfigError(f"must be a number, got {v!r}", path=path, key=f"{key}.{k}")
+        values[k] = None if v is None else float(v)
+    steer_rate, steer_accel = values["steer_rate"], values["steer_accel"]
+    assert steer_rate is not None and steer_accel is not None  # required, checked above
+    return Limits(
+        steer_rate=steer_rate,
+        steer_accel=steer_accel,
+        wheel_speed=values["wheel_speed"],
+        wheel_accel=values["wheel_accel"],
+    )
 
 
 def robot_to_toml(robot: Robot) -> str:
