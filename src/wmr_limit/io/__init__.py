@@ -2,9 +2,15 @@
 
 :func:`wmr_limit.io.detect.open_log` picks the reader by content: CSV
 (:mod:`~wmr_limit.io.csv_log`), MCAP with JSON channels (:mod:`~wmr_limit.io.mcap_json`),
-ROS 2 MCAP or rosbag2 folders (:mod:`~wmr_limit.io.mcap_ros2`).  Writers are in
-:mod:`~wmr_limit.io.writers`.  The submodules are imported on demand (the MCAP ones pull in
-the mcap packages).
+ROS 2 MCAP or rosbag2 folders (:mod:`~wmr_limit.io.mcap_ros2`).  The reader holds its file
+open until it is closed; use it as a context manager::
+
+    with open_log(path, robot) as log:
+        for sample in log.samples():
+            ...
+
+Writers are in :mod:`~wmr_limit.io.writers`.  The submodules are imported on demand (the
+MCAP ones pull in the mcap packages).
 """
 
 from __future__ import annotations

@@ -320,29 +320,44 @@ class _RowParser:
     Each method raises :class:`LogReadError` naming the line and column.
     """
 
+    __slots__ = (
+        "command_at",
+        "drive_at",
+        "path",
+        "previous",
+        "shown",
+        "steer_at",
+        "t_at",
+        "wheel_cells",
+    )
+
     def __init__(self, layout: _Layout, path: Path) -> None:
-        self.layout = layout
         self.path = path
+        self.shown = layout.shown
+        self.t_at = layout.t
+        self.steer_at = layout.steer
+        self.drive_at = layout.drive
+        self.wheel_cells = layout.wheel_cells
         self.previous = -math.inf  # t of the row before, s
+        self.command_at = layout.command
 
     def time(self, line: int, row: list[str]) -> float:
         """The row's t (s), after checking its width and that time does not go back."""
-        width = len(self.layout.names)
-        if len(row) != width:
+        if len(row) != len(self.shown):
             raise LogReadError(
-                f"the row has {len(row)} cells, the header {width} columns; every row"
+                f"the row has {len(row)} cells, the header {len(self.shown)} columns; every row"
                 " needs one cell per column (empty cells are fine)",
                 path=self.path,
                 where=f"line {line}",
             )
-        cell = row[self.layout.t]
+        cell = row[self.t_at]
         if not cell.strip():
             raise LogReadError(
                 "t is empty; every row needs its time in s",
                 path=self.path,
                 where=f"line {line}, column 't'",
             )
-        t = self.number(cell, line, self.layout.t, MAX_ABS_TIME)
+        t = self.number(cell, line, self.t_at, MAX_ABS_TIME)
         if t < self.previous:
             raise LogReadError(
                 f"t = {t!r} s is earlier than the row before ({self.previous!r} s); sort the"
@@ -355,7 +370,7 @@ class _RowParser:
 
     def command(self, line: int, row: list[str], t: float) -> CommandSample | None:
         """The row's command, or None when vx, vy and omega are all empty."""
-        vx_at, vy_at, omega_at = self.layout.command
+        vx_at, vy_at, omega_at = self.command_at
         vx, vy, omega = row[vx_at].strip(), row[vy_at].strip(), row[omega_at].strip()
         if not (vx or vy or omega):
             return None
@@ -364,7 +379,7 @@ class _RowParser:
                 raise LogReadError(
                     "the row has a command but this cell is empty; give vx, vy and omega together",
                     path=self.path,
-                    where=f"line {line}, column '{self.layout.shown[column]}'",
+                    where=f"line {line}, column '{self.shown[column]}'",
                 )
         number = self.number
         return CommandSample(
@@ -373,16 +388,16 @@ class _RowParser:
 
     def wheels(self, line: int, row: list[str], t: float) -> WheelSample | None:
         """The row's wheel states (NaN for empty cells), or None when all are empty."""
-        layout = self.layout
-        if not layout.wheel_cells or not any(row[i].strip() for i in layout.wheel_cells):
+        cells = self.wheel_cells
+        if not cells or not any(row[i].strip() for i in cells):
             return None
         number, nan = self.number, math.nan
         steer = tuple(
             number(row[i], line, i, MAX_ABS_STEER) if i >= 0 and row[i].strip() else nan
-            for i in layout.steer
+            for i in self.steer_at
         )
         drive = tuple(
-            number(row[i], line, i) if i >= 0 and row[i].strip() else nan for i in layout.drive
+            number(row[i], line, i) if i >= 0 and row[i].strip() else nan for i in self.drive_at
         )
         return WheelSample(t, steer, drive)
 
@@ -394,13 +409,13 @@ class _RowParser:
             raise LogReadError(
                 f"'{printable(text.strip())}' is not a number",
                 path=self.path,
-                where=f"line {line}, column '{self.layout.shown[column]}'",
+                where=f"line {line}, column '{self.shown[column]}'",
             ) from err
         if not -bound <= value <= bound:
             raise LogReadError(
                 _out_of_bounds(text, value, bound),
                 path=self.path,
-                where=f"line {line}, column '{self.layout.shown[column]}'",
+                where=f"line {line}, column '{self.shown[column]}'",
             )
         return value
 
