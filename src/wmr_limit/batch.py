@@ -259,7 +259,8 @@ class LogRequest:
 
 
 def open_request(request: LogRequest) -> LogReader:
-    """Open the request's log (:func:`wmr_limit.io.detect.open_log`)."""
+    """Open the request's log (:func:`wmr_limit.io.detect.open_log`); close the reader
+    (``with open_request(request) as log:``)."""
     from wmr_limit.io.detect import open_log
 
     return open_log(
@@ -287,13 +288,14 @@ def replay_log(
 def replay_request(
     request: LogRequest, *, progress: Progress | None = None
 ) -> tuple[LogReader, ReplayResult, LogStats]:
-    """Open and replay one log in memory; the reader, the trace and the statistics.
+    """Open and replay one log in memory; the reader (closed: its attributes describe the
+    input), the trace and the statistics.
 
     Raises:
         LogReadError: also when ``request.strict`` is set and the log needed recovery.
     """
-    reader = open_request(request)
-    result, stats = replay_log(reader, request.robot, request.options, progress=progress)
+    with open_request(request) as reader:
+        result, stats = replay_log(reader, request.robot, request.options, progress=progress)
     if request.strict and reader.warnings:
         raise LogReadError(
             f"{reader.warnings[0]} (and `strict` is set; drop it to accept the recovery)",

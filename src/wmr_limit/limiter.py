@@ -48,9 +48,9 @@ from wmr_limit.region import (
     Region,
     Vec3,
     WheelConstraint,
-    _nearest,
-    _Wheel,
+    WheelTuple,
     closest_by_candidates,
+    closest_from_borders,
     max_violation,
     region_fast,
 )
@@ -342,13 +342,13 @@ class Limiter:
 
     def _borders(
         self, bounds: Sequence[tuple[float, float, float, float, float]], target: Vec3
-    ) -> tuple[list[_Wheel], list[Vec3], list[float]]:
+    ) -> tuple[list[WheelTuple], list[Vec3], list[float]]:
         """The constrained wheels of :meth:`_constraints` as plain tuples, their border
         normals (lo, hi per wheel) and the normals' dot products with ``target``: the input
         of the closest-point search, without objects."""
         slack = self.options.tolerance
         tx, ty, tw = target
-        wheels: list[_Wheel] = []
+        wheels: list[WheelTuple] = []
         normals: list[Vec3] = []
         along: list[float] = []
         for (dx, dy), b in zip(self._offsets, bounds, strict=True):
@@ -457,7 +457,7 @@ class Limiter:
         if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            found = _nearest(*self._borders(bounds, target), target, tolerance)
+            found = closest_from_borders(*self._borders(bounds, target), target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:
