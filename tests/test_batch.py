@@ -92,10 +92,21 @@ def test_run_folders_are_named_after_the_logs(tmp_path: Path) -> None:
 
 
 def test_two_logs_never_share_a_run_folder() -> None:
-    with pytest.raises(OutputError, match=r"fig9\.mcap\.wmr: both a/fig9\.mcap and b/fig9\.mcap"):
-        batch.out_dirs([Path("a/fig9.mcap"), Path("b/fig9.mcap")])
+    """Same-named logs in different folders get distinct folders, named by their folders
+    (issue 11: they used to be refused, and before that one run was lost)."""
+    assert batch.out_dirs([Path("a/fig9.mcap"), Path("b/fig9.mcap"), Path("c/fig9.csv")]) == [
+        Path("a_fig9.mcap.wmr"),
+        Path("b_fig9.mcap.wmr"),
+        Path("fig9.csv.wmr"),
+    ]
+    assert batch.out_dirs([Path("x/a/fig9.mcap"), Path("y/a/fig9.mcap")], Path("runs")) == [
+        Path("runs/x_a_fig9.mcap.wmr"),
+        Path("runs/y_a_fig9.mcap.wmr"),
+    ]
     with pytest.raises(OutputError, match=r"a/fig9\.mcap: given twice"):
         batch.out_dirs([Path("a/fig9.mcap"), Path("a/fig9.mcap")], Path("runs"))
+    with pytest.raises(OutputError, match=r"\./a/fig9\.mcap: given twice"):
+        batch.out_dirs([Path("a/fig9.mcap"), Path("./a/../a/fig9.mcap")])
 
 
 def test_library_errors_name_options_not_flags(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ import hashlib
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import wmr_limit.run as run_module
-from wmr_limit.batch import prepare_out_dir
+from wmr_limit.errors import WmrLimitError
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.robot import Robot, paper_robot
 from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX, load_run
@@ -143,10 +144,10 @@ def test_interrupted_replay_leaves_nothing(long_log: Path, tmp_path: Path, signu
     code, sent = signal_when(command(long_log, out), lambda: bool(staged_files(out)), signum)
     assert sent, "the replay ended without staging its files"
     assert code == 130, code
-    if file_names(out) & set(OUTPUT_FILES):
+    if out.exists() and file_names(out) & set(OUTPUT_FILES):
         assert_complete_run(out)
     else:
-        assert_no_output(out)
+        assert_no_output(out)  # (the run made the folder: the interrupted run removed it)
     again = subprocess.run(command(long_log, out, "--force"), capture_output=True, check=False)
     assert again.returncode == 0, again.stderr.decode()
     assert_complete_run(out)
@@ -185,6 +186,7 @@ def test_force_clears_what_a_killed_run_left(tmp_path: Path) -> None:
     out = tmp_path / "out"
     stale = out / f"{STAGING_PREFIX}killed"
     stale.mkdir(parents=True)
+    (stale / run_module.STAGING_MARKER).write_text("")  # as every staging folder of the tool's has
     (stale / "trace.csv").write_text("t\n0.0\n")
     refused = CliRunner().invoke(app, ["replay", str(log), "--out", str(out), "-q"])
     assert refused.exit_code == 2, refused.output
@@ -194,21 +196,31 @@ def test_force_clears_what_a_killed_run_left(tmp_path: Path) -> None:
     assert_complete_run(out)
 
 
-def test_force_removes_run_json_first(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Stopped half-way through clearing an earlier run, the folder must not pass for one."""
+def test_replacing_a_run_puts_run_json_aside_first(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Stopped half-way through swapping runs, the folder must not pass for one: the earlier
+    run's run.json is the first file moved aside, the new run's the last moved in."""
+    stage = tmp_path / f"{STAGING_PREFIX}new"
+    stage.mkdir()
     for name in OUTPUT_FILES:
-        (tmp_path / name).write_text(name)
-    removed: list[str] = []
-    real_unlink = Path.unlink
+        (tmp_path / name).write_text(f"old {name}")
+        (stage / name).write_text(f"new {name}")
+    moves: list[tuple[str, str]] = []
+    real_replace = Path.replace
 
-    def recording_unlink(self: Path, missing_ok: bool = False) -> None:
-        removed.append(self.name)
-        real_unlink(self, missing_ok=missing_ok)
+    def recording_replace(self: Path, target: Path) -> Path:
+        moves.append((self.parent.name, self.name))
+        return real_replace(self, target)
 
-    monkeypatch.setattr(Path, "unlink", recording_unlink)
-    prepare_out_dir(tmp_path, [], force=True)
-    assert removed[0] == "run.json", removed
-    assert not file_names(tmp_path) & set(OUTPUT_FILES)
+    monkeypatch.setattr(Path, "replace", recording_replace)
+    run_module._publish(stage, tmp_path)
+    assert moves[0] == (tmp_path.name, "run.json"), moves
+    assert moves[-1] == (stage.name, "run.json"), moves
+    assert {(tmp_path / name).read_text() for name in OUTPUT_FILES} == {
+        f"new {name}" for name in OUTPUT_FILES
+    }
+    assert file_names(tmp_path) == {*OUTPUT_FILES, stage.name}  # the aside folder is gone
 
 
 def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -301,3 +313,519 @@ def test_output_may_not_overwrite_the_input(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "overwrite the input" in result.stderr
     assert sha(log) == before
+
+
+# -- issue 11: outputs never replace an input or what the tool does not own ---------------------
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+def cli(*args: str | Path, env: dict[str, str] | None = None):  # type: ignore[no-untyped-def]
+    from typer.testing import CliRunner
+
+    from wmr_limit_cli.app import app
+
+    return CliRunner(env=env).invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def error_line(result) -> str:  # type: ignore[no-untyped-def]
+    """The only stderr line, which must be the tool's error (no traceback, nothing else)."""
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("wmr-limit: error: "), result.stderr
+    return lines[0]
+
+
+def folder_sums(folder: Path) -> dict[str, str]:
+    return {p.name: sha(p) for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def log_copy(folder: Path, name: str = "fig9.csv", source: str = "fig9.csv") -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(SAMPLES / source, folder / name)
+    return folder / name
+
+
+@pytest.fixture(scope="module")
+def a_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A complete run folder of the CSV sample (copy it before changing it)."""
+    out = tmp_path_factory.mktemp("a_run") / "fig9.wmr"
+    result = cli("replay", SAMPLES / "fig9.csv", "--out", out, "-q")
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def run_copy(a_run: Path, target: Path) -> Path:
+    shutil.copytree(a_run, target)
+    return target
+
+
+def test_junit_and_images_may_not_overwrite_an_input(tmp_path: Path, a_run: Path) -> None:
+    """Row 1: `stats LOG --junit LOG`, `--junit RUN/run.json`, `plot x.png -o x.png`."""
+    log = log_copy(tmp_path)
+    run = run_copy(a_run, tmp_path / "run")
+    image_named_log = log_copy(tmp_path, "x.png")
+    link = tmp_path / "link.xml"
+    link.symlink_to(log)
+    cases = [
+        (["stats", log, "--junit", log], log),
+        (["stats", log, "--junit", link], log),  # through a symbolic link
+        (["stats", run, "--junit", run / "run.json"], run / "run.json"),
+        (
+            ["stats", run, "--junit", tmp_path / "run" / ".." / "run" / "stats.json"],
+            run / "stats.json",
+        ),
+        (["plot", image_named_log, "-o", image_named_log], image_named_log),
+        (["plot", run, "-o", run / "trace.csv"], run / "trace.csv"),
+        (
+            ["compare", image_named_log, "--methods", "paper", "-o", image_named_log],
+            image_named_log,
+        ),
+    ]
+    for args, victim in cases:
+        before = sha(victim)
+        result = cli(*args)
+        assert result.exit_code == 2, (args, result.output)
+        assert "input" in error_line(result), args
+        assert sha(victim) == before, args
+    assert link.is_symlink()
+
+
+def test_replay_out_is_checked_against_every_input(tmp_path: Path) -> None:
+    """Row 1: the run of one log may not overwrite another input, nor the robot file."""
+    first = log_copy(tmp_path / "in", "first.csv")
+    out = tmp_path / "runs"
+    second = log_copy(out / "first.wmr", "commands.csv")  # what the first run would overwrite
+    before = sha(second)
+    result = cli("replay", first, second, "--out", out, "-q", "--jobs", "1", "--force")
+    assert result.exit_code == 2, result.output
+    assert "commands.csv" in result.stderr and "input" in result.stderr
+    assert sha(second) == before
+    robot = tmp_path / "solo" / "run.json"  # a robot file where the run would write run.json
+    robot.parent.mkdir()
+    robot.write_text(cli("robot").stdout)
+    before = sha(robot)
+    result = cli("replay", first, "--robot", robot, "--out", robot.parent, "--force", "-q")
+    assert result.exit_code == 2, result.output
+    assert "run.json" in error_line(result)
+    assert sha(robot) == before
+
+
+def device(tmp_path: Path, name: str, minor: int) -> Path:
+    """A character device node of our own (1, minor: 3 null, 7 full), never the system's."""
+    node = tmp_path / name
+    try:
+        os.mknod(node, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
+    except PermissionError:
+        pytest.skip("making device nodes needs root")
+    return node
+
+
+def test_outputs_refuse_device_nodes_fifos_and_folders(tmp_path: Path, a_run: Path) -> None:
+    """Row 2: `--junit /dev/null`, `/dev/full`, a symlink to /proc/self/fd/1, `plot -o`
+    onto a device: each is refused with one line and stays what it was."""
+    null = device(tmp_path, "null", 3)
+    full = device(tmp_path, "full", 7)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    fd_link = tmp_path / "stdout.xml"
+    fd_link.symlink_to("/proc/self/fd/1")
+    folder = tmp_path / "folder.xml"
+    folder.mkdir()
+    for target in (null, full, fifo, fd_link, folder):
+        for args in (
+            ["stats", a_run, "--junit", target],
+            ["plot", a_run, "-o", target],
+            ["compare", SAMPLES / "fig9.csv", "--methods", "paper", "-o", target],
+        ):
+            result = cli(*args)
+            assert result.exit_code == 2, (args, result.output)
+            line = error_line(result)
+            assert "not a regular file" in line or "is a folder" in line, line
+    assert stat.S_ISCHR(null.stat().st_mode) and stat.S_ISCHR(full.stat().st_mode)
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    assert fd_link.is_symlink() and str(fd_link.readlink()) == "/proc/self/fd/1"
+    assert folder.is_dir() and not any(folder.iterdir())
+
+
+def test_dash_writes_to_standard_output(
+    a_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`-` is standard output: JUnit XML in place of the table, a figure as PNG bytes."""
+    import xml.etree.ElementTree as ET
+
+    monkeypatch.chdir(tmp_path)
+
+    from typer.testing import CliRunner
+
+    from wmr_limit_cli.app import app
+
+    result = cli("stats", a_run, "--junit", "-")
+    assert result.exit_code == 0, result.output
+    assert ET.fromstring(result.stdout).tag in ("testsuite", "testsuites")
+    assert not Path("-").exists()
+    image = CliRunner().invoke(app, ["plot", str(a_run), "-o", "-"], catch_exceptions=False)
+    assert image.exit_code == 0, image.output
+    assert image.stdout_bytes.startswith(b"\x89PNG\r\n\x1a\n")
+    assert not Path("-").exists()
+    refused = cli("compare", SAMPLES / "fig9.csv", "--methods", "paper", "-o", "-")
+    assert refused.exit_code == 2
+    assert "standard output" in error_line(refused)
+    for command in ("stats", "plot"):
+        assert "- for standard output" in " ".join(cli(command, "--help").stdout.split())
+
+
+# -- row 3: same-named logs ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("jobs", [None, "1", "2"])
+def test_same_named_logs_get_distinct_run_folders(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, jobs: str | None
+) -> None:
+    """Row 3: `replay a/fig9.csv b/fig9.csv --out o` (and without --out): two runs."""
+    first = log_copy(tmp_path / "a")
+    second = log_copy(tmp_path / "b")
+    lines = second.read_text().splitlines(keepends=True)
+    second.write_text("".join(lines[: len(lines) // 2]))  # a shorter drive: runs differ
+    extra = [] if jobs is None else ["--jobs", jobs]
+    monkeypatch.chdir(tmp_path)
+    for out in (["--out", str(tmp_path / "o")], []):
+        result = cli("replay", first, second, *out, "-q", *extra)
+        assert result.exit_code == 0, result.output
+        base = tmp_path / "o" if out else tmp_path
+        runs = sorted(p for p in base.iterdir() if p.name.endswith(".wmr"))
+        assert len(runs) == 2, runs
+        inputs = {load_run(r).info["input"]["path"] for r in runs}
+        assert inputs == {str(first), str(second)}
+        ticks = {load_run(r).stats["ticks"] for r in runs}
+        assert len(ticks) == 2
+        for r in runs:
+            shutil.rmtree(r)
+
+
+# -- rows 4 and 14: --force swaps only a complete run; a failed replay leaves nothing ----------
+
+
+def test_failed_replay_with_force_keeps_the_old_run(tmp_path: Path, a_run: Path) -> None:
+    """Row 4 (bad input): the old run is as it was, nothing added."""
+    out = run_copy(a_run, tmp_path / "out")
+    before = folder_sums(out)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,vx,vy,omega\n0.0,1,0,0\n0.1,1,0\n")
+    result = cli("replay", bad, "--out", out, "--force", "-q")
+    assert result.exit_code == 2, result.output
+    assert folder_sums(out) == before
+    assert file_names(out) == set(OUTPUT_FILES)
+
+
+def test_full_disk_during_force_keeps_the_old_run(
+    tmp_path: Path, a_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Row 4 (disk full), by a write that fails half-way through the new run's files."""
+    out = run_copy(a_run, tmp_path / "out")
+    before = folder_sums(out)
+    real = run_module.write_trace_csv
+
+    def full(path: Path, trace: object, chunk: int = 20_000) -> None:
+        real(path, trace, chunk)  # type: ignore[arg-type]
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(run_module, "write_trace_csv", full)
+    result = cli("replay", SAMPLES / "fig9.mcap", "--out", out, "--force", "-q")
+    assert result.exit_code == 2, result.output
+    assert "No space left on device" in error_line(result)
+    assert folder_sums(out) == before
+    assert file_names(out) == set(OUTPUT_FILES)
+
+
+def test_publishing_over_an_old_run_is_all_or_none(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An error among the renames of a new run over an old one puts the old one back."""
+    stage = tmp_path / f"{STAGING_PREFIX}x"
+    stage.mkdir()
+    for name in OUTPUT_FILES:
+        (stage / name).write_text(f"new {name}")
+        (tmp_path / name).write_text(f"old {name}")
+    before = folder_sums(tmp_path)
+    real_replace = Path.replace
+
+    def failing_replace(self: Path, target: Path) -> Path:
+        if self.parent == stage and self.name == "stats.json":
+            raise OSError(28, "No space left on device")
+        return real_replace(self, target)
+
+    monkeypatch.setattr(Path, "replace", failing_replace)
+    with pytest.raises((OSError, WmrLimitError), match="No space"):
+        run_module._publish(stage, tmp_path)
+    assert folder_sums(tmp_path) == before
+    assert {p.name for p in tmp_path.iterdir()} == {*OUTPUT_FILES, stage.name}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_interrupted_force_keeps_the_old_run(long_log: Path, tmp_path: Path, signum: int) -> None:
+    """Row 4 (SIGTERM): --force over a complete run, interrupted while the new one is
+    written: the old run is as it was."""
+    out = tmp_path / "out"
+    first = subprocess.run(command(long_log, out), capture_output=True, check=False)
+    assert first.returncode == 0, first.stderr.decode()
+    before = folder_sums(out)
+    code, sent = signal_when(
+        command(long_log, out, "--force", "--period", "0.02"),
+        lambda: bool(staged_files(out)),
+        signum,
+    )
+    assert sent, "the replay ended without staging its files"
+    assert code == 130, code
+    after = folder_sums(out)
+    assert after == before or load_run(out).info["options"]["period"] == 0.02, after
+    assert file_names(out) == set(OUTPUT_FILES)
+
+
+def test_failed_replay_leaves_no_folder_it_created(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Row 14: an input error leaves neither `<stem>.wmr/` nor the --out folders made."""
+    bad = tmp_path / "logs" / "bad.csv"
+    bad.parent.mkdir()
+    bad.write_text("t,vx,vy,omega\n")
+    monkeypatch.chdir(tmp_path)
+    result = cli("replay", bad, "-q")
+    assert result.exit_code == 2, result.output
+    assert not (tmp_path / "bad.wmr").exists()
+    result = cli("replay", bad, "--out", tmp_path / "a" / "b" / "c", "-q")
+    assert result.exit_code == 2, result.output
+    assert not (tmp_path / "a").exists()
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    result = cli("replay", bad, "--out", existing, "-q")
+    assert result.exit_code == 2
+    assert existing.is_dir()  # not made by the run: stays
+    good = log_copy(tmp_path / "logs", "good.csv")
+    result = cli("replay", good, bad, "--out", tmp_path / "both", "-q", "--jobs", "1")
+    assert result.exit_code == 2
+    assert file_names(tmp_path / "both") == {"good.wmr"}
+
+
+# -- row 5: two processes on one --out --------------------------------------------------------
+
+_AT_THE_BARRIER = """
+import sys, time
+from pathlib import Path
+from wmr_limit_cli.app import main
+ready, go = Path(sys.argv[1]), Path(sys.argv[2])
+ready.touch()
+deadline = time.monotonic() + 60
+while not go.exists() and time.monotonic() < deadline:
+    time.sleep(0.001)
+sys.argv = ["wmr-limit", *sys.argv[3:]]
+main()
+"""
+
+
+def at_the_barrier(tmp_path: Path, runs: list[list[str]]) -> list[subprocess.CompletedProcess[str]]:
+    """Start one process per argument list, let them all go at once, wait for them."""
+    go = tmp_path / "go"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    processes = []
+    for i, args in enumerate(runs):
+        ready = tmp_path / f"ready{i}"
+        processes.append(
+            (
+                ready,
+                subprocess.Popen(
+                    [sys.executable, "-c", _AT_THE_BARRIER, str(ready), str(go), *args],
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                    env=env,
+                ),
+            )
+        )
+    deadline = time.monotonic() + 120
+    while not all(ready.exists() for ready, _ in processes):
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    go.touch()
+    done = []
+    for _, process in processes:
+        out, err = process.communicate(timeout=300)
+        done.append(subprocess.CompletedProcess(process.args, process.returncode, out, err))
+    return done
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("force", [False, True], ids=["fresh", "force"])
+def test_two_processes_on_one_out_do_not_both_succeed(
+    tmp_path: Path, a_run: Path, force: bool
+) -> None:
+    """Row 5: two `replay` processes into one --out at once: one writes its run, the other
+    refuses with one line; the folder holds one complete run."""
+    out = tmp_path / "out"
+    if force:
+        run_copy(a_run, out)
+    logs = [log_copy(tmp_path / "one"), log_copy(tmp_path / "two", "fig9.mcap", "fig9.mcap")]
+    extra = ["--force"] if force else []
+    runs = [["replay", str(log), "--out", str(out), "--period", "0.01", *extra] for log in logs]
+    done = at_the_barrier(tmp_path, runs)
+    codes = sorted(d.returncode for d in done)
+    assert codes == [0, 2], [(d.returncode, d.stderr) for d in done]
+    winner = next(d for d in done if d.returncode == 0)
+    loser = next(d for d in done if d.returncode == 2)
+    lines = [line for line in loser.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("wmr-limit: error: "), loser.stderr
+    assert "another wmr-limit process" in lines[0] or "not empty" in lines[0], lines
+    assert "wrote" not in loser.stdout
+    assert_complete_run(out)
+    assert load_run(out).info["input"]["path"] in winner.stdout
+
+
+# -- row 6: --force deletes only what the tool made -------------------------------------------
+
+
+def test_force_never_deletes_a_folder_named_like_a_staging_folder(tmp_path: Path) -> None:
+    """Row 6: a log inside OUT/.wmr-partial-x/ (and a user's folder of that name) survive."""
+    out = tmp_path / "out"
+    inside = log_copy(out / f"{STAGING_PREFIX}x")
+    notes = out / f"{STAGING_PREFIX}notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("keep me")
+    before = sha(inside)
+    result = cli("replay", inside, "--out", out, "--force", "-q")
+    assert result.exit_code == 0, result.output
+    assert sha(inside) == before
+    assert (notes / "todo.txt").read_text() == "keep me"
+    assert_complete_run_beside(out, {f"{STAGING_PREFIX}x", f"{STAGING_PREFIX}notes"})
+
+
+def assert_complete_run_beside(out: Path, others: set[str]) -> None:
+    assert file_names(out) == {*OUTPUT_FILES, *others}, file_names(out)
+    assert load_run(out).stats["ticks"] > 0
+
+
+def test_force_replaces_only_a_run_the_tool_wrote(tmp_path: Path, a_run: Path) -> None:
+    """A folder holding a commands.csv but no run of wmr-limit is not taken for a run, and a
+    run.json that is a folder is refused; the user's files stay."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "commands.csv").write_text("my own commands\n")
+    result = cli("replay", SAMPLES / "fig9.csv", "--out", out, "--force", "-q")
+    assert result.exit_code == 2, result.output
+    assert "commands.csv" in error_line(result)
+    assert (out / "commands.csv").read_text() == "my own commands\n"
+    run = run_copy(a_run, tmp_path / "run")
+    (run / "run.json").unlink()
+    (run / "run.json").mkdir()
+    result = cli("replay", SAMPLES / "fig9.csv", "--out", run, "--force", "-q")
+    assert result.exit_code == 2, result.output
+    assert "run.json" in error_line(result) and "folder" in error_line(result)
+    assert (run / "run.json").is_dir()
+    other = run_copy(a_run, tmp_path / "other")
+    (other / "notes.txt").write_text("mine")
+    result = cli("replay", SAMPLES / "fig9.mcap", "--out", other, "--force", "-q")
+    assert result.exit_code == 0, result.output
+    assert (other / "notes.txt").read_text() == "mine"
+    assert load_run(other).info["input"]["format"] == "mcap-json"
+
+
+# -- row 7: provenance -------------------------------------------------------------------------
+
+
+def test_run_json_hash_is_of_the_bytes_replayed(tmp_path: Path) -> None:
+    """Row 7: a CSV appended to while it is replayed: run.json's SHA-256 is of what was read,
+    or the run says the file changed."""
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.replay import ReplayOptions
+
+    log = log_copy(tmp_path)
+    read = sha(log)
+    appended: list[bool] = []
+
+    last = log.read_text().splitlines()[-1].split(",")
+    row = ",".join(["29.0", *last[1:]]) + "\n"
+
+    def append_once(done: int, total: int) -> None:
+        if not appended:
+            with log.open("a") as handle:
+                handle.write(row)  # a recorder adds a row while the replay runs
+            appended.append(True)
+
+    request = LogRequest(log, paper_robot(), ReplayOptions())
+    stats = replay_to_folder(request, tmp_path / "out", progress=append_once)
+    assert appended
+    info = load_run(tmp_path / "out").info
+    changed = [w for w in info["warnings"] if "changed while" in w]
+    assert info["input"]["sha256"] == read or changed, info
+    assert changed == [w for w in stats["warnings"] if "changed while" in w]
+    # An unchanged log: the hash is the file's, and no such warning.
+    replay_to_folder(request, tmp_path / "again")
+    info = load_run(tmp_path / "again").info
+    assert info["input"]["sha256"] == sha(log)
+    assert not [w for w in info["warnings"] if "changed while" in w]
+
+
+# -- row 9 and exit codes ---------------------------------------------------------------------
+
+
+def test_broken_pipe_ends_quietly_and_leaves_no_partial_run(tmp_path: Path) -> None:
+    """Row 9: `replay DIR | head -1`: no message, the SIGPIPE status, every run folder left
+    complete or absent."""
+    logs = tmp_path / "logs"
+    for name in ("fig9.csv", "fig9.mcap", "fig9_ros2.mcap"):
+        log_copy(logs, name, name)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    args = [sys.executable, "-m", "wmr_limit_cli.app", "replay", str(logs), "--out", str(out)]
+    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert process.stdout is not None and process.stderr is not None
+    first = process.stdout.readline()
+    process.stdout.close()  # what head does after its line
+    with process.stderr:
+        err = process.stderr.read()
+    code = process.wait(timeout=120)
+    assert first.startswith(str(logs).encode())
+    assert err == b"", err.decode()
+    assert code == 128 + signal.SIGPIPE, code
+    for folder in out.iterdir():
+        assert_complete_run(folder)
+
+
+def test_an_internal_error_has_its_own_exit_code(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bug: one line saying so and where to report it, exit 70; the traceback with
+    WMR_LIMIT_DEBUG=1 or --debug."""
+    import wmr_limit.batch
+
+    def broken(items: object) -> list[Path]:
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(wmr_limit.batch, "find_logs", broken)
+    result = cli("replay", SAMPLES / "fig9.csv")
+    assert result.exit_code == 70, result.output
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("wmr-limit: internal error: ZeroDivisionError: division by zero")
+    assert "report" in lines[0] and "WMR_LIMIT_DEBUG=1" in lines[0]
+    for shown in (
+        cli("replay", SAMPLES / "fig9.csv", env={"WMR_LIMIT_DEBUG": "1"}),
+        cli("--debug", "replay", SAMPLES / "fig9.csv"),
+    ):
+        assert shown.exit_code == 70
+        assert "Traceback (most recent call last)" in shown.stderr
+        assert 'raise ZeroDivisionError("division by zero")' in shown.stderr
+
+
+def test_an_os_error_is_one_line_naming_the_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An OSError the library did not word itself still ends in one line and exit 2."""
+    import errno
+
+    import wmr_limit.batch
+
+    def denied(items: object) -> list[Path]:
+        raise PermissionError(errno.EACCES, "Permission denied", "/srv/bags/x.mcap")
+
+    monkeypatch.setattr(wmr_limit.batch, "find_logs", denied)
+    result = cli("replay", SAMPLES / "fig9.csv")
+    assert result.exit_code == 2, result.output
+    line = error_line(result)
+    assert "/srv/bags/x.mcap" in line and "Permission denied" in line and ";" in line

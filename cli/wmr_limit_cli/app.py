@@ -1,26 +1,40 @@
 """``wmr-limit``: parse, call the library, map its errors to messages and exit codes.
 
-Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
-:class:`~wmr_limit.errors.WmrLimitError`, printed as one line without a traceback);
-130 interrupted (Ctrl-C, SIGTERM).
+Exit codes:
+
+* 0 success;
+* 1 a ``stats`` threshold failed;
+* 2 a usage, input or file-system error: a :class:`~wmr_limit.errors.WmrLimitError` or an
+  :class:`OSError` (full or read-only disk, permissions, standard output on a full device),
+  printed as one line ``wmr-limit: error: <path>: <what>; <what to do>``, no traceback;
+* 70 an internal error, a bug (``EX_SOFTWARE``): one line ``wmr-limit: internal error: ...``
+  saying where to report it; ``--debug`` or ``WMR_LIMIT_DEBUG=1`` prints the traceback too;
+* 130 interrupted (Ctrl-C, SIGTERM);
+* 141 standard output closed early (``wmr-limit replay DIR | head -1``): the work stops as
+  if interrupted, quietly, with the status of a process ended by SIGPIPE.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
 import sys
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
+import wmr_limit
 from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.atomic import os_error_message, output_file
 from wmr_limit.methods import METHODS, Method
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
@@ -40,9 +54,117 @@ from wmr_limit_cli.options import FLAGS
 EXIT_OK = 0
 EXIT_THRESHOLD = 1
 EXIT_INPUT = 2
+EXIT_INTERNAL = 70  # EX_SOFTWARE (sysexits.h)
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 128 + 13  # as a process ended by SIGPIPE
+
+DEBUG_VARIABLE = "WMR_LIMIT_DEBUG"
+STDOUT = "-"
+"""The name that means standard output for ``--junit`` and ``plot -o``."""
+
+# Exceptions of the command-line framework itself (usage errors, exits): never ours to map.
+_FRAMEWORK_ERRORS: tuple[type[BaseException], ...] = (
+    typer.Exit,
+    typer.Abort,
+    next((c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"), typer.Exit),
+)
+
+
+T = TypeVar("T")
+
+
+@contextmanager
+def ending(outcomes: Iterator[T]) -> Iterator[Iterator[T]]:
+    """The block's iterator of outcomes, closed when the block ends: leaving early (a broken
+    pipe, an interrupt) ends the work still going (:func:`wmr_limit.batch.run_parallel`)."""
+    try:
+        yield outcomes
+    finally:
+        close = getattr(outcomes, "close", None)
+        if close is not None:
+            close()
+
+
+class StreamError(Exception):
+    """Writing to standard output failed (``err``: the OSError)."""
+
+    def __init__(self, err: OSError) -> None:
+        super().__init__(str(err))
+        self.err = err
+
+
+def say(text: str = "", *, nl: bool = True) -> None:
+    """Print ``text`` on standard output (a failed write is a :class:`StreamError`)."""
+    try:
+        typer.echo(text, nl=nl)
+    except OSError as err:
+        raise StreamError(err) from err
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device, so that nothing written or flushed later
+    (at exit) fails again and prints a second message."""
+    with suppress(OSError, ValueError, AttributeError):
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, sys.stdout.fileno())
+        finally:
+            os.close(null)
+
+
+def _report_to() -> str:
+    """Where to report a bug: the package's issue tracker, if its metadata names one."""
+    from importlib import metadata
+
+    with suppress(metadata.PackageNotFoundError):
+        urls = metadata.metadata("wmr-limit").get_all("Project-URL") or []
+        for entry in sorted(urls, key=lambda u: not re.search(r"issue|bug|tracker", u, re.I)):
+            return f"at {entry.split(',', 1)[-1].strip()}"
+    return "to the wmr-limit developers (the project's issue tracker)"
+
+
+class _Cli(TyperGroup):
+    """The command group, mapping what escapes a command to a message and an exit code."""
+
+    def invoke(self, ctx: Any) -> Any:  # the framework's Context (typer's or click's)
+        try:
+            return super().invoke(ctx)
+        except _FRAMEWORK_ERRORS:
+            raise
+        except StreamError as caught:
+            _silence_stdout()
+            if caught.err.errno == errno.EPIPE:
+                raise typer.Exit(EXIT_BROKEN_PIPE) from None
+            raise fail(os_error_message(caught.err, "standard output")) from None
+        except WmrLimitError as err:
+            raise fail(err) from err
+        except OSError as err:
+            if err.errno == errno.EPIPE:
+                _silence_stdout()
+                raise typer.Exit(EXIT_BROKEN_PIPE) from None
+            raise fail(os_error_message(err)) from err
+        except MemoryError as err:
+            raise fail(
+                "out of memory; replay fewer ticks at once (a longer --period, a shorter log)"
+                " or run fewer --jobs"
+            ) from err
+        except Exception as err:
+            debug = bool(ctx.params.get("debug")) or bool(os.environ.get(DEBUG_VARIABLE))
+            if debug:
+                traceback.print_exc(file=sys.stderr)
+            first = str(err).splitlines()[0] if str(err) else ""
+            typer.echo(
+                f"wmr-limit: internal error: {type(err).__name__}: {first} (a bug in"
+                f" wmr-limit {wmr_limit.__version__}, not in the input); please report it"
+                f" {_report_to()} with the command line"
+                + ("" if debug else f" and what {DEBUG_VARIABLE}=1 (or --debug) prints"),
+                err=True,
+            )
+            raise typer.Exit(EXIT_INTERNAL) from err
+
 
 app = typer.Typer(
+    cls=_Cli,
     name="wmr-limit",
     help=(
         "Feasible drive commands for wheeled mobile robots with steered wheels.\n\n"
@@ -111,8 +233,15 @@ def replay_options(
 
 
 @app.callback()
-def _root(version: opt.Version = False) -> None:
+def _root(version: opt.Version = False, debug: opt.Debug = False) -> None:
     """Feasible drive commands for wheeled mobile robots with steered wheels."""
+
+
+def check_output(target: Path, option: str, inputs: list[Path], robot: Path | None = None) -> Path:
+    """The path to write an output file to (symbolic links resolved), after refusing one
+    that is an input or not a regular file (:func:`~wmr_limit.io.atomic.output_file`)."""
+    protected = batch.input_paths(inputs) + ([robot] if robot is not None else [])
+    return output_file(target, inputs=protected, option=option)
 
 
 @contextmanager
@@ -155,6 +284,8 @@ def replay(
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
+    if out is not None and str(out) == STDOUT:
+        raise fail("--out -: a run folder cannot go to standard output; give a folder")
     try:
         paths = batch.find_logs(logs)
         model = resolve_robot(robot)
@@ -168,17 +299,21 @@ def replay(
         raise fail(err) from err
     show = len(paths) == 1 and not quiet and sys.stderr.isatty() and not os.environ.get("CI")
     errors = 0
-    with interruptible("; a run that had not finished left no output"):
+    inputs = [robot] if robot is not None else []
+    with interruptible("; a run that had not finished left no output, an earlier run as it was"):
         with progress_bar(f"replay {paths[0].name}" if show else None) as tick:
-            outcomes = batch.replay_all(requests, outs, force=force, jobs=jobs, progress=tick)
+            outcomes = batch.replay_all(
+                requests, outs, force=force, jobs=jobs, progress=tick, inputs=inputs
+            )
             if tick is not None:  # one log: done with its bar before its summary
                 outcomes = iter(list(outcomes))
-        for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
-            if isinstance(outcome, WmrLimitError):
-                error(outcome)
-                errors += 1
-            elif not quiet:
-                typer.echo(summary(str(path), outcome, f"{folder}/"))
+        with ending(outcomes):
+            for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
+                if isinstance(outcome, WmrLimitError):
+                    error(outcome)
+                    errors += 1
+                elif not quiet:
+                    say(summary(str(path), outcome, f"{folder}/"))
     if errors:
         raise typer.Exit(EXIT_INPUT)
 
@@ -209,10 +344,15 @@ def stats(
 
     Example: wmr-limit stats fig9.wmr --max-limited-violations 0 --max-path-deviation 1.0 --junit stats.xml
     """
+    junit_stdout = junit is not None and str(junit) == STDOUT
+    if sum([as_json, as_markdown, junit_stdout]) > 1:
+        raise fail("choose one of --json, --markdown and --junit - (each uses standard output)")
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     try:
         paths = batch.find_runs_or_logs(items)
+        if junit is not None and not junit_stdout:
+            junit = check_output(junit, "junit", paths, robot)
         model = resolve_robot(robot)
         options = replay_options(period, state, servo, method=method)
     except WmrLimitError as err:
@@ -223,19 +363,21 @@ def stats(
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
     errors: list[tuple[str, str]] = []
-    with interruptible():
-        for path, outcome in zip(paths, batch.stats_all(requests, jobs=jobs), strict=True):
+    with interruptible(), ending(batch.stats_all(requests, jobs=jobs)) as outcomes:
+        for path, outcome in zip(paths, outcomes, strict=True):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
                 errors.append((str(path), message(outcome)))
             else:
                 rows.append((str(path), outcome, check_gates(outcome, gate)))
     if as_json:
-        typer.echo(json.dumps({label: s for label, s, _ in rows}, indent=2))
+        say(json.dumps({label: s for label, s, _ in rows}, indent=2))
     elif as_markdown:
-        typer.echo(markdown_table(rows))
+        say(markdown_table(rows))
+    elif junit_stdout:
+        say(junit_xml(rows, errors), nl=False)
     elif rows:
-        typer.echo(text_table(rows))
+        say(text_table(rows))
     if not as_json:  # with --json the warnings are in each log's statistics
         for label, log_stats, _ in rows:
             for warning in log_stats.get("warnings", []):
@@ -243,7 +385,7 @@ def stats(
     failures = [f.message(label) for label, _, fs in rows for f in fs]
     for failure in failures:
         typer.echo(f"wmr-limit: threshold failed: {failure}", err=True)
-    if junit is not None:
+    if junit is not None and not junit_stdout:
         from wmr_limit.io.atomic import atomic_write_text
 
         try:
@@ -278,6 +420,8 @@ def plot(
 
     name = "fig9.png" if region is None else f"region_{region:g}.png"
     try:
+        if output is not None and str(output) != STDOUT:
+            check_output(output, "output", [item], robot)  # before the work
         if batch.is_run_folder(item):
             run = load_run(item)
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
@@ -289,14 +433,25 @@ def plot(
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
         target = output if output is not None else default
+        to_stdout = str(target) == STDOUT
+        if not to_stdout:
+            check_output(target, "output", [item], robot)
         if region is None:
             figure = plotting.fig9(trace_frame(trace), model, title=str(item))
         else:
             figure = plotting.region_figure(model, *region_at(trace, model, region, source))
+        if to_stdout:
+            stream = typer.get_binary_stream("stdout")
+            try:
+                plotting.save_figure(figure, stream)
+                stream.flush()
+            except OSError as err:
+                raise StreamError(err) from err
+            return
         plotting.save_figure(figure, target)
     except WmrLimitError as err:
         raise fail(err) from err
-    typer.echo(f"wrote {target}")
+    say(f"wrote {target}")
 
 
 def parse_methods(text: str) -> list[Method]:
@@ -335,8 +490,14 @@ def compare(
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     chosen = parse_methods(methods)
+    if output is not None and str(output) == STDOUT:
+        raise fail(
+            "-o -: compare prints its table on standard output; give an image file for the figure"
+        )
     try:
         paths = batch.find_logs(logs)
+        if output is not None:
+            check_output(output, "output", paths, robot)
         model = resolve_robot(robot)
         options = replay_options(period, state, servo)
     except WmrLimitError as err:
@@ -345,7 +506,7 @@ def compare(
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
     outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
-    with interruptible():
+    with interruptible(), ending(outcomes):
         for i, (path, outcome) in enumerate(zip(paths, outcomes, strict=True)):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
@@ -355,10 +516,10 @@ def compare(
                 traces = {str(r.method): r.trace for r in outcome if r.trace is not None}
     if as_json:
         document = {log: {str(r.method): r.stats for r in runs} for log, runs in done}
-        typer.echo(json.dumps(document, indent=2))
+        say(json.dumps(document, indent=2))
     elif done:
         rows = compare_rows([(log, str(r.method), r.stats) for log, runs in done for r in runs])
-        typer.echo(format_table(COMPARE_COLUMNS, rows, markdown=as_markdown, left=2))
+        say(format_table(COMPARE_COLUMNS, rows, markdown=as_markdown, left=2))
     if output is not None and traces:
         from wmr_limit import plotting
 
@@ -367,7 +528,10 @@ def compare(
             plotting.save_figure(figure, output)
         except WmrLimitError as err:
             raise fail(err) from err
-        typer.echo(f"wrote {output}", err=as_json)
+        if as_json:
+            typer.echo(f"wrote {output}", err=True)
+        else:
+            say(f"wrote {output}")
     if len(done) < len(paths):
         raise typer.Exit(EXIT_INPUT)
 
@@ -387,9 +551,10 @@ def info(
     from wmr_limit.describe import describe_log
 
     try:
-        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic))
+        text = describe_log(log, resolve_robot(robot), cmd_topic, state_topic)
     except WmrLimitError as err:
         raise fail(err) from err
+    say(text)
 
 
 @app.command(name="robot")
@@ -402,9 +567,10 @@ def robot_command(robot: opt.Robot = None) -> None:
     Example: wmr-limit robot > my_robot.toml
     """
     try:
-        typer.echo(robot_to_toml(resolve_robot(robot)), nl=False)
+        text = robot_to_toml(resolve_robot(robot))
     except WmrLimitError as err:
         raise fail(err) from err
+    say(text, nl=False)
 
 
 @app.command()
@@ -417,7 +583,7 @@ def sample(out: opt.SampleOut = Path("sample_logs")) -> None:
 
     try:
         for path in write_samples(out):
-            typer.echo(f"wrote {path}")
+            say(f"wrote {path}")
     except WmrLimitError as err:
         raise fail(err) from err
 
@@ -427,17 +593,18 @@ def main() -> None:
     try:
         app()
     except SystemExit as done:
-        if done.code != EXIT_INTERRUPTED:
+        if done.code not in (EXIT_INTERRUPTED, EXIT_BROKEN_PIPE):
             raise
-        # Interrupted and handled (outputs cleaned up, workers ended); exit with 130 at once.
-        # os._exit, because a normal exit may turn into death by SIGINT: in CPython an
-        # interrupt that landed inside an exec() of a string (dataclasses does that while a
-        # module is imported) marks itself unhandled even once caught, and the interpreter
-        # obeys that mark at exit; nothing resets it.
+        # Interrupted (or cut off by a closed pipe) and handled (outputs cleaned up, workers
+        # ended); exit at once.  os._exit, because a normal exit may turn into death by
+        # SIGINT: in CPython an interrupt that landed inside an exec() of a string
+        # (dataclasses does that while a module is imported) marks itself unhandled even
+        # once caught, and the interpreter obeys that mark at exit; nothing resets it.  And
+        # the exit handlers of a process pool whose workers were ended fail noisily.
         for stream in (sys.stdout, sys.stderr):
             with suppress(OSError, ValueError):
                 stream.flush()
-        os._exit(EXIT_INTERRUPTED)
+        os._exit(done.code)
 
 
 if __name__ == "__main__":

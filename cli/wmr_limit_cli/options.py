@@ -26,6 +26,8 @@ FLAGS = {
     "force": "--force",
     "strict": "--strict",
     "jobs": "--jobs",
+    "junit": "--junit",
+    "output": "--output",
 }
 
 
@@ -39,6 +41,14 @@ Version = Annotated[
     bool,
     typer.Option(
         "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+    ),
+]
+
+Debug = Annotated[
+    bool,
+    typer.Option(
+        "--debug",
+        help="On an internal error (exit 70), print the traceback too (as WMR_LIMIT_DEBUG=1 does).",
     ),
 ]
 
@@ -123,7 +133,7 @@ RunOut = Annotated[
     typer.Option(
         "--out",
         "-o",
-        help="Run folder (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr).",
+        help="Run folder (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr, same-named logs told apart by their folders). Locked while the run is written.",
         show_default=False,
     ),
 ]
@@ -131,7 +141,12 @@ Timeout = Annotated[
     float, typer.Option("--timeout", help="A command older than this many s counts as zero.")
 ]
 Force = Annotated[
-    bool, typer.Option("--force", "-f", help="Replace the run in an existing, non-empty folder.")
+    bool,
+    typer.Option(
+        "--force",
+        "-f",
+        help="Replace the run in an existing, non-empty folder, once the new run is complete (a failed run leaves the old one); other files in it are kept.",
+    ),
 ]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")]
 
@@ -152,7 +167,9 @@ StatsMarkdown = Annotated[
 Junit = Annotated[
     Path | None,
     typer.Option(
-        "--junit", help="Also write JUnit XML to FILE (one test case per log).", show_default=False
+        "--junit",
+        help="Also write JUnit XML to FILE (one test case per log); - for standard output (then in place of the table).",
+        show_default=False,
     ),
 ]
 MaxInfeasibleFraction = Annotated[
@@ -194,7 +211,7 @@ Image = Annotated[
     typer.Option(
         "--output",
         "-o",
-        help="Image file; PNG, SVG or PDF by suffix (default: <run>/fig9.png, or <stem>_fig9.png).",
+        help="Image file; PNG, SVG or PDF by suffix (default: <run>/fig9.png, or <stem>_fig9.png); - for standard output (PNG).",
         show_default=False,
     ),
 ]
@@ -221,7 +238,7 @@ CompareImage = Annotated[
     typer.Option(
         "--output",
         "-o",
-        help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log.",
+        help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log (a file: standard output holds the table).",
         show_default=False,
     ),
 ]

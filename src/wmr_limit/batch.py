@@ -15,7 +15,9 @@ What ``wmr-limit replay``, ``stats`` and ``compare`` do, as functions::
 * Finding logs: :func:`find_logs` (files, globs, rosbag2 folders, folders of logs);
   :func:`find_runs_or_logs` also keeps run folders (:func:`is_run_folder`) as they are.
 * Naming run folders: :func:`out_dirs`, :func:`default_out_dir`; :func:`prepare_out_dir`
-  checks that a folder may receive a run.
+  checks that a folder may receive a run, :func:`claim_out_dir` holds it for one (created,
+  locked against other processes, removed again if the run fails); :func:`input_paths` is
+  what an output may not replace.
 * One log: :class:`LogRequest` says how to open and replay it; :func:`replay_to_folder`,
   :func:`load_or_replay_stats` and :func:`compare_methods` are the work on it, built on
   :func:`replay_request` and :func:`replay_log`.
@@ -35,11 +37,13 @@ front end may show its own spelling (the CLI: ``--force``, ``--out``).
 from __future__ import annotations
 
 import dataclasses
+import errno
 import glob
 import multiprocessing
 import os
-import shutil
 import signal
+import stat
+import sys
 import threading
 import time
 from collections import Counter
@@ -56,15 +60,20 @@ from typing import NoReturn, TypeVar
 import pandas as pd
 
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
+from wmr_limit.io.atomic import file_kind, is_inside, os_error_message, real_path
 from wmr_limit.io.base import LogReader
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
     OUTPUT_FILES,
-    STAGING_PREFIX,
+    file_sha256,
+    input_state,
     is_run_folder,
+    is_staging_folder,
+    is_tool_run,
     load_run,
+    remove_staging_folder,
     trace_frame,
     write_run,
 )
@@ -74,11 +83,13 @@ __all__ = [
     "LOG_SUFFIXES",
     "LogRequest",
     "MethodRun",
+    "claim_out_dir",
     "compare_all",
     "compare_methods",
     "default_out_dir",
     "find_logs",
     "find_runs_or_logs",
+    "input_paths",
     "is_run_folder",
     "load_or_replay_stats",
     "open_request",
@@ -162,74 +173,308 @@ def default_out_dir(log: Path) -> Path:
 
 
 def out_dirs(logs: Sequence[Path], out: Path | None = None) -> list[Path]:
-    """The run folder of each log.
+    """The run folder of each log, a distinct one for every log.
 
-    Each log gets :func:`default_out_dir`, or ``<name>.wmr`` when another log of ``logs``
-    shares its stem (``fig9.mcap`` and ``fig9.csv``: ``fig9.mcap.wmr`` and ``fig9.csv.wmr``).
-    They are in the current folder without ``out``, and in ``out`` with several logs; one log
-    with ``out`` goes into ``out`` itself.
+    Each log gets :func:`default_out_dir`; logs that would share a name get longer ones:
+    first ``<name>.wmr`` (``fig9.mcap`` and ``fig9.csv``: ``fig9.mcap.wmr`` and
+    ``fig9.csv.wmr``), then the names of the folders they are in, nearest last
+    (``a/fig9.csv`` and ``b/fig9.csv``: ``a_fig9.csv.wmr`` and ``b_fig9.csv.wmr``), and where
+    even that cannot tell them apart, a number (``-2``).  They are in the current folder
+    without ``out``, and in ``out`` with several logs; one log with ``out`` goes into ``out``
+    itself.  The names depend on the logs only, never on how many run at once.
 
     Raises:
-        OutputError: two logs would get the same folder (the same name in two folders, or one
-            log given twice).
+        OutputError: one log is given twice (the same file, symbolic links resolved).
     """
-    names = [default_out_dir(log) for log in logs]
-    stems = Counter(names)
-    names = [
-        Path(f"{log.name}.wmr") if stems[name] > 1 else name
-        for log, name in zip(logs, names, strict=True)
-    ]
-    if out is not None:
-        names = [out] if len(logs) == 1 else [out / name for name in names]
     first: dict[Path, Path] = {}
-    for log, folder in zip(logs, names, strict=True):
-        if folder in first and first[folder] == log:
+    for log in logs:
+        key = real_path(log)
+        if key in first:
             raise OutputError(f"{log}: given twice; give each log once")
-        if folder in first:
-            raise OutputError(
-                f"{folder}: both {first[folder]} and {log} would write their run here;"
-                " replay them separately, each with its own `out`"
-            )
-        first[folder] = log
+        first[key] = log
+    names = [Path(name) for name in _distinct_names(logs)]
+    if out is not None:
+        return [out] if len(logs) == 1 else [out / name for name in names]
     return names
 
 
+def _distinct_names(logs: Sequence[Path]) -> list[str]:
+    """Run-folder names for ``logs`` (distinct real paths), each as short as it can be."""
+    parents = [real_path(log).parent.parts[1:] for log in logs]  # without the root
+    levels = [0] * len(logs)
+
+    def name(i: int) -> str:
+        log, level = logs[i], levels[i]
+        if level == 0:
+            return default_out_dir(log).name
+        folders = parents[i][len(parents[i]) - (level - 1) :] if level > 1 else ()
+        return "_".join([*folders, f"{log.name}.wmr"])
+
+    while True:
+        names = [name(i) for i in range(len(logs))]
+        counts = Counter(names)
+        clashing = [i for i, n in enumerate(names) if counts[n] > 1]
+        if not clashing:
+            return names
+        longer = [i for i in clashing if levels[i] < 1 + len(parents[i])]
+        if not longer:
+            break
+        for i in longer:
+            levels[i] += 1
+    taken = set(names)
+    seen: Counter[str] = Counter()
+    for i in clashing:
+        seen[names[i]] += 1
+        if seen[names[i]] > 1:
+            stem = names[i].removesuffix(".wmr")
+            number = seen[names[i]]
+            while f"{stem}-{number}.wmr" in taken:
+                number += 1
+            names[i] = f"{stem}-{number}.wmr"
+            taken.add(names[i])
+    return names
+
+
+def input_paths(items: Iterable[Path]) -> list[Path]:
+    """What an output must not replace, for the logs and run folders a command reads: a
+    file itself, a rosbag2 (or any) folder whole, but of a run folder only its run's files
+    (a figure may be written into a run folder, its ``run.json`` may not be replaced)."""
+    protected: list[Path] = []
+    for item in items:
+        if is_run_folder(item):
+            protected += [item / name for name in OUTPUT_FILES]
+        else:
+            protected.append(item)
+    return protected
+
+
+_LOCK_FILE = ".wmr-lock"
+"""The lock where a folder cannot be locked itself (no flock: Windows, some network file
+systems): a file made with exclusive creation, removed when the run ends."""
+
+
 def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
-    """Check that ``out`` may receive a run, and clear an earlier run's files under ``force``.
+    """Check that ``out`` may receive a run; nothing is changed (:func:`claim_out_dir`
+    checks, creates and locks).
+
+    ``out`` may not be an input or inside an input folder, nor hold an input under the name
+    of a run's file (symbolic links resolved, hard links found).  An existing ``out`` must be
+    an empty folder, or, with ``force``, one whose run files (if any) are regular files of a
+    run this tool wrote (:func:`~wmr_limit.run.is_tool_run`); other files in it are kept.
 
     Raises:
-        OutputError: ``out`` is an input or inside one, is a file, or holds files and
-            ``force`` is not set.
+        OutputError: any of that does not hold, or ``out`` cannot be examined.
     """
-    target = out.resolve()
+    target = real_path(out)
     for log in inputs:
-        source = log.resolve()
-        if target == source or (source.is_dir() and target.is_relative_to(source)):
+        source = real_path(log)
+        if target == source or (source.is_dir() and is_inside(target, source)):
             raise OutputError(
                 f"{out}: the output folder is the input or inside it; choose another `out`"
             )
         for name in OUTPUT_FILES:
-            if (target / name) == source:
+            if _same_file(target / name, source):
                 raise OutputError(
                     f"{out}: writing {name} would overwrite the input {log}; choose another `out`"
                 )
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; choose another `out`")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise OutputError(
-                f"{out}: folder exists and is not empty; pass `force` to replace its run,"
-                " or choose another `out`"
-            )
-        # run.json first: stopped half-way, the folder is plainly an incomplete run.
-        for name in reversed(OUTPUT_FILES):
-            (out / name).unlink(missing_ok=True)
-        for stale in out.glob(f"{STAGING_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        mode = out.stat().st_mode
+    except FileNotFoundError:
+        return
     except OSError as err:
-        raise OutputError(f"{out}: cannot create the output folder: {err.strerror}") from err
+        raise OutputError(os_error_message(err, out, what="cannot use the output folder")) from err
+    if not stat.S_ISDIR(mode):
+        raise OutputError(
+            f"{out}: exists and is {file_kind(mode)}, not a folder; choose another `out`"
+        )
+    try:
+        entries = [entry.name for entry in out.iterdir() if entry.name != _LOCK_FILE]
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot list the output folder")) from err
+    if not entries:
+        return
+    if not force:
+        raise OutputError(
+            f"{out}: folder exists and is not empty; pass `force` to replace its run,"
+            " or choose another `out`"
+        )
+    present = [name for name in OUTPUT_FILES if name in entries]
+    for name in present:
+        mode = (out / name).lstat().st_mode
+        if not stat.S_ISREG(mode):
+            raise OutputError(
+                f"{out / name}: is {file_kind(mode)}, not a file of a run; `force` replaces only"
+                " the files of a run: move it away, or choose another `out`"
+            )
+    if present and not is_tool_run(out):
+        raise OutputError(
+            f"{out}: holds {', '.join(present)} but no run.json written by wmr-limit, so"
+            " `force` does not replace them; move them away, or choose another `out`"
+        )
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a == b:
+        return True
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+@contextmanager
+def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator[None]:
+    """Hold ``out`` for one run: check it (:func:`prepare_out_dir`), create it (and any
+    missing parents), lock it, check it again under the lock, and with ``force`` clear the
+    tool's stale staging folders (never one holding an input, never a folder without the
+    tool's marker).
+
+    The lock is exclusive: a second process (or worker) that claims the same folder while
+    the first holds it gets an :class:`~wmr_limit.errors.OutputError` at once, so two runs
+    never both write one folder.  It is held until the block ends, and released by the
+    operating system if the process dies.  When the block raises (a bad log, an interrupt,
+    a full disk), the folders the claim created are removed again (if empty).
+
+    Raises:
+        OutputError: ``out`` may not receive a run, cannot be created, or is claimed.
+    """
+    prepare_out_dir(out, inputs, force=force)
+    created = _make_folders(out)
+    with _locked(out):
+        try:
+            prepare_out_dir(out, inputs, force=force)  # as it is now that it is ours
+            if force:
+                _clear_stale_staging(out, inputs)
+            yield
+        except BaseException:
+            _remove_folders(created)
+            raise
+
+
+def _make_folders(out: Path, attempts: int = 3) -> list[Path]:
+    """Create ``out`` and its missing parents; the folders created, outermost first.
+
+    A parent that vanishes meanwhile (another run of the same command made it, failed and
+    removed it again) is made again, up to ``attempts`` times.
+    """
+    missing: list[Path] = []
+    folder = out
+    while not os.path.lexists(folder) and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    created: list[Path] = []
+    for folder in reversed(missing):
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue  # made meanwhile by another process: not ours
+        except FileNotFoundError as err:
+            _remove_folders(created)
+            if attempts > 1:
+                return _make_folders(out, attempts - 1)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        except OSError as err:
+            _remove_folders(created)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        created.append(folder)
+    return created
+
+
+def _remove_folders(created: Sequence[Path]) -> None:
+    """Remove the folders a claim created, innermost first, each only if it is empty."""
+    for folder in reversed(created):
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+
+
+def _clear_stale_staging(out: Path, inputs: Sequence[Path]) -> None:
+    """Remove the tool's staging folders a killed run left in ``out`` (under the lock, so
+    none is in use), except any that holds an input."""
+    sources = [real_path(log) for log in inputs]
+    try:
+        entries = list(out.iterdir())
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot list the output folder")) from err
+    for entry in entries:
+        if not is_staging_folder(entry):
+            continue
+        folder = real_path(entry)
+        if any(is_inside(source, folder) for source in sources):
+            continue
+        remove_staging_folder(entry)
+
+
+def _busy(out: Path, detail: str = "") -> OutputError:
+    return OutputError(
+        f"{out}: another wmr-limit process is writing a run into this folder{detail}; wait"
+        " until it ends, or choose another `out`"
+    )
+
+
+@contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """An exclusive lock on the folder ``out`` while the block runs (see
+    :func:`claim_out_dir`): flock on the folder itself, else a lock file."""
+    if sys.platform == "win32":
+        with _lock_file(out):
+            yield
+        return
+    import fcntl
+
+    try:
+        descriptor = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot open the output folder")) from err
+    try:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise _busy(out) from None
+        except OSError as err:
+            if err.errno not in (errno.EBADF, errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
+                raise OutputError(os_error_message(err, out, what="cannot lock it")) from err
+            with _lock_file(out):  # a file system without flock on folders (NFS)
+                yield
+            return
+        try:  # the folder may have been removed (a failed run) or replaced meanwhile
+            same = os.path.samestat(os.fstat(descriptor), out.stat())
+        except FileNotFoundError:
+            same = False
+        if not same:
+            raise OutputError(
+                f"{out}: the folder was removed or replaced while this run started; run it again"
+            )
+        yield
+    finally:
+        os.close(descriptor)  # releases the lock
+
+
+@contextmanager
+def _lock_file(out: Path) -> Iterator[None]:
+    lock = out / _LOCK_FILE
+    try:
+        descriptor = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        raise _busy(out, f" (if none is, delete {lock})") from None
+    except OSError as err:
+        raise OutputError(os_error_message(err, lock, what="cannot make the lock file")) from err
+    try:
+        os.write(descriptor, f"{os.getpid()}\n".encode())
+    except OSError as err:
+        lock.unlink(missing_ok=True)
+        raise OutputError(os_error_message(err, lock, what="cannot write the lock file")) from err
+    finally:
+        os.close(descriptor)
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
 
 
 # -- one log ----------------------------------------------------------------------------------
@@ -305,13 +550,43 @@ def replay_request(
 
 
 def replay_to_folder(
-    request: LogRequest, out: Path, *, force: bool = False, progress: Progress | None = None
+    request: LogRequest,
+    out: Path,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    inputs: Sequence[Path] = (),
 ) -> LogStats:
-    """Replay one log and write its run folder ``out`` (:func:`prepare_out_dir`,
-    :func:`~wmr_limit.run.write_run`); the statistics."""
-    prepare_out_dir(out, [request.log], force=force)
-    reader, result, stats = replay_request(request, progress=progress)
-    write_run(out, request.log, reader, result, stats)
+    """Replay one log and write its run folder ``out``; the statistics.
+
+    ``out`` is held for the run (:func:`claim_out_dir`: checked against the log and
+    ``inputs``, the other files the command reads; created; locked); with ``force`` an
+    earlier run in it is replaced only once the new one is complete
+    (:func:`~wmr_limit.run.write_run`), and a failure leaves it as it was and removes any
+    folder the run created.  The log's SHA-256 in ``run.json`` is of the bytes replayed:
+    should the log change while it is read (a recorder still writing it), the run warns so.
+
+    Raises:
+        WmrLimitError: the log cannot be read, or ``out`` cannot receive the run.
+    """
+    with claim_out_dir(out, [request.log, *inputs], force=force):
+        before = input_state(request.log)
+        reader, result, stats = replay_request(request, progress=progress)
+        try:
+            digest = file_sha256(request.log)
+        except OSError as err:
+            raise LogReadError(
+                f"cannot read the log again to hash it: {err.strerror}", path=request.log
+            ) from err
+        if input_state(request.log) != before:
+            changed = (
+                "the log changed while it was read (a recorder still writing it?): run.json's"
+                " SHA-256 is of the file as it was afterwards, not of the bytes replayed;"
+                " replay it again once it is complete"
+            )
+            result.warnings.append(changed)
+            stats["warnings"] = [*stats.get("warnings", []), changed]
+        write_run(out, request.log, reader, result, stats, input_sha256=digest)
     return stats
 
 
@@ -364,23 +639,31 @@ def replay_all(
     force: bool = False,
     jobs: int | None = None,
     progress: Progress | None = None,
+    inputs: Sequence[Path] = (),
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`replay_to_folder` of each request into the folder of ``outs`` at its index
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
-    ``progress`` is for a single request only (several run in other processes).
+    Every run folder is checked against every request's log and ``inputs`` (the other files
+    read, such as the robot file).  ``progress`` is for a single request only (several run
+    in other processes).
     """
     if progress is not None and len(requests) > 1:
         raise ValueError("progress is reported for a single request only")
-    work = partial(_replay_pair, force=force, progress=progress)
+    protected = (*(request.log for request in requests), *inputs)
+    work = partial(_replay_pair, force=force, progress=progress, inputs=protected)
     pairs = list(zip(requests, outs, strict=True))
     return run_parallel(work, pairs, jobs=jobs, label=lambda pair: pair[0].log)
 
 
 def _replay_pair(
-    pair: tuple[LogRequest, Path], *, force: bool, progress: Progress | None
+    pair: tuple[LogRequest, Path],
+    *,
+    force: bool,
+    progress: Progress | None,
+    inputs: Sequence[Path],
 ) -> LogStats:
-    return replay_to_folder(*pair, force=force, progress=progress)
+    return replay_to_folder(*pair, force=force, progress=progress, inputs=inputs)
 
 
 def stats_all(

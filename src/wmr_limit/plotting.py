@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 import pandas as pd
@@ -32,7 +32,7 @@ from matplotlib.patches import Polygon
 from numpy.typing import NDArray
 
 from wmr_limit.errors import OutputError
-from wmr_limit.io.atomic import atomic_path
+from wmr_limit.io.atomic import atomic_path, os_error_message
 from wmr_limit.kinematics import unit_to_icr_point
 from wmr_limit.limiter import StepResult
 from wmr_limit.region import BorderCircle, Region, RegionPiece
@@ -755,17 +755,26 @@ def compare_figure(
     return fig
 
 
-def save_figure(fig: Figure, path: Path) -> None:
-    """Write ``fig`` to ``path`` atomically, in the format its suffix names.
+def save_figure(fig: Figure, path: Path | BinaryIO, *, fmt: str = "png") -> None:
+    """Write ``fig`` to ``path`` atomically, in the format its suffix names; or to a binary
+    stream (standard output) in ``fmt`` (a :data:`FIGURE_FORMATS` value).
 
     Raises:
-        OutputError: the suffix is not one of :data:`FIGURE_FORMATS`, or the file cannot be
-            written.
+        OutputError: the suffix is not one of :data:`FIGURE_FORMATS`, ``path`` is not a
+            regular file (a device, a FIFO, a folder), or the file cannot be written.
+        OSError: the stream cannot be written (the caller words it).
     """
+    if not isinstance(path, str | Path):
+        if fmt not in FIGURE_FORMATS.values():
+            known = ", ".join(FIGURE_FORMATS.values())
+            raise OutputError(f"cannot write a figure as '{fmt}'; use one of {known}")
+        dpi = _PNG_DPI if fmt == "png" else "figure"
+        fig.savefig(path, format=fmt, dpi=dpi, metadata=_METADATA[fmt])
+        return
     path = Path(path)
     suffix = path.suffix.lower()
-    fmt = FIGURE_FORMATS.get(suffix)
-    if fmt is None:
+    chosen = FIGURE_FORMATS.get(suffix)
+    if chosen is None:
         raise OutputError(
             f"{path}: cannot write a figure with suffix '{path.suffix}';"
             f" use one of {', '.join(FIGURE_FORMATS)}"
@@ -774,9 +783,9 @@ def save_figure(fig: Figure, path: Path) -> None:
         with atomic_path(path) as temporary:
             fig.savefig(
                 temporary,
-                format=fmt,
-                dpi=_PNG_DPI if fmt == "png" else "figure",
-                metadata=_METADATA[fmt],
+                format=chosen,
+                dpi=_PNG_DPI if chosen == "png" else "figure",
+                metadata=_METADATA[chosen],
             )
     except OSError as err:
-        raise OutputError(f"{path}: cannot write figure: {err}") from err
+        raise OutputError(os_error_message(err, path, what="cannot write the figure")) from err

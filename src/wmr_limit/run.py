@@ -9,21 +9,26 @@ A run folder holds
 * ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
   ``"status": "complete"``, written last.
 
-Files are written into a hidden staging folder and renamed into place when all are complete,
-``run.json`` last; an interrupted run leaves nothing.  Replacing a run
-(:func:`wmr_limit.batch.prepare_out_dir` with ``force``) first removes the files of the earlier
-one, so runs never mix: a folder without ``run.json`` is incomplete.  Replaying logs into run
-folders is :mod:`wmr_limit.batch`'s.
+Files are written into a hidden staging folder (``.wmr-partial-*``, marked as the tool's by a
+:data:`STAGING_MARKER` file inside) and renamed into place when all are complete, ``run.json``
+last; an interrupted or failed run leaves nothing.  A new run over an earlier one swaps them
+only once the new one is complete: the earlier run's files move aside into a staging folder
+of their own (``run.json`` first), the new ones move in (``run.json`` last), and the earlier
+ones are deleted; an error on the way puts the earlier run back.  Runs never mix: a folder
+without ``run.json`` is incomplete.  Replaying logs into run folders (checking, creating and
+locking the folder) is :mod:`wmr_limit.batch`'s.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import math
-import shutil
+import os
 import signal
+import stat
 import tempfile
 import threading
 import tomllib
@@ -38,7 +43,7 @@ import pandas as pd
 
 from wmr_limit import __version__
 from wmr_limit.errors import LogReadError, OutputError
-from wmr_limit.io.atomic import atomic_path, atomic_write_text
+from wmr_limit.io.atomic import atomic_path, atomic_write_text, file_kind, os_error_message
 from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
@@ -50,10 +55,17 @@ from wmr_limit.trace import FloatArray, Trace, trace_columns
 
 __all__ = [
     "OUTPUT_FILES",
+    "STAGING_MARKER",
+    "STAGING_PREFIX",
     "RunFolder",
+    "file_sha256",
+    "input_state",
     "is_run_folder",
+    "is_staging_folder",
+    "is_tool_run",
     "load_run",
     "region_at",
+    "remove_staging_folder",
     "trace_frame",
     "write_run",
 ]
@@ -62,17 +74,116 @@ OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run
 """The files of a run folder, in the order they are put in place (``run.json`` last)."""
 
 STAGING_PREFIX = ".wmr-partial-"
+"""The name of every staging folder starts so (a hidden folder inside the run folder)."""
+
+STAGING_MARKER = ".wmr-limit-staging"
+"""The file inside a staging folder that makes it the tool's: a folder named like one but
+without it (a user's) is never taken for one, never emptied, never removed."""
+
+_MARKER_TEXT = (
+    "wmr-limit writes a run here, then moves its files into the folder above; once no\n"
+    "wmr-limit process runs, this folder is garbage ('wmr-limit replay --force' removes it).\n"
+)
+
+
+def _input_files(path: Path) -> list[Path]:
+    return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
 
 
 def file_sha256(path: Path) -> str:
     """SHA-256 of a file, or of a folder's files in name order (a rosbag2 folder)."""
     digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for file in files:
+    for file in _input_files(path):
         with file.open("rb") as handle:
             for block in iter(lambda: handle.read(1 << 20), b""):
                 digest.update(block)
     return digest.hexdigest()
+
+
+def input_state(path: Path) -> tuple[tuple[object, ...], ...]:
+    """What changes when a log (each file of a rosbag2 folder) is written to: its files'
+    sizes, modification and change times, and identities.  Equal before a replay and after
+    the hash: the hash is of the bytes replayed.  Never raises (a file that cannot be
+    examined shows as its error)."""
+    try:
+        files = _input_files(path)
+    except OSError as err:
+        return ((str(path), err.errno),)
+    state: list[tuple[object, ...]] = []
+    for file in files:
+        try:
+            info = file.stat()
+        except OSError as err:
+            state.append((str(file), err.errno))
+            continue
+        state.append(
+            (str(file), info.st_size, info.st_mtime_ns, info.st_ctime_ns, info.st_ino, info.st_dev)
+        )
+    return tuple(state)
+
+
+def make_staging_folder(out: Path) -> Path:
+    """A new staging folder in ``out``, marked as the tool's (:data:`STAGING_MARKER`)."""
+    stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+    try:
+        (stage / STAGING_MARKER).write_text(_MARKER_TEXT, encoding="utf-8")
+    except BaseException:
+        with contextlib.suppress(OSError):
+            (stage / STAGING_MARKER).unlink(missing_ok=True)
+            stage.rmdir()
+        raise
+    return stage
+
+
+def is_staging_folder(path: Path) -> bool:
+    """Whether ``path`` is one of the tool's staging folders: named ``.wmr-partial-*``, a
+    real folder (not a link), holding the :data:`STAGING_MARKER` file."""
+    return (
+        path.name.startswith(STAGING_PREFIX)
+        and not path.is_symlink()
+        and path.is_dir()
+        and (path / STAGING_MARKER).is_file()
+    )
+
+
+def _tool_file(name: str) -> bool:
+    """Whether a name in a staging folder is one the tool writes there: a run file, an
+    atomic write's temporary (``.<name>.*.tmp``), the marker."""
+    temporary = name.startswith(".") and name.endswith(".tmp")
+    return name in OUTPUT_FILES or name == STAGING_MARKER or temporary
+
+
+def remove_staging_folder(path: Path) -> bool:
+    """Remove a staging folder (:func:`is_staging_folder`) and the files the tool writes in
+    it; True once it is gone.  A folder that holds anything else (not the tool's) is left
+    as it is, whole."""
+    if not is_staging_folder(path):
+        return False
+    try:
+        entries = list(path.iterdir())
+        if not all(_tool_file(e.name) and stat.S_ISREG(e.lstat().st_mode) for e in entries):
+            return False
+        for entry in sorted(entries, key=lambda e: e.name == STAGING_MARKER):  # marker last
+            entry.unlink(missing_ok=True)
+        path.rmdir()
+    except OSError:
+        return False
+    return True
+
+
+def is_tool_run(folder: Path) -> bool:
+    """Whether ``folder`` holds a run this tool wrote: a ``run.json`` of wmr-limit's, or
+    (a swap of runs stopped half-way by a kill) one of its staging folders."""
+    try:
+        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        if isinstance(info, dict) and info.get("tool") == "wmr-limit":
+            return True
+    except (OSError, ValueError):
+        pass
+    try:
+        return any(is_staging_folder(entry) for entry in folder.iterdir())
+    except OSError:
+        return False
 
 
 def _options_dict(options: ReplayOptions) -> dict[str, Any]:
@@ -144,36 +255,113 @@ def write_run(
     stats: LogStats,
     *,
     extra: dict[str, Any] | None = None,
+    input_sha256: str | None = None,
 ) -> None:
-    """Write a run folder (see the module docstring).
+    """Write a run folder (see the module docstring) into the existing folder ``out``.
 
     Every file is first written into a hidden staging folder inside ``out``; only when all
-    are complete are they renamed into place, ``run.json`` last.  An interruption (Ctrl-C,
-    SIGTERM, an error) removes the staging folder, so no output of the unfinished run appears.
-    The renames happen all or none: SIGINT and SIGTERM are held back while they run (a
-    signal that comes then is handled after the last, so the run is complete), and an error
-    among them takes back the files already moved.
+    are complete are they renamed into place, ``run.json`` last, over an earlier run's
+    (which is put aside first and deleted after).  An interruption (Ctrl-C, SIGTERM, an
+    error) removes the staging folder, so no output of the unfinished run appears and an
+    earlier run stays as it was.  The renames happen all or none: SIGINT and SIGTERM are held
+    back while they run (a signal that comes then is handled after the last, so the run is
+    complete), and an error among them takes back the files already moved.
+
+    Args:
+        input_sha256: the SHA-256 of the bytes replayed, when the caller took it (and made
+            sure the log did not change meanwhile); None: hash ``log`` now.
+
+    Raises:
+        OutputError: a file cannot be written (full, read-only, ...), or an earlier run's
+            file is not a regular file; ``out`` is then as it was.
+        LogReadError: ``log`` cannot be read to hash it.
     """
-    stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+    if input_sha256 is None:
+        try:
+            input_sha256 = file_sha256(log)
+        except OSError as err:
+            raise LogReadError(f"cannot read the log to hash it: {err.strerror}", path=log) from err
+    stage: Path | None = None
     try:
-        _write_files(stage, log, reader, result, stats, extra)
+        stage = make_staging_folder(out)
+        _write_files(stage, log, reader, result, stats, extra, input_sha256)
         with _signals_deferred():
             _publish(stage, out)
+    except OutputError as err:
+        if isinstance(err.__cause__, OSError):
+            raise OutputError(_write_failed(err.__cause__, out)) from err.__cause__
+        raise
+    except OSError as err:
+        raise OutputError(_write_failed(err, out)) from err
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            remove_staging_folder(stage)
+
+
+def _write_failed(err: OSError, out: Path) -> str:
+    return os_error_message(err, out, what="cannot write the run") + (
+        " (an earlier run in the folder is kept as it was)"
+    )
 
 
 def _publish(stage: Path, out: Path) -> None:
-    """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
-    moved: list[Path] = []
+    """Rename the staged files into ``out``, ``run.json`` last; all of them or none.
+
+    An earlier run's files first move into a staging folder of their own (``run.json``
+    first: from then on the folder is plainly incomplete), and are deleted once the new run
+    is in place; an error on the way takes the new files back out and the earlier ones back
+    in.  (A kill half-way leaves the earlier files in that folder, which ``--force`` then
+    clears.)
+
+    Raises:
+        OSError: a rename failed (everything is back as it was).
+        OutputError: an earlier run's file is not a regular file (nothing was moved), or
+            taking back failed (the message says where the earlier files are).
+    """
+    earlier = [name for name in OUTPUT_FILES if os.path.lexists(out / name)]
+    for name in earlier:
+        mode = (out / name).lstat().st_mode
+        if not stat.S_ISREG(mode):
+            raise OutputError(
+                f"{out / name}: is {file_kind(mode)}, not a file of a run; move it away, or"
+                " write the run elsewhere"
+            )
+    aside = make_staging_folder(out) if earlier else None
+    put_aside: list[str] = []
+    moved_in: list[str] = []
     try:
+        for name in sorted(earlier, key=lambda n: n != "run.json"):  # run.json first
+            assert aside is not None
+            (out / name).replace(aside / name)
+            put_aside.append(name)
         for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
             (stage / name).replace(out / name)
-            moved.append(out / name)
-    except BaseException:
-        for path in moved:
-            path.unlink(missing_ok=True)
+            moved_in.append(name)
+    except BaseException as err:
+        _take_back(out, aside, moved_in, put_aside, err)
         raise
+    if aside is not None:
+        remove_staging_folder(aside)
+
+
+def _take_back(
+    out: Path, aside: Path | None, moved_in: list[str], put_aside: list[str], err: BaseException
+) -> None:
+    """Undo a part-done :func:`_publish`: the new files out, the earlier ones back
+    (``run.json`` last)."""
+    try:
+        for name in moved_in:
+            (out / name).unlink(missing_ok=True)
+        for name in reversed(put_aside):
+            assert aside is not None
+            (aside / name).replace(out / name)
+    except OSError as failed:
+        raise OutputError(
+            f"{out}: {os_error_message(failed, what='cannot put the earlier run back')}; its"
+            f" files are in {aside}: move them back into {out}"
+        ) from err
+    if aside is not None:
+        remove_staging_folder(aside)
 
 
 @contextmanager
@@ -235,6 +423,7 @@ def _write_files(
     result: ReplayResult,
     stats: LogStats,
     extra: dict[str, Any] | None,
+    input_sha256: str,
 ) -> None:
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
@@ -267,7 +456,7 @@ def _write_files(
     run_info = {
         "tool": "wmr-limit",
         "version": __version__,
-        "input": {"path": str(log), "format": reader.format, "sha256": file_sha256(log)},
+        "input": {"path": str(log), "format": reader.format, "sha256": input_sha256},
         "command_topic": reader.command_topic,
         "command_type": reader.command_type,
         "robot": robot_to_toml(result.robot),

@@ -134,15 +134,18 @@ def test_replay_bad_option_values_are_exit_2() -> None:
     assert "--timeout must be a positive number of seconds" in one_line_error(result)
 
 
-def test_replay_refuses_two_logs_for_one_folder(tmp_path: Path) -> None:
+def test_replay_gives_same_named_logs_their_own_folders(tmp_path: Path) -> None:
+    """(Issue 11: two logs named alike were refused; now each gets a folder named by its
+    folder.)"""
     other = tmp_path / "other"
     other.mkdir()
     shutil.copyfile(SAMPLES / "fig9.csv", other / "fig9.csv")
     result = invoke("replay", SAMPLES / "fig9.csv", other / "fig9.csv", "--out", tmp_path / "o")
-    assert result.exit_code == 2
-    assert "fig9.csv.wmr: both" in one_line_error(result)
-    assert "its own --out" in one_line_error(result)
-    assert not (tmp_path / "o").exists()
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "other_fig9.csv.wmr",
+        "sample_logs_fig9.csv.wmr",
+    ]
 
 
 def test_replay_several_logs_in_parallel_keep_input_order(tmp_path: Path) -> None:

@@ -1,21 +1,178 @@
-"""Atomic outputs: write to a temporary file beside the target, then rename.
+"""Atomic outputs: write to a temporary file beside the target, then rename; and the checks
+every output path passes first.
 
 A reader of the output folder sees either the complete old file, the complete new file, or
 none; an interrupted run leaves only ``.*.tmp`` files, never a half-written file under the
 final name.
+
+An output never replaces what the tool may not own: :func:`output_file` refuses a target
+that is an input (the same file, or inside an input folder, symbolic links resolved) or
+that exists and is not a regular file (a device node, a FIFO, a folder); a symbolic link to a
+regular file is written through (the link stays).  :func:`os_error_message` words an
+:class:`OSError` as one line naming the path and what to do.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from wmr_limit.errors import OutputError
 
-__all__ = ["atomic_path", "atomic_write_text"]
+__all__ = [
+    "atomic_path",
+    "atomic_write_text",
+    "file_kind",
+    "is_inside",
+    "os_error_message",
+    "output_file",
+    "real_path",
+]
+
+#: What to do about an OSError, by errno; the default names the error only.
+_FIXES = {
+    errno.ENOSPC: "the file system is full: free some space or write elsewhere",
+    errno.EDQUOT: "the disk quota is used up: free some space or write elsewhere",
+    errno.EFBIG: "the file outgrew the file-size limit (ulimit -f?): raise it or write elsewhere",
+    errno.EROFS: "the file system is read-only: write elsewhere, or remount it read-write",
+    errno.EACCES: "permission denied: check the permissions, or write elsewhere",
+    errno.EPERM: "not permitted: check the permissions, or write elsewhere",
+    errno.ENAMETOOLONG: "the name is too long for the file system: choose a shorter path",
+    errno.ELOOP: "the path has a symbolic link loop: fix or remove the link",
+    errno.ENOENT: "a folder on the path does not exist: create it or fix the path",
+    errno.ENOTDIR: "a part of the path is a file, not a folder: fix the path",
+    errno.EISDIR: "that is a folder: give a file name",
+    errno.EIO: "an I/O error: the disk (or the connection to it) failed; check the device",
+    errno.EMFILE: "too many open files: raise the limit (ulimit -n) or use fewer --jobs",
+    errno.ENFILE: "too many open files on the system: close some, or use fewer --jobs",
+    errno.EXDEV: "the paths are on different file systems: write elsewhere",
+    errno.EEXIST: "something is in the way on the path (a file where a folder should be?):"
+    " fix the path",
+    errno.EBUSY: "the file or folder is busy: try again when it is free",
+    errno.ETXTBSY: "the file is busy: try again when it is free",
+}
+
+
+def os_error_message(err: OSError, path: Path | str | None = None, *, what: str = "") -> str:
+    """One line for ``err``: ``<path>: <what>: <strerror>; <what to do>``.
+
+    Args:
+        err: the error.
+        path: the path to name (default: the error's own file name, else ``?``).
+        what: what was being done (``"cannot write the run"``), if worth saying.
+    """
+    where = path if path is not None else (err.filename if err.filename is not None else "?")
+    reason = err.strerror or str(err)
+    fix = _FIXES.get(err.errno or 0, "check the path and try again")
+    doing = f"{what}: " if what else ""
+    return f"{where}: {doing}{reason}; {fix}"
+
+
+def real_path(path: Path | str) -> Path:
+    """``path`` absolute with every symbolic link resolved, as far as it exists (never
+    raises: a link loop is left for the write to report)."""
+    return Path(os.path.realpath(path))
+
+
+def is_inside(path: Path, folder: Path) -> bool:
+    """Whether ``path`` is ``folder`` or lies under it (both already :func:`real_path`)."""
+    return path == folder or folder in path.parents
+
+
+def file_kind(mode: int) -> str:
+    """What a ``st_mode`` is, in words (``"a FIFO (named pipe)"``)."""
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    return "not a regular file"
+
+
+def output_file(
+    target: Path | str, *, inputs: Iterable[Path | str] = (), option: str | None = None
+) -> Path:
+    """Check that an output may be written at ``target``; the path to write (symbolic links
+    resolved, so that a link to a regular file is written through and stays a link).
+
+    Args:
+        target: where the output is asked for.
+        inputs: the files and folders the command reads: ``target`` may not be one of them
+            (the same file, hard links included), nor lie inside an input folder.
+        option: the option that named ``target`` (``"junit"``), for the message.
+
+    Raises:
+        OutputError: ``target`` is an input or inside one, exists and is not a regular file,
+            or cannot be examined (a link loop, a name too long).
+    """
+    target = Path(target)
+    named = f"`{option}` {target}" if option else str(target)
+    resolved = real_path(target)
+    try:  # through the kernel's own resolution: /proc/self/fd/1 is what fd 1 is
+        info: os.stat_result | None = target.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        info = None  # (a file on the path where a folder should be: the write says so)
+    except OSError as err:
+        raise OutputError(os_error_message(err, named)) from err
+    for source in inputs:
+        source_path = real_path(source)
+        same = resolved == source_path
+        if not same and info is not None:
+            with contextlib.suppress(OSError):
+                same = os.path.samestat(info, source_path.stat())
+        if same:
+            raise OutputError(
+                f"{named}: is the input {source}; writing it would destroy the input, give"
+                " another file"
+            )
+        if source_path.is_dir() and is_inside(resolved, source_path):
+            raise OutputError(
+                f"{named}: is inside the input {source}; give a file outside the input"
+            )
+    stream = _process_file(target)
+    if stream is not None:
+        raise OutputError(
+            f"{named}: leads to {stream}, a process's open file (a stream), not a regular file;"
+            " give the path of a regular file"
+        )
+    if info is not None and not stat.S_ISREG(info.st_mode):
+        kind = file_kind(info.st_mode)
+        refusal = (
+            "is a folder; give a file name in it"
+            if stat.S_ISDIR(info.st_mode)
+            else f"is {kind}, not a regular file; give the path of a regular file"
+        )
+        raise OutputError(f"{named}: {refusal}")
+    return resolved
+
+
+def _process_file(path: Path) -> Path | None:
+    """The ``/proc/...`` path that ``path`` is or links to (``/proc/self/fd/1``: whatever
+    standard output is), or None.  Such a file is a stream to write into, never one to
+    replace."""
+    current = Path(os.path.normpath(Path(path).absolute()))
+    for _ in range(40):  # the kernel's limit on links followed
+        if current.parts[:2] == ("/", "proc"):
+            return current
+        try:
+            link = current.readlink()
+        except OSError:
+            break
+        current = Path(os.path.normpath(current.parent / link))
+    resolved = real_path(path)
+    return resolved if resolved.parts[:2] == ("/", "proc") else None
 
 
 @contextlib.contextmanager
@@ -23,14 +180,19 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
     """Yield a temporary path in ``target``'s folder; rename it to ``target`` on success.
 
     On an exception (KeyboardInterrupt included) the temporary file is removed and
-    ``target`` is left as it was.
+    ``target`` is left as it was.  A ``target`` that is a symbolic link to a regular file is
+    written through; one that is not a regular file is refused (:func:`output_file`).
+
+    Raises:
+        OutputError: ``target`` is not a regular file, or an OSError while writing (chained:
+            ``__cause__`` is the OSError), worded by :func:`os_error_message`.
     """
-    target = Path(target)
+    target = output_file(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     except OSError as err:
-        raise OutputError(f"{target}: cannot create output file: {err.strerror}") from err
+        raise OutputError(os_error_message(err, target, what="cannot create output file")) from err
     os.close(fd)
     temporary = Path(name)
     try:
@@ -39,9 +201,11 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
             os.fsync(handle.fileno())
         temporary.chmod(0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         temporary.replace(target)
-    except BaseException:
+    except BaseException as err:
         with contextlib.suppress(OSError):
             temporary.unlink()
+        if isinstance(err, OSError):
+            raise OutputError(os_error_message(err, target, what="cannot write")) from err
         raise
 
 
