@@ -22,13 +22,17 @@ kept as Python objects.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
+import sys
 import time
 from array import array
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,7 +59,9 @@ __all__ = [
     "hold_commands",
     "hold_states",
     "integrate_path",
+    "machine_memory",
     "replay",
+    "replay_memory",
     "run_ticks",
     "tick_grid",
 ]
@@ -375,7 +381,7 @@ def replay(
     )
     _require_samples(data, options, source)
     t0 = float(data.command_times[0])
-    ticks = tick_grid(data.command_times, robot.period, source)
+    ticks = tick_grid(data.command_times, robot.period, source, wheels=len(robot.wheels))
     desired, stale = hold_commands(data, ticks, options.command_timeout)
     measured = hold_states(data, ticks, options.state_timeout)
     log_states = (
@@ -419,12 +425,28 @@ def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str
         )
 
 
-def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArray:
+def tick_grid(
+    command_times: FloatArray,
+    period: float,
+    source: str,
+    *,
+    wheels: int = 4,
+    memory: int | None = None,
+) -> FloatArray:
     """The ticks ``t0 + k T`` on the log's clock, from the first command to the last, s.
+
+    Args:
+        command_times: the commands' times, sorted, s.
+        period: the control period T, s.
+        source: the log's name, for messages.
+        wheels: the robot's wheel count (the memory a tick needs grows with it).
+        memory: bytes the replay may use (None: :func:`machine_memory`).
 
     Raises:
         LogReadError: the commands span more than :data:`MAX_TICKS` ticks, or pause for more
-            than :data:`MAX_COMMAND_GAP`: a timestamp is taken to be wrong.
+            than :data:`MAX_COMMAND_GAP` (a timestamp is taken to be wrong); or the replay
+            would need more memory than there is (:func:`replay_memory`), refused before any
+            work with the figures and the fix.
     """
     t0 = float(command_times[0])
     span = float(command_times[-1]) - t0
@@ -433,6 +455,15 @@ def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArr
         raise LogReadError(
             f"commands span {span:.3g} s ({count} ticks of {period} s), from t={t0:.6f} to"
             f" t={float(command_times[-1]):.6f}; a timestamp is probably wrong",
+            path=source,
+        )
+    budget = machine_memory() if memory is None else memory
+    need = replay_memory(count, wheels)
+    if budget is not None and need > budget:
+        raise LogReadError(
+            f"commands span {span:.3g} s: {count} ticks of {period:g} s would need about"
+            f" {_gigabytes(need)} of memory, more than the {_gigabytes(budget)} this process may"
+            " use; replay with a longer `period` (it sets the tick count), or split the log",
             path=source,
         )
     if command_times.size > 1:
@@ -446,6 +477,56 @@ def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArr
                 path=source,
             )
     return t0 + period * np.arange(count, dtype=np.float64)
+
+
+_BYTES_PER_TICK = 1200
+_BYTES_PER_WHEEL_TICK = 520
+"""The peak memory of a replay and the writing of its run folder, per tick, measured (peak
+RSS over ticks, --period 0.0005 on the 29 s sample): 2.9 kB with 4 wheels in sim mode,
+3.1 kB in log mode, 4.7 kB with 8 wheels; rounded up."""
+
+
+def replay_memory(ticks: int, wheels: int) -> int:
+    """Bytes a replay of ``ticks`` ticks of a ``wheels``-wheel robot needs at its peak, the
+    writing of its run folder included (an estimate on the safe side)."""
+    return ticks * (_BYTES_PER_TICK + _BYTES_PER_WHEEL_TICK * wheels)
+
+
+def machine_memory() -> int | None:
+    """Bytes this process may use: the machine's physical memory, or less under an
+    address-space limit (``ulimit -v``) or a cgroup v2 memory limit (a container); None
+    where none of these can be told."""
+    limits: list[int] = []
+    with contextlib.suppress(AttributeError, ValueError, OSError):
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    if sys.platform != "win32":
+        import resource
+
+        for which in (resource.RLIMIT_AS, resource.RLIMIT_DATA):
+            soft, _ = resource.getrlimit(which)
+            if soft != resource.RLIM_INFINITY and soft > 0:
+                limits.append(soft)
+    limits += _cgroup_memory_limit()
+    positive = [limit for limit in limits if limit > 0]
+    return min(positive) if positive else None
+
+
+def _cgroup_memory_limit() -> list[int]:
+    """The memory.max of this process's cgroup (v2), if one is set."""
+    try:
+        lines = Path("/proc/self/cgroup").read_text(encoding="utf-8").splitlines()
+        group = next((line[3:] for line in lines if line.startswith("0::")), None)
+        if group is None:
+            return []
+        text = (Path("/sys/fs/cgroup") / group.lstrip("/") / "memory.max").read_text()
+    except (OSError, ValueError):
+        return []
+    value = text.strip()
+    return [int(value)] if value.isdigit() else []
+
+
+def _gigabytes(count: int) -> str:
+    return f"{count / 1e9:.1f} GB" if count >= 1e8 else f"{count / 1e6:.1f} MB"
 
 
 def hold_commands(

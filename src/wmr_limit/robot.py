@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import stat
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -34,6 +35,13 @@ MAX_PERIOD = 10.0
 #: Largest |coordinate|, wheel radius and length_scale, m: a robot is not kilometres wide, and
 #: far larger lengths overflow the limiter's float arithmetic.
 MAX_LENGTH = 1e3
+#: Most wheels a robot may have: a robot has a handful; far more is a generated file gone
+#: wrong, and every tick's work grows with the count.
+MAX_WHEELS = 64
+#: Largest robot file, bytes: a robot file of MAX_WHEELS wheels, every key set, is ~20 kB.
+MAX_ROBOT_FILE_BYTES = 1 << 20
+#: Closest two steering axes may be, m.
+_MIN_WHEEL_SPACING = 1e-6
 # Wheel names become CSV columns (steer_<name>) and JSON fields: no commas, quotes or spaces.
 _WHEEL_NAME = re.compile(r"[\w.\-]+")
 
@@ -137,6 +145,7 @@ class Robot:
                 path=path,
                 key="wheels",
             )
+        _check_wheel_count(len(self.wheels), path)
         if not _is_point(self.reference_point):
             raise ConfigError(
                 f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
@@ -233,17 +242,38 @@ def _check_wheel_module(wheel: Wheel, key: str, path: Path | None) -> None:
     wheel.limits.validate(key=key, path=path)
 
 
+def _check_wheel_count(count: int, path: Path | None) -> None:
+    if count > MAX_WHEELS:
+        raise ConfigError(
+            f"{count} [[wheels]]; at most {MAX_WHEELS} are supported (is the file generated"
+            " wrongly?)",
+            path=path,
+            key="wheels",
+        )
+
+
 def _check_distinct_positions(wheels: Sequence[Wheel], path: Path | None) -> None:
-    """No two steering axes at the same place (within 1e-6 m)."""
-    for i, a in enumerate(wheels):
-        for b in wheels[i + 1 :]:
-            if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
-                raise ConfigError(
-                    f"wheels '{a.name}' and '{b.name}' are at the same position"
-                    f" {list(a.position)}; every steering axis needs its own place",
-                    path=path,
-                    key="wheels",
-                )
+    """No two steering axes at the same place (within 1e-6 m).
+
+    Each wheel is compared only with the earlier ones in its cell of a 1e-6 m grid and the
+    eight cells around it (a cell holds a few wheels at most), so the check is linear in
+    the wheel count, not quadratic.
+    """
+    cells: dict[tuple[int, int], list[Wheel]] = {}
+    for b in wheels:
+        x, y = b.position
+        cx, cy = math.floor(x / _MIN_WHEEL_SPACING), math.floor(y / _MIN_WHEEL_SPACING)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for a in cells.get((cx + dx, cy + dy), ()):
+                    if math.hypot(a.position[0] - x, a.position[1] - y) < _MIN_WHEEL_SPACING:
+                        raise ConfigError(
+                            f"wheels '{a.name}' and '{b.name}' are at the same position"
+                            f" {list(a.position)}; every steering axis needs its own place",
+                            path=path,
+                            key="wheels",
+                        )
+        cells.setdefault((cx, cy), []).append(b)
 
 
 def paper_robot() -> Robot:
@@ -280,18 +310,72 @@ def load_robot(path: Path | str) -> Robot:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):  # a FIFO would wait for ever, /dev/zero never end
+            raise ConfigError(
+                f"is {_kind(mode)}, not a regular file; pass a robot file (TOML)", path=path
+            )
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_ROBOT_FILE_BYTES + 1)
     except FileNotFoundError as err:
         raise ConfigError(
             "robot file not found; run 'wmr-limit robot > robot.toml' to start one", path=path
         ) from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read robot file: {err}", path=path) from err
+    except OSError as err:
+        raise ConfigError(f"cannot read robot file: {err.strerror or err}", path=path) from err
+    if len(raw) > MAX_ROBOT_FILE_BYTES:
+        raise ConfigError(
+            f"is larger than {MAX_ROBOT_FILE_BYTES // 1024} kB, far more than a robot file"
+            f" needs (at most {MAX_WHEELS} wheels); pass the robot file itself",
+            path=path,
+        )
+    text = _toml_text(raw, path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"not valid TOML: {err}", path=path) from err
     return parse_robot(data, path=path)
+
+
+def _kind(mode: int) -> str:
+    for test, kind in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return kind
+    return "not a file"
+
+
+def _toml_text(raw: bytes, path: Path) -> str:
+    """A robot file's bytes as text: UTF-8, as TOML requires; anything else is refused with
+    how to save it."""
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raise ConfigError(
+            "cannot read robot file: it starts with a UTF-8 byte-order mark (BOM), which TOML"
+            " does not allow; save it as UTF-8 without BOM (the editor's 'UTF-8', not 'UTF-8"
+            " with BOM')",
+            path=path,
+        )
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(
+            "cannot read robot file: it is UTF-16 text, and TOML files are UTF-8; save it as UTF-8",
+            path=path,
+        )
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw.count(b"\n", 0, err.start) + 1
+        column = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
+        raise ConfigError(
+            f"cannot read robot file: it is not UTF-8 text (byte {raw[err.start]:#04x} at line"
+            f" {line}, column {column}: Latin-1 or Windows-1252?), and TOML files are UTF-8;"
+            " save it as UTF-8",
+            path=path,
+        ) from err
 
 
 def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
@@ -340,6 +424,7 @@ def _wheel_tables(data: Mapping[str, Any], path: Path | None) -> list[Any]:
             path=path,
             key="wheels",
         )
+    _check_wheel_count(len(wheels), path)
     return wheels
 
 

@@ -63,6 +63,14 @@ _FOOTER_RECORD = _RECORD_HEAD.size + _FOOTER_BODY.size
 _MESSAGE_INDEX_HEAD = struct.Struct("<HI")  # channel id, byte length of the entries
 _MESSAGE_INDEX_ENTRY = struct.Struct("<QQ")  # log time, offset
 
+
+def _is_opcode(opcode: int) -> bool:
+    """Whether a record may have this opcode: 0x01-0x0F (the specification's) or 0x80-0xFF
+    (private records).  0x00 (zero-filled data) and 0x10-0x7F are garbage: a scan that met
+    them one 9-byte record at a time took minutes over a gigabyte of zeros."""
+    return 0x01 <= opcode <= 0x0F or opcode >= 0x80
+
+
 _READ_OPCODES = frozenset(
     {Opcode.CHUNK, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.DATA_END, Opcode.FOOTER}
 )
@@ -327,6 +335,8 @@ class FileScan:
             if len(head) < _RECORD_HEAD.size:
                 self._cut(size)
             opcode, length = _RECORD_HEAD.unpack(head)
+            if not _is_opcode(opcode):
+                self._garbage(head, opcode, offset)
             start = offset + _RECORD_HEAD.size
             if length > size - start:
                 self._cut(size)
@@ -370,6 +380,17 @@ class FileScan:
                 f"truncated at byte {size}; read {self.message_count} messages; the rest is lost"
             )
         self.problems.report(message, path=self.path)
+        raise _StopScanError
+
+    def _garbage(self, head: bytes, opcode: int, offset: int) -> NoReturn:
+        """Report data that is no MCAP record (zeros, garbage), then stop the pass."""
+        what = "zero-filled data" if head == bytes(len(head)) else "garbage"
+        self.problems.report(
+            f"{what} from here on (no MCAP record has opcode {opcode:#04x}); read"
+            f" {self.message_count} messages; the rest is lost",
+            path=self.path,
+            where=f"byte {offset}",
+        )
         raise _StopScanError
 
     def _corrupt(self, what: str, offset: int) -> NoReturn:
@@ -567,7 +588,7 @@ def _chunk_spans(data: bytes) -> list[tuple[int, int, int]]:
             break
         opcode, length = head.unpack_from(data, position)
         start = position + head.size
-        if length > end - start:
+        if length > end - start or not _is_opcode(opcode):
             spans.append((-1, position, end))
             break
         spans.append((opcode, start, start + length))

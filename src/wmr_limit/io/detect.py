@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import stat
 from pathlib import Path
 from typing import Literal, NoReturn
 
@@ -23,6 +24,7 @@ from wmr_limit.errors import LogReadError
 from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_scan import MAGIC, FileScan, McapFile, Problems
 from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
+from wmr_limit.io.atomic import file_kind
 from wmr_limit.io.base import LogReader, printable
 from wmr_limit.io.csv_log import CsvLogReader
 from wmr_limit.io.mcap_json import McapJsonReader
@@ -124,7 +126,15 @@ def detect_format(
 
 
 def _open(path: Path) -> LogFile:
+    """Open a log file; a FIFO, a device or a socket is refused before it is opened (opening
+    a FIFO waits for a writer for ever; a device may never end)."""
     try:
+        mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):
+            raise LogReadError(
+                f"is {file_kind(mode)}, not a regular file; save the log to a file and pass that",
+                path=path,
+            )
         return LogFile(path)
     except FileNotFoundError as err:
         raise LogReadError(
