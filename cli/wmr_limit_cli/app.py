@@ -21,6 +21,7 @@ import typer
 from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
@@ -92,6 +93,13 @@ def resolve_robot(path: Path | None) -> Robot:
     return paper_robot() if path is None else load_robot(path)
 
 
+def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
+    """``--columns`` and ``--time-unit`` (ConfigError when malformed); None when neither."""
+    if columns is None and time_unit is None:
+        return None
+    return CsvOptions.parse(columns, time_unit)
+
+
 def replay_options(
     period: float | None,
     state: StateSource,
@@ -139,6 +147,8 @@ def replay(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     timeout: opt.Timeout = 0.5,
@@ -150,8 +160,9 @@ def replay(
 ) -> None:
     """Replay logs through the limiter and write run folders.
 
-    Each run folder gets commands.csv and commands.mcap (the optimized commands), trace.csv
-    (one row per tick), stats.json and run.json. Prints a short summary per log.
+    Each run folder gets commands.csv and commands.mcap (the optimized commands; for a .wpilog
+    also commands.wpilog), trace.csv (one row per tick), stats.json and run.json. Prints a
+    short summary per log.
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
@@ -159,8 +170,9 @@ def replay(
         paths = batch.find_logs(logs)
         model = resolve_robot(robot)
         options = replay_options(period, state, servo, timeout, method)
+        csv = csv_options(columns, time_unit)
         requests = [
-            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
+            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
             for p in paths
         ]
         outs = batch.out_dirs(paths, out)
@@ -197,6 +209,8 @@ def stats(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     strict: opt.Strict = False,
@@ -215,10 +229,12 @@ def stats(
         paths = batch.find_runs_or_logs(items)
         model = resolve_robot(robot)
         options = replay_options(period, state, servo, method=method)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
     requests = [
-        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc) for p in paths
+        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
+        for p in paths
     ]
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
@@ -266,6 +282,8 @@ def plot(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
@@ -284,7 +302,14 @@ def plot(
             default = item / name
         else:
             options = replay_options(period, state, servo)
-            request = LogRequest(item, resolve_robot(robot), options, cmd_topic, state_topic)
+            request = LogRequest(
+                item,
+                resolve_robot(robot),
+                options,
+                cmd_topic,
+                state_topic,
+                csv_options=csv_options(columns, time_unit),
+            )
             _, result, _ = batch.replay_request(request)
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
@@ -322,6 +347,8 @@ def compare(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     jobs: opt.Jobs = None,
 ) -> None:
@@ -339,9 +366,12 @@ def compare(
         paths = batch.find_logs(logs)
         model = resolve_robot(robot)
         options = replay_options(period, state, servo)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
-    requests = [LogRequest(p, model, options, cmd_topic, state_topic) for p in paths]
+    requests = [
+        LogRequest(p, model, options, cmd_topic, state_topic, csv_options=csv) for p in paths
+    ]
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
     outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
@@ -378,6 +408,8 @@ def info(
     robot: opt.Robot = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
 ) -> None:
     """Show what a log holds: format, topics, message types and counts, rates, duration,
     joint names, and which of them the robot config would use.
@@ -387,7 +419,8 @@ def info(
     from wmr_limit.describe import describe_log
 
     try:
-        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic))
+        csv = csv_options(columns, time_unit)
+        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic, csv))
     except WmrLimitError as err:
         raise fail(err) from err
 

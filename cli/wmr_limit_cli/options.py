@@ -26,6 +26,11 @@ FLAGS = {
     "force": "--force",
     "strict": "--strict",
     "jobs": "--jobs",
+    "cmd_topic": "--cmd-topic",
+    "state_topic": "--state-topic",
+    "columns": "--columns",
+    "time_unit": "--time-unit",
+    "robot": "--robot",
 }
 
 
@@ -47,7 +52,8 @@ Version = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs.", show_default=False
+        help="Logs: .mcap, .wpilog, .csv, rosbag2 folders, globs or folders of logs.",
+        show_default=False,
     ),
 ]
 Robot = Annotated[
@@ -76,7 +82,7 @@ CmdTopic = Annotated[
     str | None,
     typer.Option(
         "--cmd-topic",
-        help="Command topic (default /cmd_vel for ROS 2, /wmr/cmd for JSON).",
+        help="Command topic or .wpilog entry (default /cmd_vel for ROS 2 and PlotJuggler CSV, /wmr/cmd for JSON, /RealOutputs/SwerveChassisSpeeds/Setpoints for .wpilog).",
         show_default=False,
     ),
 ]
@@ -84,7 +90,23 @@ StateTopic = Annotated[
     str | None,
     typer.Option(
         "--state-topic",
-        help="Wheel-state topic (default /joint_states, /wmr/wheels).",
+        help="Wheel-state topic or .wpilog entry (default /joint_states, /wmr/wheels, /RealOutputs/SwerveStates/Measured).",
+        show_default=False,
+    ),
+]
+Columns = Annotated[
+    str | None,
+    typer.Option(
+        "--columns",
+        help="CSV: which column is which, ROLE=COLUMN,... (roles t, vx, vy, omega, steer_<wheel>, drive_<wheel>), e.g. t=__time,vx=/cmd_vel/linear/x.",
+        show_default=False,
+    ),
+]
+TimeUnit = Annotated[
+    str | None,
+    typer.Option(
+        "--time-unit",
+        help="CSV: unit of the time column, s, ms, us or ns (default: t and __time in s; others from the name, else detected).",
         show_default=False,
     ),
 ]
@@ -233,7 +255,8 @@ CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markd
 # -- info, sample ---------------------------------------------------------------------------
 
 Log = Annotated[
-    Path, typer.Argument(help="A log: .mcap, .csv or rosbag2 folder.", show_default=False)
+    Path,
+    typer.Argument(help="A log: .mcap, .wpilog, .csv or rosbag2 folder.", show_default=False),
 ]
 SampleOut = Annotated[
     Path, typer.Option("--out", "-o", help="Folder to write the sample logs into.")

@@ -57,10 +57,12 @@ import pandas as pd
 
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.base import LogReader
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
+    OPTIONAL_OUTPUT_FILES,
     OUTPUT_FILES,
     STAGING_PREFIX,
     is_run_folder,
@@ -97,7 +99,7 @@ T = TypeVar("T")
 Progress = Callable[[int, int], None]
 """Called with (ticks done, ticks in all) while a log is replayed."""
 
-LOG_SUFFIXES = (".mcap", ".csv")
+LOG_SUFFIXES = (".mcap", ".csv", ".wpilog")
 """The files :func:`find_logs` takes from a folder of logs."""
 
 _UNWIND_S = 2.0
@@ -114,8 +116,8 @@ def find_logs(items: Iterable[str | Path]) -> list[Path]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
-    one log; any other folder stands for the ``.mcap`` and ``.csv`` files in it, in name order
-    (not recursive).  A path that does not exist is passed on: opening it says so.
+    one log; any other folder stands for the ``.mcap``, ``.csv`` and ``.wpilog`` files in it, in
+    name order (not recursive).  A path that does not exist is passed on: opening it says so.
 
     Raises:
         LogReadError: a pattern matches nothing, or a folder holds no log.
@@ -208,7 +210,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
             raise OutputError(
                 f"{out}: the output folder is the input or inside it; choose another `out`"
             )
-        for name in OUTPUT_FILES:
+        for name in (*OPTIONAL_OUTPUT_FILES, *OUTPUT_FILES):
             if (target / name) == source:
                 raise OutputError(
                     f"{out}: writing {name} would overwrite the input {log}; choose another `out`"
@@ -222,7 +224,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
                 " or choose another `out`"
             )
         # run.json first: stopped half-way, the folder is plainly an incomplete run.
-        for name in reversed(OUTPUT_FILES):
+        for name in (*reversed(OUTPUT_FILES), *OPTIONAL_OUTPUT_FILES):
             (out / name).unlink(missing_ok=True)
         for stale in out.glob(f"{STAGING_PREFIX}*"):
             shutil.rmtree(stale, ignore_errors=True)
@@ -247,6 +249,7 @@ class LogRequest:
         state_topic: the wheel-state topic (None: the format's default).
         strict: a log that needed recovery (truncated, mended) is an error.
         validate_crc: check MCAP chunk CRCs; a mismatch is an error.
+        csv_options: a CSV log's column map and time unit (None: wmr-limit's own columns).
     """
 
     log: Path
@@ -256,6 +259,7 @@ class LogRequest:
     state_topic: str | None = None
     strict: bool = False
     validate_crc: bool = False
+    csv_options: CsvOptions | None = None
 
 
 def open_request(request: LogRequest) -> LogReader:
@@ -270,6 +274,7 @@ def open_request(request: LogRequest) -> LogReader:
         state_topic=request.state_topic,
         strict=request.strict,
         validate_crc=request.validate_crc,
+        csv_options=request.csv_options,
     )
 
 

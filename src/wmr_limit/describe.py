@@ -5,13 +5,18 @@ from __future__ import annotations
 from pathlib import Path
 
 from wmr_limit.io.base import LogInfo
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.robot import Robot
 
 __all__ = ["describe_log"]
 
 
 def describe_log(
-    log: Path, robot: Robot, cmd_topic: str | None = None, state_topic: str | None = None
+    log: Path,
+    robot: Robot,
+    cmd_topic: str | None = None,
+    state_topic: str | None = None,
+    csv_options: CsvOptions | None = None,
 ) -> str:
     """What ``wmr-limit info`` prints: topics, types, counts, rates, joints, and their use.
 
@@ -20,7 +25,9 @@ def describe_log(
     """
     from wmr_limit.io.detect import open_log
 
-    with open_log(log, robot, cmd_topic=cmd_topic, state_topic=state_topic) as reader:
+    with open_log(
+        log, robot, cmd_topic=cmd_topic, state_topic=state_topic, csv_options=csv_options
+    ) as reader:
         summary = reader.info()
     lines = [
         f"{log}",

@@ -3,7 +3,9 @@
 A run folder holds
 
 * ``commands.csv`` and ``commands.mcap``: the optimized commands (MCAP in the input's
-  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics);
+  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics); for a
+  ``.wpilog`` input also ``commands.wpilog``
+  (:func:`~wmr_limit.io.wpilog_writer.write_commands_wpilog`);
 * ``trace.csv``: one row per tick, the columns of :class:`~wmr_limit.trace.Trace`;
 * ``stats.json``: :func:`wmr_limit.stats.compute_stats`;
 * ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
@@ -49,6 +51,7 @@ from wmr_limit.stats import LogStats
 from wmr_limit.trace import FloatArray, Trace, trace_columns
 
 __all__ = [
+    "OPTIONAL_OUTPUT_FILES",
     "OUTPUT_FILES",
     "RunFolder",
     "is_run_folder",
@@ -60,6 +63,10 @@ __all__ = [
 
 OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run.json")
 """The files of a run folder, in the order they are put in place (``run.json`` last)."""
+
+OPTIONAL_OUTPUT_FILES = ("commands.wpilog",)
+"""Files a run folder holds for some inputs only (``commands.wpilog``: a .wpilog input's
+limited commands and module setpoints, for AdvantageScope); put in place first."""
 
 STAGING_PREFIX = ".wmr-partial-"
 
@@ -166,8 +173,9 @@ def write_run(
 def _publish(stage: Path, out: Path) -> None:
     """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
     moved: list[Path] = []
+    optional = [name for name in OPTIONAL_OUTPUT_FILES if (stage / name).exists()]
     try:
-        for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
+        for name in (*optional, *OUTPUT_FILES):  # run.json is last in OUTPUT_FILES
             (stage / name).replace(out / name)
             moved.append(out / name)
     except BaseException:
@@ -262,6 +270,8 @@ def _write_files(
         commands=commands,
         diagnostics=_diagnostics(result),
     )
+    if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
+        writers.write_commands_wpilog(stage / "commands.wpilog", times, trace, result.robot)
     write_trace_csv(stage / "trace.csv", trace)
     atomic_write_text(stage / "stats.json", json.dumps(_jsonable(stats), indent=2) + "\n")
     run_info = {

@@ -125,7 +125,7 @@ def empty_and_not_a_log() -> list[Case]:
             "not-a-log",
             "text-without-t",
             text_file("notes.csv", "time,speed\n1,2\n"),
-            "has no 't' column",
+            r"no command columns \(found: time, speed\)",
         ),
         same_error(
             "not-a-log",

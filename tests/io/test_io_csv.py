@@ -72,7 +72,8 @@ def test_rows_with_only_t_are_counted(tmp_path: Path) -> None:
     [
         ("", "empty"),
         ("# only a comment\n", "empty"),
-        ("time,vx,vy,omega\n0,0,0,0\n", r"line 1: no 't' column.*found: time, vx, vy, omega"),
+        ("tick,vx,vy,omega\n0,0,0,0\n", r"line 1: no time column.*found: tick, vx, vy, omega"),
+        ("time,vx,vy,omega\n0,0,0,0\n", r"cannot tell the unit of time column 'time'.*time_unit"),
         ("t,a,b\n0,1,2\n", r"no command columns \(found: t, a, b\)"),
         ("t,vx,omega\n0,1,2\n", r"missing command column\(s\) vy"),
         ("t,vx,vy,omega,vx\n", r"column 'vx' appears twice \(columns 2 and 5\)"),

@@ -53,7 +53,7 @@ MAX_ABS_STEER = 1e3
 #: Largest |t|, s, of a CSV row (MCAP log times are at most 1.8e10 s by their format).
 MAX_ABS_TIME = 1e11
 
-LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "wpilog"]
 
 _Reader = TypeVar("_Reader", bound="LogReader")
 

@@ -4,7 +4,13 @@
 * a file starting with the MCAP magic bytes ``\\x89MCAP0\\r\\n``: MCAP, read as JSON
   (:class:`~wmr_limit.io.mcap_json.McapJsonReader`) when its channels are the ``wmr_limit``
   JSON types (or the command topic is JSON-encoded), else as ROS 2 CDR;
-* UTF-8 text whose header row has a ``t`` column: CSV (:class:`~wmr_limit.io.csv_log.CsvLogReader`).
+* a file starting with ``WPILOG``: a WPILib data log (:class:`~wmr_limit.io.wpilog.WpilogReader`);
+* UTF-8 text whose header row has a time column (``t``, ``time``, ``timestamp``, ``__time``,
+  ..., or the one ``csv_options`` maps to ``t``): CSV
+  (:class:`~wmr_limit.io.csv_log.CsvLogReader`), with ``,``, ``;`` or tab separators.
+
+Formats that are recognised but not read (compressed files, spreadsheets, UTF-16 text, other
+FRC logs) get an error that names them and says what to pass instead.
 
 A name that disagrees with the content (a CSV called ``.mcap``) is read by its content, with
 a note in :meth:`~wmr_limit.io.base.LogReader.info`.
@@ -13,7 +19,6 @@ a note in :meth:`~wmr_limit.io.base.LogReader.info`.
 from __future__ import annotations
 
 import contextlib
-import csv
 from pathlib import Path
 from typing import Literal, NoReturn
 
@@ -24,9 +29,10 @@ from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_scan import MAGIC, FileScan, McapFile, Problems
 from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
 from wmr_limit.io.base import LogReader, printable
-from wmr_limit.io.csv_log import CsvLogReader
+from wmr_limit.io.csv_log import CsvLogReader, CsvOptions, find_time_column, sniff_header
 from wmr_limit.io.mcap_json import McapJsonReader
 from wmr_limit.io.mcap_ros2 import McapRos2Reader, rosbag2_files
+from wmr_limit.io.wpilog import WpilogReader
 from wmr_limit.robot import Robot
 
 __all__ = ["detect_format", "open_log"]
@@ -34,11 +40,33 @@ __all__ = ["detect_format", "open_log"]
 _SNIFF_BYTES = 64 * 1024
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+_WPILOG_MAGIC = b"WPILOG"
+_GZIP_MAGIC = b"\x1f\x8b"
+_ZIP_MAGIC = b"PK\x03\x04"
+_UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
 _WHAT_TO_PASS = (
-    "pass an .mcap file, a rosbag2 folder or a CSV log with a header row t, vx, vy, omega"
+    "pass an .mcap file, a rosbag2 folder, a .wpilog or a CSV log with a header row t, vx, vy,"
+    " omega"
 )
+_EXPORT_WPILOG = (
+    "open it in AdvantageScope, export the data as a .wpilog (File > Export Data) and pass that"
+)
+#: Other FRC logs, told by their suffix once the content is none of the formats read.
+_FRC_LOGS = {
+    ".hoot": f"a CTRE Phoenix 6 signal log (.hoot), which is not read; {_EXPORT_WPILOG}",
+    ".revlog": f"a REV hardware log (.revlog), which is not read; {_EXPORT_WPILOG}",
+    ".rlog": f"an AdvantageKit RLOG stream (.rlog), which is not read; {_EXPORT_WPILOG}",
+    ".dslog": (
+        "a Driver Station log, which holds no chassis commands or module states; pass the"
+        " robot's .wpilog (AdvantageKit or DataLogManager writes it on the roboRIO)"
+    ),
+    ".dsevents": (
+        "a Driver Station event log, which holds no chassis commands or module states; pass"
+        " the robot's .wpilog (AdvantageKit or DataLogManager writes it on the roboRIO)"
+    ),
+}
 
-Kind = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+Kind = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "wpilog"]
 
 
 def open_log(
@@ -49,6 +77,7 @@ def open_log(
     state_topic: str | None = None,
     strict: bool = False,
     validate_crc: bool = False,
+    csv_options: CsvOptions | None = None,
 ) -> LogReader:
     """Open a log with the reader its content calls for.
 
@@ -59,14 +88,20 @@ def open_log(
             result = replay(log.samples(), robot, options)
 
     Args:
-        path: an MCAP file, a rosbag2 folder or a CSV file.
+        path: an MCAP file, a rosbag2 folder, a WPILib data log or a CSV file.
         robot: the robot description (wheel names and joint names).
         cmd_topic: command topic for MCAP logs (default ``/cmd_vel`` for ROS 2,
-            ``/wmr/cmd`` for JSON); ignored, with a note, for CSV.
+            ``/wmr/cmd`` for JSON), entry for a ``.wpilog`` (default
+            ``/RealOutputs/SwerveChassisSpeeds/Setpoints``), Twist topic of PlotJuggler CSV
+            columns (default ``/cmd_vel``; ignored, with a note, for other CSVs).
         state_topic: wheel-state topic for MCAP logs (default ``/joint_states`` or
-            ``/wmr/wheels``); ignored, with a note, for CSV.
+            ``/wmr/wheels``), entry for a ``.wpilog`` (default
+            ``/RealOutputs/SwerveStates/Measured``), JointState topic of PlotJuggler CSV
+            columns (default ``/joint_states``).
         strict: raise instead of recovering from truncation, corrupt chunks or skipped data.
         validate_crc: an MCAP chunk CRC mismatch is an error (else a warning).
+        csv_options: the column map and time unit of a CSV log (ignored, with a note, for
+            other formats).
 
     Raises:
         LogReadError: the path is missing, empty, not a log, or the log lacks what the
@@ -85,12 +120,17 @@ def open_log(
         )
     file = _open(path)
     try:
-        kind, notes = _detect_file(file, cmd_topic=cmd_topic, validate_crc=validate_crc)
+        kind, notes = _detect_file(
+            file, cmd_topic=cmd_topic, validate_crc=validate_crc, csv_options=csv_options
+        )
         if kind == "csv":
-            ignored = [name for name, value in topics.items() if value]
-            if ignored:
-                notes.append(f"{' and '.join(ignored)} ignored: a CSV log has columns, not topics")
-            return CsvLogReader(path, robot, strict=strict, notes=notes, file=file)
+            return CsvLogReader(
+                path, robot, strict=strict, notes=notes, file=file, options=csv_options, **topics
+            )
+        if csv_options is not None and csv_options != CsvOptions():
+            notes.append("columns and time_unit ignored: they are for CSV logs")
+        if kind == "wpilog":
+            return WpilogReader(path, robot, strict=strict, notes=notes, file=file, **topics)
         reader_type = McapJsonReader if kind == "mcap-json" else McapRos2Reader
         return reader_type(
             path,
@@ -108,7 +148,11 @@ def open_log(
 
 
 def detect_format(
-    path: Path | str, *, cmd_topic: str | None = None, validate_crc: bool = False
+    path: Path | str,
+    *,
+    cmd_topic: str | None = None,
+    validate_crc: bool = False,
+    csv_options: CsvOptions | None = None,
 ) -> tuple[Kind, list[str]]:
     """Which reader ``path`` needs, and notes (e.g. a suffix that disagrees with the content).
 
@@ -120,7 +164,9 @@ def detect_format(
         rosbag2_files(path)  # raises with what to do when it is not a usable bag
         return "rosbag2", []
     with contextlib.closing(_open(path)) as file:
-        return _detect_file(file, cmd_topic=cmd_topic, validate_crc=validate_crc)
+        return _detect_file(
+            file, cmd_topic=cmd_topic, validate_crc=validate_crc, csv_options=csv_options
+        )
 
 
 def _open(path: Path) -> LogFile:
@@ -135,7 +181,11 @@ def _open(path: Path) -> LogFile:
 
 
 def _detect_file(
-    file: LogFile, *, cmd_topic: str | None, validate_crc: bool
+    file: LogFile,
+    *,
+    cmd_topic: str | None,
+    validate_crc: bool,
+    csv_options: CsvOptions | None = None,
 ) -> tuple[Kind, list[str]]:
     """:func:`detect_format` of an open file."""
     path = file.path
@@ -150,12 +200,16 @@ def _detect_file(
     if head.startswith(MAGIC) or (len(head) < len(MAGIC) and MAGIC.startswith(head)):
         notes = [] if suffix == ".mcap" else [f"named '{path.name}' but holds MCAP; read as MCAP"]
         return _mcap_kind(file, cmd_topic, validate_crc), notes
+    if head.startswith(_WPILOG_MAGIC):
+        if suffix == ".wpilog":
+            return "wpilog", []
+        return "wpilog", [f"named '{path.name}' but holds a WPILib data log; read as one"]
     _refuse_known_binaries(head, path)
+    _refuse_unread_formats(head, path)
     text = _as_text(head)
     if text is None:
-        _refuse_binary(head, path)
-    header = _first_row(text)
-    _check_csv_header(header, path)
+        _refuse_binary(head, path, csv_options)
+    _check_csv_header(_first_row(text), path, csv_options)
     notes = [] if suffix == ".csv" else [f"named '{path.name}' but holds CSV text; read as CSV"]
     return "csv", notes
 
@@ -175,10 +229,36 @@ def _refuse_known_binaries(head: bytes, path: Path) -> None:
         )
 
 
-def _refuse_binary(head: bytes, path: Path) -> NoReturn:
+def _refuse_unread_formats(head: bytes, path: Path) -> None:
+    """Compressed files, spreadsheets, UTF-16 text and other FRC logs: an error naming the
+    format and what to pass instead."""
+    if head.startswith(_GZIP_MAGIC):
+        raise LogReadError(
+            "a gzip-compressed file; decompress it first (gunzip) and pass the result", path=path
+        )
+    if head.startswith(_ZIP_MAGIC):
+        if path.suffix.lower() in (".xlsx", ".xlsm", ".ods") or b"xl/" in head:
+            raise LogReadError(
+                "a spreadsheet workbook, not a CSV file; save the sheet as 'CSV UTF-8' and pass"
+                " that",
+                path=path,
+            )
+        raise LogReadError("a zip archive; unpack it and pass the log inside", path=path)
+    if head.startswith(_UTF16_BOMS):
+        raise LogReadError(
+            "UTF-16 text (Excel's 'Unicode Text'?); save it as 'CSV UTF-8' and pass that",
+            path=path,
+        )
+    known = _FRC_LOGS.get(path.suffix.lower())
+    if known is not None and _as_text(head) is None:
+        raise LogReadError(known, path=path)
+
+
+def _refuse_binary(head: bytes, path: Path, csv_options: CsvOptions | None) -> NoReturn:
     """Not text: a CSV in another encoding gets its own message, anything else the general
     one."""
-    if b"\x00" not in head and "t" in _first_row(head.decode("latin-1")):
+    latin = head.decode("latin-1")
+    if b"\x00" not in head and find_time_column(_first_row(latin), csv_options) is not None:
         try:
             head.decode("utf-8-sig")
         except UnicodeDecodeError as err:
@@ -195,17 +275,19 @@ def _refuse_binary(head: bytes, path: Path) -> NoReturn:
     raise LogReadError(f"not a log wmr-limit can read{named}; {_WHAT_TO_PASS}", path=path)
 
 
-def _check_csv_header(header: list[str], path: Path) -> None:
-    """Text must have a ``t`` column to be a CSV log."""
-    if path.name == "metadata.yaml" and "t" not in header:
+def _check_csv_header(header: list[str], path: Path, csv_options: CsvOptions | None) -> None:
+    """Text must have a time column to be a CSV log (``t``, ``time``, ``__time``, ...)."""
+    has_time = find_time_column(header, csv_options) is not None
+    if path.name == "metadata.yaml" and not has_time:
         raise LogReadError(
             f"this is a rosbag2 bag's metadata; pass the bag folder ({path.parent}) instead",
             path=path,
         )
-    if "t" not in header:
+    if not has_time:
         shown = printable(", ".join(header[:8]), 120) or "nothing"
         raise LogReadError(
-            f"text, but not a CSV log: its first row ({shown}) has no 't' column; {_WHAT_TO_PASS}",
+            f"text, but not a CSV log: its first row ({shown}) has no 't' column (nor time,"
+            f" timestamp, __time, ...: name it with `columns` t=NAME); {_WHAT_TO_PASS}",
             path=path,
             where="line 1",
         )
@@ -224,15 +306,9 @@ def _as_text(head: bytes) -> str | None:
 
 
 def _first_row(text: str) -> list[str]:
-    lines = [
-        line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")
-    ]
-    if not lines:
-        return []
-    try:
-        return [cell.strip() for cell in next(csv.reader([lines[0]]))]
-    except (csv.Error, StopIteration):
-        return []
+    """The header row's cells (any of the separators the CSV reader takes)."""
+    header = sniff_header(text)
+    return list(header.names) if header is not None else []
 
 
 def _mcap_kind(file: LogFile, cmd_topic: str | None, validate_crc: bool) -> Kind:

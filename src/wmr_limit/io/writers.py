@@ -3,6 +3,9 @@
 Every writer writes a temporary file beside the target and renames it only when complete
 (:func:`wmr_limit.io.atomic.atomic_path`), so an exception leaves no file under the name.
 
+WPILib data logs (``.wpilog``) are written by :mod:`wmr_limit.io.wpilog_writer`
+(:func:`write_log_wpilog`, :func:`write_commands_wpilog`, re-exported here).
+
 ROS 2 files go through the ``mcap`` package's public :class:`mcap.writer.Writer`: the
 ``ros2msg`` schemas are the definitions of :mod:`wmr_limit.io._msgdefs`, the CDR payloads are
 encoded by :mod:`wmr_limit.io._cdr` (tests/io decodes them with ``mcap_ros2`` and rosbags).
@@ -51,6 +54,7 @@ from wmr_limit.io._msgdefs import (
 )
 from wmr_limit.io.atomic import atomic_path
 from wmr_limit.io.base import CommandSample, WheelSample
+from wmr_limit.io.wpilog_writer import write_commands_wpilog, write_log_wpilog
 from wmr_limit.robot import Robot
 
 __all__ = [
@@ -59,9 +63,11 @@ __all__ = [
     "Compression",
     "write_commands_csv",
     "write_commands_mcap",
+    "write_commands_wpilog",
     "write_log_csv",
     "write_log_mcap_json",
     "write_log_mcap_ros2",
+    "write_log_wpilog",
 ]
 
 #: Uncompressed bytes per MCAP chunk.  Small enough that a truncated file loses little.
