@@ -122,6 +122,7 @@ _TIME_NAME = re.compile(
 #: Preference among several time columns: wmr-limit's, PlotJuggler's, then the others.
 _TIME_PREFERENCE = ("t", "__time", "time", "timestamp", "stamp")
 _SNIFF_ROWS = 200
+_LISTED_COLUMNS = 10
 _DECIMAL_COMMA = re.compile(r"^\s*[+-]?\d*,\d+(?:[eE][+-]?\d+)?\s*$")
 # Plausible steps between rows of a log, s (1 Hz .. 10 kHz), and epoch times (2000-2100).
 _STEP_RANGE = (1e-4, 1.0)
@@ -381,9 +382,19 @@ class _Layout:
             where=self.where,
         )
 
+    def _column(self, role: str, mapped: Mapping[str, str]) -> int:
+        """The index of ``role``'s column: the mapped one, else the column of that name
+        unless the map gives it to another role; -1 when there is none."""
+        if role in mapped:
+            return self.seen[mapped[role]]
+        if role in mapped.values():
+            return -1
+        return self.seen.get(role, -1)
+
     def _command_columns(self, mapped: Mapping[str, str], *, explicit: bool) -> tuple[int, ...]:
         seen = self.seen
-        own = {c: seen[mapped.get(c, c)] for c in _COMMAND_COLUMNS if mapped.get(c, c) in seen}
+        found = {c: self._column(c, mapped) for c in _COMMAND_COLUMNS}
+        own = {c: i for c, i in found.items() if i >= 0}
         if len(own) == len(_COMMAND_COLUMNS):
             return tuple(own[c] for c in _COMMAND_COLUMNS)
         twist = _twist_columns(self.names, self.cmd_topic)
@@ -428,7 +439,7 @@ class _Layout:
         drive: list[int] = []
         for wheel in robot.wheels:
             for role, into in ((f"steer_{wheel.name}", steer), (f"drive_{wheel.name}", drive)):
-                into.append(seen.get(mapped.get(role, role), -1))
+                into.append(self._column(role, mapped))
         if any(i >= 0 for i in steer + drive):
             return steer, drive
         prefix = f"{self.state_topic}/"
@@ -796,8 +807,12 @@ class CsvLogReader(ReaderFiles):
             )
         notes = list(self._notes)
         if layout.ignored:
-            shown = ", ".join(n or "(unnamed)" for n in layout.ignored)
-            notes.append(f"ignored columns: {printable(shown, 300)}")
+            names = [n or "(unnamed)" for n in layout.ignored]
+            shown = printable(", ".join(names[:_LISTED_COLUMNS]), 600)
+            if len(names) > _LISTED_COLUMNS:
+                notes.append(f"ignored {len(names)} columns: {shown}, ...")
+            else:
+                notes.append(f"ignored columns: {shown}")
         return LogInfo(
             path=self.path,
             format="csv",
@@ -946,7 +961,7 @@ class _RowParser:
         except ValueError as err:
             hint = (
                 " (thousands separators? save numbers without them)"
-                if self.decimal_comma and "." in text and "," in text
+                if "." in text and "," in text
                 else ""
             )
             raise LogReadError(
