@@ -1,20 +1,85 @@
 """Read speed of each reader on a generated 60 s, 100 Hz log (commands + wheel states).
 
 Run:  python tests/io/bench_io_read.py      (not collected by pytest; prints messages/s)
+
+Besides wmr-limit's own formats: WPILib data logs (struct and double[] entries, and one with
+100 other entries per cycle, as AdvantageKit logs have, which the reader must step over),
+a PlotJuggler-style CSV export, a ';' CSV with decimal commas and a CSV with ``timestamp`` in
+ns.  With robotpy's wpiutil installed (the ``frc`` extra), its C++ DataLogReader walking the
+struct log's records is printed as a reference (records only, no decoding).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import struct
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from wmr_limit.io import writers
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.io.detect import open_log
-from wmr_limit.robot import paper_robot
+from wmr_limit.io.wpilog import DEFAULT_CMD_ENTRY, DEFAULT_STATE_ENTRY
+from wmr_limit.io.wpilog_writer import WpilogWriter
+from wmr_limit.robot import Robot, paper_robot
+
+
+def busy_wpilog(path: Path, robot: Robot, commands: list[CommandSample], others: int) -> None:
+    """A log with the two entries and ``others`` double entries written every cycle."""
+    chassis, module = struct.Struct("<3d"), struct.Struct("<2d")
+    with path.open("wb") as stream:
+        log = WpilogWriter(stream)
+        cmd = log.start_struct(DEFAULT_CMD_ENTRY, "ChassisSpeeds", 1, array=False)
+        states = log.start_struct(DEFAULT_STATE_ENTRY, "SwerveModuleState", 1, array=True)
+        extra = [log.start(f"/RealOutputs/Other/{k}", "double", 1) for k in range(others)]
+        for c in commands:
+            stamp = round(c.t * 1e6)
+            for entry in extra:
+                log.append(entry, stamp, struct.pack("<d", c.vx))
+            log.append(cmd, stamp, chassis.pack(c.vx, c.vy, c.omega))
+            log.append(states, stamp, module.pack(0.5, 0.1) * len(robot.wheels))
+        log.flush()
+
+
+def plotjuggler_csv(path: Path, commands: list[CommandSample], states: list[WheelSample]) -> None:
+    robot = paper_robot()
+    joints = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
+    header = ["__time", "/cmd_vel/angular/z", "/cmd_vel/linear/x", "/cmd_vel/linear/y"]
+    header += [f"/joint_states/{j}/position" for j in joints[:4]]
+    header += [f"/joint_states/{j}/velocity" for j in joints[4:]]
+    with path.open("w", encoding="utf-8") as out:
+        out.write(",".join(header) + "\n")
+        for c, s in zip(commands, states, strict=True):
+            t = f"{1.7e9 + c.t:.6f}"
+            command = [t, f"{c.omega:.12g}", f"{c.vx:.12g}", f"{c.vy:.12g}"] + [""] * 8
+            wheels = [t, "", "", "", *(f"{v:.12g}" for v in (*s.steer, *s.drive))]
+            out.write(",".join(command) + "\n" + ",".join(wheels) + "\n")
+
+
+def semicolon_csv(path: Path, source: Path) -> None:
+    text = source.read_text(encoding="utf-8")
+    path.write_text(text.replace(",", ";").replace(".", ","), encoding="utf-8")
+
+
+def nanosecond_csv(path: Path, commands: list[CommandSample]) -> None:
+    with path.open("w", encoding="utf-8") as out:
+        out.write("timestamp,vx,vy,omega\n")
+        for c in commands:
+            out.write(f"{1_700_000_000_000_000_000 + round(c.t * 1e9)},{c.vx!r},{c.vy!r},0.3\n")
+
+
+def best_of(repeat: int, run: Callable[[], int]) -> tuple[int, float]:
+    best = math.inf
+    count = 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        count = run()
+        best = min(best, time.perf_counter() - start)
+    return count, best
 
 
 def main(repeat: int = 5) -> None:
@@ -34,6 +99,12 @@ def main(repeat: int = 5) -> None:
             "mcap-json": out / "log_json.mcap",
             "mcap-ros2 Twist": out / "log_ros2.mcap",
             "mcap-ros2 TwistStamped": out / "log_ros2_stamped.mcap",
+            "wpilog struct": out / "log.wpilog",
+            "wpilog double[]": out / "log_arrays.wpilog",
+            "wpilog +100 entries": out / "log_busy.wpilog",
+            "csv PlotJuggler": out / "log_plotjuggler.csv",
+            "csv ; decimal comma": out / "log_semicolon.csv",
+            "csv timestamp ns": out / "log_ns.csv",
         }
         writers.write_log_csv(files["csv"], robot, commands, states)
         writers.write_log_mcap_json(files["mcap-json"], robot, commands, states)
@@ -41,15 +112,35 @@ def main(repeat: int = 5) -> None:
         writers.write_log_mcap_ros2(
             files["mcap-ros2 TwistStamped"], robot, commands, states, stamped=True
         )
+        writers.write_log_wpilog(files["wpilog struct"], robot, commands, states)
+        writers.write_log_wpilog(
+            files["wpilog double[]"], robot, commands, states, layout="double[]"
+        )
+        busy_wpilog(files["wpilog +100 entries"], robot, commands, 100)
+        plotjuggler_csv(files["csv PlotJuggler"], commands, states)
+        semicolon_csv(files["csv ; decimal comma"], files["csv"])
+        nanosecond_csv(files["csv timestamp ns"], commands)
         print(f"python {sys.version.split()[0]}, {2 * ticks} messages per log, best of {repeat}")
         for label, path in files.items():
-            best = math.inf
-            for _ in range(repeat):
-                with open_log(path, robot) as reader:
-                    start = time.perf_counter()
-                    count = sum(1 for _ in reader.samples())
-                    best = min(best, time.perf_counter() - start)
-            print(f"{label:24s} {count / best:10.0f} messages/s  ({best * 1e3:.0f} ms)")
+            with open_log(path, robot) as reader:
+                count, best = best_of(repeat, lambda r=reader: sum(1 for _ in r.samples()))  # type: ignore[misc]
+            size = path.stat().st_size / 1e6
+            print(
+                f"{label:24s} {count / best:10.0f} messages/s  ({best * 1e3:.0f} ms, {size:.1f} MB)"
+            )
+        if importlib.util.find_spec("wpiutil") is not None:
+            import wpiutil.log
+
+            for label in ("wpilog struct", "wpilog +100 entries"):
+
+                def walk(path: Path = files[label]) -> int:
+                    return sum(1 for r in wpiutil.log.DataLogReader(str(path)) if not r.isControl())
+
+                count, best = best_of(repeat, walk)
+                print(
+                    f"{'wpiutil ' + label.split()[1]:24s} {count / best:10.0f} records/s"
+                    f"   ({best * 1e3:.0f} ms; robotpy's C++ reader, records only, reference)"
+                )
 
 
 if __name__ == "__main__":

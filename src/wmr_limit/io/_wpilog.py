@@ -44,6 +44,7 @@ __all__ = [
     "STRUCT_SCHEMA_TYPE",
     "Control",
     "Field",
+    "Picker",
     "Record",
     "RecordScan",
     "StructLayout",
@@ -77,11 +78,25 @@ CONTROL_SET_METADATA = 2
 
 _BLOCK = 1 << 20  # bytes read at a time
 _MAX_HEADER = 1 + 4 + 4 + 8  # the longest record header
-# Header byte -> (entry id length, payload size length, header length); bit 7 must be 0.
-_LENGTHS = tuple(
-    ((b & 3) + 1, ((b >> 2) & 3) + 1, 1 + (b & 3) + 1 + ((b >> 2) & 3) + 1 + ((b >> 4) & 7) + 1)
-    for b in range(128)
-)
+
+
+def _head(byte: int) -> tuple[Callable[[bytes, int], tuple[int, int]] | None, int, int, int] | None:
+    """What a record's header-length byte says: an unpacker of (entry id, payload size) when
+    both fields are 1, 2 or 4 bytes long, the header length, and the two field lengths; None
+    when the spare bit is set."""
+    if byte & 0x80:
+        return None
+    id_length = (byte & 3) + 1
+    size_length = ((byte >> 2) & 3) + 1
+    header_length = 1 + id_length + size_length + ((byte >> 4) & 7) + 1
+    codes = {1: "B", 2: "H", 4: "I"}
+    unpack = None
+    if id_length in codes and size_length in codes:
+        unpack = struct.Struct(f"<{codes[id_length]}{codes[size_length]}").unpack_from
+    return unpack, header_length, id_length, size_length
+
+
+_HEADS = tuple(_head(b) for b in range(256))
 _U32 = struct.Struct("<I")
 
 
@@ -192,36 +207,39 @@ class RecordScan:
         self.count = 0
 
     def records(self, wanted: Container[int]) -> Iterator[Record]:
-        stream, size, lengths = self._stream, self._size, _LENGTHS
+        stream, size, heads = self._stream, self._size, _HEADS
+        from_bytes = int.from_bytes
         started = self.started
         stream.seek(self._start)
         base = self._start  # file offset of buf[0]
         buf = stream.read(_BLOCK)
+        filled = len(buf)
         pos = 0
         count = 0
         while True:
-            available = len(buf) - pos
-            if available < _MAX_HEADER and base + len(buf) < size:
+            if filled - pos < _MAX_HEADER and base + filled < size:
                 buf = buf[pos:] + stream.read(_BLOCK)
                 base += pos
                 pos = 0
-                available = len(buf)
-            if available <= 0:
+                filled = len(buf)
+            if pos >= filled:
                 break
-            head = buf[pos]
-            if head & 0x80:
-                self._damaged(base + pos, count, f"header byte {head:#04x} has its spare bit set")
+            spec = heads[buf[pos]]
+            if spec is None:
+                self._damaged(
+                    base + pos, count, f"header byte {buf[pos]:#04x} has its spare bit set"
+                )
                 return
-            id_length, size_length, header_length = lengths[head]
-            if available < header_length:
+            unpack, header_length, id_length, size_length = spec
+            if filled - pos < header_length:
                 self._damaged(base + pos, count, "the file ends inside a record header", cut=True)
                 return
-            if id_length == 1:
-                entry = buf[pos + 1]
+            if unpack is not None:
+                entry, length = unpack(buf, pos + 1)
             else:
-                entry = int.from_bytes(buf[pos + 1 : pos + 1 + id_length], "little")
-            at = pos + 1 + id_length
-            length = int.from_bytes(buf[at : at + size_length], "little")
+                at = pos + 1 + id_length
+                entry = from_bytes(buf[pos + 1 : at], "little")
+                length = from_bytes(buf[at : at + size_length], "little")
             end = pos + header_length + length
             if base + end > size:
                 self._damaged(
@@ -229,12 +247,14 @@ class RecordScan:
                 )
                 return
             if entry == 0 or entry in wanted:
-                timestamp = int.from_bytes(buf[at + size_length : pos + header_length], "little")
-                if end > len(buf):
-                    buf = buf[pos:] + stream.read(max(_BLOCK, end - len(buf)))
+                at = pos + 1 + id_length + size_length
+                timestamp = from_bytes(buf[at : pos + header_length], "little")
+                if end > filled:
+                    buf = buf[pos:] + stream.read(max(_BLOCK, end - filled))
                     base += pos
                     end -= pos
                     pos = 0
+                    filled = len(buf)
                 payload = buf[pos + header_length : end]
                 if entry == 0:
                     control = parse_control(payload)
@@ -257,10 +277,11 @@ class RecordScan:
                 return
             else:
                 count += 1
-                if end > len(buf):  # a large record nobody wants: skip it without reading
+                if end > filled:  # a large record nobody wants: skip it without reading
                     stream.seek(base + end)
                     base += end
                     buf = stream.read(_BLOCK)
+                    filled = len(buf)
                     pos = 0
                     continue
             pos = end
@@ -321,14 +342,14 @@ class StructLayout:
     size: int
     fields: Mapping[str, Field]
 
-    def reader(self, *names: str) -> Callable[[bytes, int], tuple[float, ...]] | None:
-        """A function (payload, offset) -> the numeric scalar members ``names``, or None when
-        one is missing or not a numeric scalar."""
+    def picker(self, *names: str) -> Picker | None:
+        """How to unpack the numeric scalar members ``names`` from packed structs, or None
+        when one is missing or not a numeric scalar (see :class:`Picker`)."""
         picked = [self.fields[name] for name in names if name in self.fields]
         if len(picked) < len(names) or any(f.count != 1 or f.code not in _NUMERIC for f in picked):
             return None
         order = sorted(range(len(names)), key=lambda i: picked[i].offset)
-        parts = ["<"]
+        parts: list[str] = []
         at = 0
         for i in order:
             member = picked[i]
@@ -340,16 +361,20 @@ class StructLayout:
             at = member.offset + struct.calcsize("<" + member.code)
         if at > self.size:
             return None
-        unpack = struct.Struct("".join(parts)).unpack_from
-        if order == list(range(len(names))):
-            return unpack
-        inverse = [order.index(i) for i in range(len(names))]
+        if at < self.size:
+            parts.append(f"{self.size - at}x")
+        return Picker("".join(parts), self.size, tuple(order.index(i) for i in range(len(names))))
 
-        def reordered(payload: bytes, offset: int) -> tuple[float, ...]:
-            values = unpack(payload, offset)
-            return tuple(values[j] for j in inverse)
 
-        return reordered
+@dataclass(frozen=True, slots=True)
+class Picker:
+    """Some members of a struct: ``element`` is a :mod:`struct` format (no byte-order prefix)
+    of one whole struct that unpacks just those members, in memory order; ``index[k]`` is
+    where the k-th member asked for is in that tuple."""
+
+    element: str
+    size: int
+    index: tuple[int, ...]
 
 
 def struct_layout(type_name: str, schemas: Mapping[str, str]) -> StructLayout:

@@ -50,6 +50,7 @@ from wmr_limit.io._wpilog import (
     CONTROL_FINISH,
     CONTROL_START,
     SCHEMA_PREFIX,
+    Picker,
     RecordScan,
     StructLayout,
     describe_entries,
@@ -86,11 +87,10 @@ _STRUCT_SCHEMA = SCHEMA_PREFIX + _STRUCT
 _SPEED_MEMBERS = ("speed", "velocity")
 _LISTED = 25
 _DOUBLES3 = struct.Struct("<3d").unpack_from
-_PAIRS = struct.Struct("<2d")
 
 CommandDecode = Callable[[bytes], tuple[float, float, float]]
-#: payload -> (angle in rad, speed in m/s) per module
-StateDecode = Callable[[bytes], list[tuple[float, ...]]]
+#: payload -> (angles in rad, speeds in m/s), one per module
+StateDecode = Callable[[bytes], tuple[Sequence[float], Sequence[float]]]
 
 
 class _SkipError(Exception):
@@ -267,9 +267,9 @@ class WpilogReader(ReaderFiles):
             return _double_array_command
         if type_name.startswith(_STRUCT) and not type_name.endswith("[]"):
             layout = self._layout(type_name[len(_STRUCT) :], where)
-            read = layout.reader("vx", "vy", "omega")
-            if read is not None:
-                return _struct_command(read, layout.size)
+            picker = layout.picker("vx", "vy", "omega")
+            if picker is not None:
+                return _struct_command(picker)
         raise self._wrong_type("command", name, type_name, "cmd_topic")
 
     def _state_decoder(self, type_name: str, name: str) -> StateDecode:
@@ -279,9 +279,9 @@ class WpilogReader(ReaderFiles):
         if type_name.startswith(_STRUCT) and type_name.endswith("[]"):
             layout = self._layout(type_name[len(_STRUCT) : -2], where)
             for speed in _SPEED_MEMBERS:
-                read = layout.reader("angle.value", speed)
-                if read is not None:
-                    return _struct_states(read, layout.size)
+                picker = layout.picker("angle.value", speed)
+                if picker is not None:
+                    return _struct_states(picker)
         raise self._wrong_type("wheel-state", name, type_name, "state_topic")
 
     def _fits(self, role: str, type_name: str) -> bool:
@@ -295,8 +295,8 @@ class WpilogReader(ReaderFiles):
         except ValueError:
             return False
         if role == "command":
-            return not array and layout.reader("vx", "vy", "omega") is not None
-        return array and any(layout.reader("angle.value", s) is not None for s in _SPEED_MEMBERS)
+            return not array and layout.picker("vx", "vy", "omega") is not None
+        return array and any(layout.picker("angle.value", s) is not None for s in _SPEED_MEMBERS)
 
     def _fitting(self, role: str) -> list[str]:
         return [
@@ -531,32 +531,62 @@ def _double_array_command(payload: bytes) -> tuple[float, float, float]:
     return _finite_command(_DOUBLES3(payload, 0))
 
 
-def _struct_command(read: Callable[[bytes, int], tuple[float, ...]], size: int) -> CommandDecode:
+def _struct_command(picker: Picker) -> CommandDecode:
+    unpack = struct.Struct("<" + picker.element).unpack
+    size = picker.size
+    i, j, k = picker.index
+
     def decode(payload: bytes) -> tuple[float, float, float]:
         if len(payload) != size:
             raise _SkipError(f"a payload of {len(payload)} bytes; the struct has {size}")
-        return _finite_command(read(payload, 0))
+        values = unpack(payload)
+        return _finite_command((values[i], values[j], values[k]))
 
     return decode
 
 
-def _double_array_states(payload: bytes) -> list[tuple[float, ...]]:
+class _Arrays:
+    """Unpackers of n repetitions of one element format, made once per n."""
+
+    def __init__(self, element: str) -> None:
+        self.element = element
+        self.made: dict[int, Callable[[bytes], tuple[float, ...]]] = {}
+
+    def __call__(self, payload: bytes, n: int) -> tuple[float, ...]:
+        unpack = self.made.get(n)
+        if unpack is None:
+            if len(self.made) > 64:
+                self.made.clear()
+            unpack = self.made[n] = struct.Struct("<" + self.element * n).unpack
+        return unpack(payload)
+
+
+def _double_array_states(payload: bytes) -> tuple[Sequence[float], Sequence[float]]:
     if len(payload) % 16:
         raise _SkipError(
             f"a double[] of {len(payload) / 8:g} values; module states are [angle, speed] pairs"
         )
-    return list(_PAIRS.iter_unpack(payload))
+    values = _DOUBLE_ARRAYS(payload, len(payload) // 16)
+    return values[0::2], values[1::2]
 
 
-def _struct_states(read: Callable[[bytes, int], tuple[float, ...]], size: int) -> StateDecode:
-    def decode(payload: bytes) -> list[tuple[float, ...]]:
+def _struct_states(picker: Picker) -> StateDecode:
+    arrays = _Arrays(picker.element)
+    size = picker.size
+    angle_at, speed_at = picker.index
+
+    def decode(payload: bytes) -> tuple[Sequence[float], Sequence[float]]:
         if size == 0 or len(payload) % size:
             raise _SkipError(
                 f"a payload of {len(payload)} bytes, not a whole number of {size}-byte structs"
             )
-        return [read(payload, at) for at in range(0, len(payload), size)]
+        values = arrays(payload, len(payload) // size)
+        return values[angle_at::2], values[speed_at::2]
 
     return decode
+
+
+_DOUBLE_ARRAYS = _Arrays("dd")
 
 
 class _States:
@@ -568,38 +598,41 @@ class _States:
         self.wheels = reader.robot.wheel_names
         self.path = reader.path
         self.topic = reader.state_topic
-        self.previous: list[float] | None = None
-        self.empty = 0
+        self.previous: tuple[float, ...] | None = None
 
     def sample(self, t: float, payload: bytes) -> WheelSample | None:
-        modules = self.decode(payload)
-        if not modules:
-            self.empty += 1
-            return None
-        if len(modules) != len(self.radii):
+        angles, speeds = self.decode(payload)
+        if not angles:
+            return None  # AdvantageKit logs [] while disabled: no sample
+        radii = self.radii
+        if len(angles) != len(radii):
             raise LogReadError(
-                f"the entry holds {len(modules)} module states, the robot has"
-                f" {len(self.radii)} wheels ({', '.join(self.wheels)}); pass the robot file of"
+                f"the entry holds {len(angles)} module states, the robot has"
+                f" {len(radii)} wheels ({', '.join(self.wheels)}); pass the robot file of"
                 " this robot (`robot`), its wheels in the order the code lists its modules",
                 path=self.path,
                 where=f"entry {printable(self.topic)} at t={t:.6f} s",
             )
-        steer: list[float] = []
-        drive: list[float] = []
+        drive = tuple([speed / radius for speed, radius in zip(speeds, radii, strict=True)])
+        isfinite = math.isfinite
+        if not (all(map(isfinite, angles)) and all(map(isfinite, drive))):
+            raise _SkipError("a non-finite module angle or speed")
+        if max(map(abs, angles)) > MAX_ABS_STEER or max(map(abs, drive)) > MAX_ABS_SPEED:
+            raise _SkipError("a module angle or speed beyond the plausible bounds (damage?)")
         previous = self.previous
-        for k, ((angle, speed), radius) in enumerate(zip(modules, self.radii, strict=True)):
-            if not (math.isfinite(angle) and math.isfinite(speed)):
-                raise _SkipError("a non-finite module angle or speed")
-            if abs(angle) > MAX_ABS_STEER or abs(speed / radius) > MAX_ABS_SPEED:
-                raise _SkipError("a module angle or speed beyond the plausible bounds (damage?)")
-            if previous is not None:
-                unwrapped = angle + _TWO_PI * round((previous[k] - angle) / _TWO_PI)
-                if abs(unwrapped) <= MAX_ABS_STEER:
-                    angle = unwrapped
-            steer.append(float(angle))
-            drive.append(float(speed) / radius)
+        if previous is None:
+            steer = tuple(angles)
+        else:
+            unwrapped = list(angles)
+            for k, angle in enumerate(unwrapped):
+                step = angle - previous[k]
+                if not -math.pi <= step <= math.pi:  # the short way round
+                    turned = angle - _TWO_PI * round(step / _TWO_PI)
+                    if abs(turned) <= MAX_ABS_STEER:
+                        unwrapped[k] = turned
+            steer = tuple(unwrapped)
         self.previous = steer
-        return WheelSample(t, tuple(steer), tuple(drive))
+        return WheelSample(t, steer, drive)
 
 
 class _Skips:
