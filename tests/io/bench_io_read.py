@@ -5,8 +5,8 @@ Run:  python tests/io/bench_io_read.py      (not collected by pytest; prints mes
 Besides wmr-limit's own formats: WPILib data logs (struct and double[] entries, and one with
 100 other entries per cycle, as AdvantageKit logs have, which the reader must step over),
 a PlotJuggler-style CSV export, a ';' CSV with decimal commas and a CSV with ``timestamp`` in
-ns.  With robotpy's wpiutil installed (the ``frc`` extra), its C++ DataLogReader walking the
-struct log's records is printed as a reference (records only, no decoding).
+ns.  With robotpy's wpiutil installed (the ``frc`` extra), a reader on its C++ DataLogReader
+(every record as a Python object, our two entries unpacked) is printed as a reference.
 """
 
 from __future__ import annotations
@@ -129,18 +129,40 @@ def main(repeat: int = 5) -> None:
                 f"{label:24s} {count / best:10.0f} messages/s  ({best * 1e3:.0f} ms, {size:.1f} MB)"
             )
         if importlib.util.find_spec("wpiutil") is not None:
-            import wpiutil.log
-
             for label in ("wpilog struct", "wpilog +100 entries"):
-
-                def walk(path: Path = files[label]) -> int:
-                    return sum(1 for r in wpiutil.log.DataLogReader(str(path)) if not r.isControl())
-
-                count, best = best_of(repeat, walk)
+                count, best = best_of(repeat, lambda p=files[label]: wpiutil_samples(p))  # type: ignore[misc]
                 print(
-                    f"{'wpiutil ' + label.split()[1]:24s} {count / best:10.0f} records/s"
-                    f"   ({best * 1e3:.0f} ms; robotpy's C++ reader, records only, reference)"
+                    f"{'wpiutil ' + label.split(' ', 1)[1]:24s} {count / best:10.0f} messages/s"
+                    f"  ({best * 1e3:.0f} ms; robotpy's C++ DataLogReader, reference)"
                 )
+
+
+def wpiutil_samples(path: Path) -> int:
+    """The reference: wpiutil's DataLogReader over every record, our two entries unpacked
+    (commands as 3 doubles, module arrays as doubles); returns the messages decoded."""
+    import wpiutil.log
+
+    roles: dict[int, int] = {}
+    chassis = struct.Struct("<3d").unpack
+    count = 0
+    for record in wpiutil.log.DataLogReader(str(path)):
+        if record.isStart():
+            data = record.getStartData()
+            if data.name in (DEFAULT_CMD_ENTRY, DEFAULT_STATE_ENTRY):
+                roles[data.entry] = data.name == DEFAULT_CMD_ENTRY
+            continue
+        role = roles.get(record.getEntry())
+        if role is None:
+            continue
+        raw = bytes(record.getRaw())
+        _ = record.getTimestamp() / 1e6
+        if role:
+            chassis(raw)
+        else:
+            values = struct.unpack(f"<{len(raw) // 8}d", raw)
+            _ = values[0::2], values[1::2]
+        count += 1
+    return count
 
 
 if __name__ == "__main__":
