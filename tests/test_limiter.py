@@ -540,13 +540,13 @@ def test_replay_with_fast_actuators_turns_no_faster_than_the_unlimited_pipeline(
     robot = with_actuators(rate, accel, period)
     samples = [CommandSample(round(k * period, 9), 0.0, 0.4, 0.0) for k in range(80)]
     result = replay(iter(samples), robot)
-    limited = np.abs(result.wheel_matrix("steer_rate"))
-    unlimited = np.abs(result.wheel_matrix("steer_rate_unl"))
+    limited = np.abs(result.trace.steer_rate)
+    unlimited = np.abs(result.trace.steer_rate_unl)
     assert limited.max() <= unlimited.max() + 1e-9
     assert limited.max() <= min(rate, math.pi / 2 / period) + 1e-6
     assert limited[40:].max() < 1e-9  # at rest on the sideways heading
-    steer_set = result.wheel_matrix("steer_set")
+    steer_set = result.trace.steer_set
     assert np.abs(np.diff(steer_set[40:], axis=0)).max() < 1e-12
-    drive_set = result.wheel_matrix("drive_set")
+    drive_set = result.trace.drive_set
     assert np.all(np.sign(drive_set) == np.sign(drive_set[-1]))
-    assert np.all(result.columns["violation"] == 0.0)
+    assert np.all(result.trace.violation == 0.0)
