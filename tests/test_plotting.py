@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -18,7 +20,7 @@ from numpy.testing import assert_allclose
 from wmr_limit.errors import OutputError
 from wmr_limit.kinematics import Twist, icr_to_unit, inverse_kinematics
 from wmr_limit.limiter import Limiter, StepResult, WheelState
-from wmr_limit.plotting import fig9, region_figure, save_figure
+from wmr_limit.plotting import _edge_point, fig9, region_figure, save_figure
 from wmr_limit.region import Region, admits_all
 from wmr_limit.robot import Robot, paper_robot
 
@@ -442,3 +444,62 @@ def test_compare_figure_has_one_rate_axes_per_method_and_the_paths() -> None:
     assert_allclose(np.asarray(limit.get_ydata(), dtype=float), RATE)
     assert len(lines_with(axes["paths"], "path:none")) == 1
     assert len(lines_with(axes["paths"], "path:desired")) == 1
+
+
+def test_compare_figure_rate_axes_share_one_scale_from_zero() -> None:
+    from wmr_limit.plotting import compare_figure
+
+    slow = synthetic_trace()
+    for name in ROBOT.wheel_names:
+        slow[f"steer_set_{name}"] = 0.3 * slow[f"steer_{name}"]
+    fast = slow.copy()
+    for name in ROBOT.wheel_names:
+        fast[f"steer_set_{name}"] = 10.0 * slow[f"steer_set_{name}"]
+    angles = np.vstack([fast[f"steer_set_{w}"].to_numpy() for w in ROBOT.wheel_names])
+    peak = float(np.max(np.abs(np.diff(angles, axis=1)))) / ROBOT.period
+    assert peak > RATE  # the fast method's rates, not the limit, set the scale
+    axes = axes_by_gid(compare_figure({"slow": slow, "fast": fast}, ROBOT))
+    for gid in ("rate:slow", "rate:fast"):
+        assert_allclose(axes[gid].get_ylim(), (0.0, 1.05 * peak))
+    # Both below the limit: the limit sets the scale.
+    axes = axes_by_gid(compare_figure({"slow": slow}, ROBOT))
+    assert_allclose(axes["rate:slow"].get_ylim(), (0.0, 1.05 * RATE))
+
+
+def test_region_figure_wheel_admitting_every_icr_gets_no_wedge() -> None:
+    wheels = list(ROBOT.wheels)
+    fast = dataclasses.replace(wheels[2].limits, steer_rate=200.0, steer_accel=1e5)
+    wheels[2] = dataclasses.replace(wheels[2], limits=fast)
+    robot = dataclasses.replace(ROBOT, wheels=tuple(wheels))
+    limiter = Limiter(robot)
+    state = WheelState.at_rest(4)
+    region = limiter.region(state)
+    assert [c.free for c in region.constraints] == [False, False, True, False]
+    ax = the_axes(region_figure(robot, region, limiter.step(Twist(0.5, 0.0, 0.8), state)))
+    wedges = [str(p.get_gid()) for p in ax.patches if str(p.get_gid()).startswith("wedge:")]
+    assert sorted(wedges) == sorted(f"wedge:{w}" for w in ("fl", "fr", "rr") for _ in range(2))
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    assert "rl: window spans pi, admits every ICR" in labels
+    assert "ICRs rl admits" not in labels and "ICRs fl admits" in labels
+
+
+@given(
+    st.tuples(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0)),
+    st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)).filter(lambda d: math.hypot(*d) > 1e-6),
+    st.floats(0.1, 100.0),
+    st.floats(0.05, 1.0),
+)
+def test_arrows_at_the_edge_lie_on_the_view_box_towards_the_icr(
+    reference: tuple[float, float],
+    direction: tuple[float, float],
+    extent: float,
+    fraction: float,
+) -> None:
+    """An ICR off the view is drawn at ``fraction`` of the way to the view box's edge."""
+    x, y = _edge_point(reference, direction, extent, fraction)
+    dx, dy = x - reference[0], y - reference[1]
+    assert max(abs(dx), abs(dy)) == pytest.approx(fraction * extent, rel=1e-12)
+    norm = math.hypot(*direction)
+    along = (dx * direction[0] + dy * direction[1]) / norm
+    across = (dx * direction[1] - dy * direction[0]) / norm
+    assert along > 0.0 and abs(across) <= 1e-9 * extent
