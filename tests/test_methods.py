@@ -23,6 +23,7 @@ from wmr_limit.methods import (
     PassThrough,
     PerWheelLimiter,
     SetpointLimiter,
+    _largest_admitted,
     make_limiter,
 )
 from wmr_limit.region import admits_all
@@ -460,3 +461,28 @@ def test_closed_loop_paper_deviates_no_more_than_setpoint() -> None:
     setpoint = deviation(closed("setpoint"))
     assert paper <= setpoint
     assert deviation(closed("none")) == 0.0 and deviation(closed("per-wheel")) == 0.0
+
+
+# -- the setpoint search's steps ------------------------------------------------------------
+
+
+@given(st.floats(0.01, 0.99), st.integers(1, 2**20))
+def test_setpoint_search_closes_in_on_a_root_that_fails_by_rounding(
+    threshold: float, ulps: int
+) -> None:
+    """The midpoint below a root passes, the root fails: the largest float the test admits."""
+    root = threshold + ulps * math.ulp(threshold)
+    assert threshold < root < 1.0
+    found = _largest_admitted([1.0, root, 0.0], lambda s: s <= threshold)
+    assert found == threshold
+
+
+def test_setpoint_search_takes_the_largest_admitted_piece_connected_or_not() -> None:
+    def admitted(s: float) -> bool:
+        return s <= 0.2 or 0.5 <= s <= 0.6
+
+    assert _largest_admitted([1.0, 0.6, 0.5, 0.2, 0.0], admitted) == 0.6
+    below_half = math.nextafter(0.5, 0.0)  # the root 0.5 itself fails: the float below it
+    assert _largest_admitted([1.0, 0.5, 0.2, 0.0], lambda s: 0.2 < s < 0.5) == below_half
+    assert _largest_admitted([1.0, 0.5, 0.0], lambda s: True) == 1.0
+    assert _largest_admitted([1.0, 0.5, 0.0], lambda s: False) is None

@@ -48,7 +48,7 @@ Shared conventions.  Every method computes the same steering windows as the pape
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol, cast, runtime_checkable
 
@@ -84,6 +84,7 @@ _PI = math.pi
 _ZERO = Twist(0.0, 0.0, 0.0)
 
 WindowTuple = tuple[float, float, float, float, float]
+_UnitIcr = tuple[float, float, float]  # homogeneous ICR, see twist_to_unit
 
 
 @runtime_checkable
@@ -247,17 +248,7 @@ class _Method:
         scale = self._scale
         desired_icr = twist_to_unit(desired, scale)
         chosen_icr = twist_to_unit(command, scale)
-        distance = 0.0
-        if desired_icr is not None and chosen_icr is not None:
-            (ax, ay, aw), (bx, by, bw) = desired_icr, chosen_icr
-            dot = ax * bx + ay * by + aw * bw
-            cross = math.sqrt(
-                (ay * bw - aw * by) ** 2 + (aw * bx - ax * bw) ** 2 + (ax * by - ay * bx) ** 2
-            )
-            distance = math.atan2(cross, abs(dot))  # u ~ -u; exact near 0, unlike acos
-        violation = 0.0
-        for angle, w in zip(steer_set, windows, strict=True):
-            violation = max(violation, w.lo - angle, angle - w.hi)
+        violation = _violation(steer_set, windows)
         flags = list(flags)
         if violation > self.options.tolerance:
             flags.append("outside_window")
@@ -273,7 +264,7 @@ class _Method:
             flags=tuple(flags),
             desired_icr=desired_icr,
             chosen_icr=chosen_icr,
-            distance=distance,
+            distance=_icr_distance(desired_icr, chosen_icr),
             violation=violation,
             window_bounds=bounds,
             steer_set=tuple(float(a) for a in steer_set),
@@ -282,6 +273,29 @@ class _Method:
             length_scale=scale,
             reference_point=self._robot.reference_point,
         )
+
+
+def _icr_distance(a: _UnitIcr | None, b: _UnitIcr | None) -> float:
+    """The angle (rad) between two homogeneous ICRs, ``u ~ -u``; 0 when either is None.
+
+    By atan2 of the cross and the dot product: exact near 0, unlike acos.
+    """
+    if a is None or b is None:
+        return 0.0
+    (ax, ay, aw), (bx, by, bw) = a, b
+    dot = ax * bx + ay * by + aw * bw
+    cross = math.sqrt(
+        (ay * bw - aw * by) ** 2 + (aw * bx - ax * bw) ** 2 + (ax * by - ay * bx) ** 2
+    )
+    return math.atan2(cross, abs(dot))
+
+
+def _violation(steer_set: Sequence[float], windows: Sequence[SteeringWindow]) -> float:
+    """How far (rad) the set values lie outside their windows, the largest over the wheels."""
+    violation = 0.0
+    for angle, w in zip(steer_set, windows, strict=True):
+        violation = max(violation, w.lo - angle, angle - w.hi)
+    return violation
 
 
 def _branch(heading: float, window: SteeringWindow) -> float:
@@ -359,6 +373,17 @@ class SetpointLimiter(_Method):
     def __init__(self, robot: Robot, options: LimiterOptions | None = None) -> None:
         super().__init__(robot, options)
         self._fraction = 1.0
+        # (wheel index, bound) of the bounded wheels only: none on most robots.
+        self._speed_bounds = tuple(
+            (i, w.limits.wheel_speed)
+            for i, w in enumerate(robot.wheels)
+            if w.limits.wheel_speed is not None
+        )
+        self._step_bounds = tuple(  # wheel_accel * T, m/s
+            (i, w.limits.wheel_accel * robot.period)
+            for i, w in enumerate(robot.wheels)
+            if w.limits.wheel_accel is not None
+        )
 
     @property
     def fraction(self) -> float:
@@ -372,33 +397,17 @@ class SetpointLimiter(_Method):
     def _decide(
         self, desired: Twist, state: WheelState, windows: tuple[SteeringWindow, ...]
     ) -> StepResult:
-        period = self._robot.period
         flags: list[str] = []
         constraints = self._windows.constraints(state)
         feasible = self._admitted(desired, constraints)
         previous = self._previous if self._previous is not None else _ZERO
 
         target = desired
-        shrink = 1.0
-        for i, wheel in enumerate(self._robot.wheels):
-            bound = wheel.limits.wheel_speed
-            if bound is not None:
-                speed = math.hypot(*self._velocity(desired, i))
-                if speed > bound:
-                    shrink = min(shrink, bound / speed)
+        shrink = self._wheel_speed_shrink(desired)
         if shrink < 1.0:
             target = Twist(desired.vx * shrink, desired.vy * shrink, desired.omega * shrink)
             flags.append("wheel_speed")
-        delta = Twist(
-            target.vx - previous.vx, target.vy - previous.vy, target.omega - previous.omega
-        )
-        cap = 1.0
-        for i, wheel in enumerate(self._robot.wheels):
-            bound = wheel.limits.wheel_accel
-            if bound is not None:
-                change = math.hypot(*self._velocity(delta, i))
-                if change > bound * period:
-                    cap = min(cap, bound * period / change)
+        cap = self._wheel_accel_cap(previous, target)
         if cap < 1.0:
             flags.append("wheel_accel")
 
@@ -413,6 +422,56 @@ class SetpointLimiter(_Method):
 
         size = self._size(command)
         target_size = self._size(target)
+        steer_set, speeds, on_wheel = self._set_values(command, size, target, target_size, windows)
+        if on_wheel:
+            flags.append("icr_on_wheel")
+        if size == 0.0 and target_size > 0.0:
+            flags.append("presteer")
+        if fallback:
+            flags.append("clamped")
+        modified = command != desired or fallback
+        return self._result(command, desired, feasible, modified, flags, windows, steer_set, speeds)
+
+    def _wheel_speed_shrink(self, desired: Twist) -> float:
+        """The factor in (0, 1] that brings every wheel's speed under ``desired`` (m/s) within
+        its ``wheel_speed`` bound; 1 when no wheel exceeds its bound."""
+        shrink = 1.0
+        for i, bound in self._speed_bounds:
+            speed = math.hypot(*self._velocity(desired, i))
+            if speed > bound:
+                shrink = min(shrink, bound / speed)
+        return shrink
+
+    def _wheel_accel_cap(self, previous: Twist, target: Twist) -> float:
+        """The largest ``s`` in (0, 1] for which no wheel's velocity vector changes by more
+        than ``wheel_accel * T`` (m/s) from ``previous`` to ``C(s)``; 1 without bounds."""
+        if not self._step_bounds:
+            return 1.0
+        delta = Twist(
+            target.vx - previous.vx, target.vy - previous.vy, target.omega - previous.omega
+        )
+        cap = 1.0
+        for i, step in self._step_bounds:
+            change = math.hypot(*self._velocity(delta, i))
+            if change > step:
+                cap = min(cap, step / change)
+        return cap
+
+    def _set_values(
+        self,
+        command: Twist,
+        size: float,
+        target: Twist,
+        target_size: float,
+        windows: Sequence[SteeringWindow],
+    ) -> tuple[list[float], list[float], bool]:
+        """Steering set values (rad, clamped into the windows) and wheel speeds (m/s) of
+        ``command``, and whether a wheel lies on the ICR of a moving command.
+
+        ``size`` and ``target_size`` are :meth:`_size` of ``command`` and ``target``.  A wheel
+        with no speed under ``command`` turns towards its angle under ``target`` (or holds
+        its window's base angle when ``target`` gives it no direction either).
+        """
         steer_set: list[float] = []
         speeds: list[float] = []
         on_wheel = False
@@ -434,14 +493,7 @@ class SetpointLimiter(_Method):
             angle = _branch(heading, w)
             steer_set.append(_clamp(angle, w))  # only rounding unless in the fallback
             speeds.append(_sign(angle, heading) * speed)
-        if on_wheel:
-            flags.append("icr_on_wheel")
-        if size == 0.0 and target_size > 0.0:
-            flags.append("presteer")
-        if fallback:
-            flags.append("clamped")
-        modified = command != desired or fallback
-        return self._result(command, desired, feasible, modified, flags, windows, steer_set, speeds)
+        return steer_set, speeds, on_wheel
 
     def _largest_fraction(
         self,
@@ -457,28 +509,33 @@ class SetpointLimiter(_Method):
         change with a positive scale): tiny, even subnormal, commands neither underflow nor
         lose their roots, and the command returned is the one that was tested.
         """
-        scale = self._scale
-        big = max(
-            abs(previous.vx),
-            abs(previous.vy),
-            abs(scale * previous.omega),
-            abs(target.vx),
-            abs(target.vy),
-            abs(scale * target.omega),
-        )
-        if big == 0.0:
+        factor = _order_one_factor(previous, target, self._scale)
+        if factor == 0.0:
             return cap, _ZERO
-        factor = math.ldexp(1.0, math.frexp(big)[1])
         p = Twist(previous.vx / factor, previous.vy / factor, previous.omega / factor)
         d = Twist(target.vx / factor, target.vy / factor, target.omega / factor)
+        candidates = self._fraction_candidates(p, d, cap, constraints)
+        found = _largest_admitted(
+            candidates, lambda s: self._admitted(_blend(p, d, s), constraints)
+        )
+        if found is None:
+            return None
+        if found == 1.0:
+            return found, target
+        if found == 0.0:
+            return found, previous
+        out = _blend(p, d, found)
+        return found, Twist(out.vx * factor, out.vy * factor, out.omega * factor)
 
-        def command(s: float) -> Twist:
-            r = 1.0 - s
-            return Twist(r * p.vx + s * d.vx, r * p.vy + s * d.vy, r * p.omega + s * d.omega)
+    def _fraction_candidates(
+        self, p: Twist, d: Twist, cap: float, constraints: Sequence[WheelConstraint]
+    ) -> list[float]:
+        """``cap``, 0 and every ``s`` in (0, cap) where a wheel's velocity under ``C(s)``
+        crosses an edge of its double wedge, largest first.
 
-        def admitted(s: float) -> bool:
-            return self._admitted(command(s), constraints)
-
+        ``v_i(s) = a + s b`` is linear in ``s``, so ``cross(e, v(s))`` with an edge direction
+        ``e`` changes sign at one root at most.
+        """
         roots = {cap, 0.0}
         for i, c in enumerate(constraints):
             if c.free:
@@ -493,36 +550,64 @@ class SetpointLimiter(_Method):
                     root = -(cos_e * ay - sin_e * ax) / slope
                     if 0.0 < root < cap:
                         roots.add(root)
-        candidates = sorted(roots, reverse=True)
-        found: float | None = None
-        for k, s in enumerate(candidates):
-            if admitted(s):
-                found = s
-                break
-            if k + 1 < len(candidates):
-                below = 0.5 * (s + candidates[k + 1])
-                if admitted(below):
-                    # Membership is constant between roots, so s is admitted up to rounding
-                    # of the root; close in on the largest s the test itself admits.
-                    hi = s
-                    for _ in range(64):
-                        middle = 0.5 * (below + hi)
-                        if middle in (below, hi):
-                            break
-                        if admitted(middle):
-                            below = middle
-                        else:
-                            hi = middle
-                    found = below
-                    break
-        if found is None:
-            return None
-        if found == 1.0:
-            return found, target
-        if found == 0.0:
-            return found, previous
-        out = command(found)
-        return found, Twist(out.vx * factor, out.vy * factor, out.omega * factor)
+        return sorted(roots, reverse=True)
+
+
+def _order_one_factor(a: Twist, b: Twist, scale: float) -> float:
+    """The power of two just above the largest |component| of ``a`` and ``b`` (omega times
+    ``scale``, m), so that dividing by it brings both to order 1 exactly; 0 when both are
+    zero."""
+    big = max(
+        abs(a.vx),
+        abs(a.vy),
+        abs(scale * a.omega),
+        abs(b.vx),
+        abs(b.vy),
+        abs(scale * b.omega),
+    )
+    if big == 0.0:
+        return 0.0
+    return math.ldexp(1.0, math.frexp(big)[1])
+
+
+def _blend(p: Twist, d: Twist, s: float) -> Twist:
+    """``C(s) = (1 - s) P + s D``: exactly ``p`` at 0 and ``d`` at 1."""
+    r = 1.0 - s
+    return Twist(r * p.vx + s * d.vx, r * p.vy + s * d.vy, r * p.omega + s * d.omega)
+
+
+def _largest_admitted(
+    candidates: Sequence[float], admitted: Callable[[float], bool]
+) -> float | None:
+    """The largest ``s`` the ``admitted`` test passes, from ``candidates`` (the roots, largest
+    first) and the open intervals between them; None when it passes nowhere.
+
+    Membership is constant between roots, so one midpoint stands for each interval.
+    """
+    for k, s in enumerate(candidates):
+        if admitted(s):
+            return s
+        if k + 1 < len(candidates):
+            below = 0.5 * (s + candidates[k + 1])
+            if admitted(below):
+                # s is admitted up to rounding of the root; close in on the largest s the
+                # test itself admits.
+                return _bisect_admitted(below, s, admitted)
+    return None
+
+
+def _bisect_admitted(below: float, above: float, admitted: Callable[[float], bool]) -> float:
+    """The largest ``s`` in ``[below, above)`` the test admits, given it admits ``below`` and
+    not ``above``: at most 64 halvings, down to adjacent floats."""
+    for _ in range(64):
+        middle = 0.5 * (below + above)
+        if middle in (below, above):
+            break
+        if admitted(middle):
+            below = middle
+        else:
+            above = middle
+    return below
 
 
 class PerWheelLimiter(_Method):
@@ -543,17 +628,23 @@ class PerWheelLimiter(_Method):
 
     case: MethodCase = "per_wheel"
 
+    def __init__(self, robot: Robot, options: LimiterOptions | None = None) -> None:
+        super().__init__(robot, options)
+        self._speed_bounded = tuple(
+            w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
+            for w in robot.wheels
+        )
+
     def _decide(
         self, desired: Twist, state: WheelState, windows: tuple[SteeringWindow, ...]
     ) -> StepResult:
-        period = self._robot.period
         feasible = self._admitted(desired, self._windows.constraints(state))
         size = self._size(desired)
         flags: list[str] = []
         steer_set: list[float] = []
         speeds: list[float] = []
         clamped = False
-        for i, (w, wheel) in enumerate(zip(windows, self._robot.wheels, strict=True)):
+        for i, w in enumerate(windows):
             vx, vy = self._velocity(desired, i)
             speed = math.hypot(vx, vy)
             if speed <= AT_ICR * size:
@@ -569,24 +660,37 @@ class PerWheelLimiter(_Method):
                 clamped = True
             steer_set.append(value)
             signed = _sign(angle, heading) * speed
-            limits = wheel.limits
-            if limits.wheel_speed is not None and abs(signed) > limits.wheel_speed:
-                signed = math.copysign(limits.wheel_speed, signed)
-                if "wheel_speed" not in flags:
-                    flags.append("wheel_speed")
-            if limits.wheel_accel is not None and state.drive is not None:
-                current = float(state.drive[i]) * wheel.radius
-                step = limits.wheel_accel * period
-                bounded = min(max(signed, current - step), current + step)
-                if bounded != signed:
-                    signed = bounded
-                    if "wheel_accel" not in flags:
-                        flags.append("wheel_accel")
+            if self._speed_bounded[i]:
+                signed = self._bounded_speed(i, signed, state, flags)
             speeds.append(signed)
         if clamped:
             flags.append("clamped")
         modified = clamped or "wheel_speed" in flags or "wheel_accel" in flags
         return self._result(desired, desired, feasible, modified, flags, windows, steer_set, speeds)
+
+    def _bounded_speed(
+        self, index: int, signed: float, state: WheelState, flags: list[str]
+    ) -> float:
+        """Wheel ``index``'s signed speed (m/s) within its ``wheel_speed`` bound and within
+        ``wheel_accel * T`` of its current speed (when ``state`` gives drive speeds).
+
+        Adds ``wheel_speed`` or ``wheel_accel`` to ``flags`` (once) when a bound applies.
+        """
+        wheel = self._robot.wheels[index]
+        limits = wheel.limits
+        if limits.wheel_speed is not None and abs(signed) > limits.wheel_speed:
+            signed = math.copysign(limits.wheel_speed, signed)
+            if "wheel_speed" not in flags:
+                flags.append("wheel_speed")
+        if limits.wheel_accel is not None and state.drive is not None:
+            current = float(state.drive[index]) * wheel.radius
+            step = limits.wheel_accel * self._robot.period
+            bounded = min(max(signed, current - step), current + step)
+            if bounded != signed:
+                signed = bounded
+                if "wheel_accel" not in flags:
+                    flags.append("wheel_accel")
+        return signed
 
 
 class AxisLimiter(_Method):
