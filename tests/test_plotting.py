@@ -503,3 +503,22 @@ def test_arrows_at_the_edge_lie_on_the_view_box_towards_the_icr(
     along = (dx * direction[0] + dy * direction[1]) / norm
     across = (dx * direction[1] - dy * direction[0]) / norm
     assert along > 0.0 and abs(across) <= 1e-9 * extent
+
+
+def test_fig9_draws_a_replay_trace_as_its_file_would() -> None:
+    from wmr_limit.replay import replay
+    from wmr_limit.run import trace_frame
+    from wmr_limit.samples import fig9_log
+
+    commands, _ = fig9_log(ROBOT)
+    trace = replay(iter(commands[:200]), ROBOT).trace
+    direct = axes_by_gid(fig9(trace, ROBOT))
+    tabled = axes_by_gid(fig9(trace_frame(trace), ROBOT))
+    for gid in ("b_rate", "c_path"):
+        ours = [np.asarray(line.get_ydata(), dtype=float) for line in direct[gid].lines]
+        theirs = [np.asarray(line.get_ydata(), dtype=float) for line in tabled[gid].lines]
+        assert len(ours) == len(theirs) > 1
+        for a, b in zip(ours, theirs, strict=True):
+            assert_allclose(a, b, rtol=0, atol=0)
+    (line,) = lines_with(direct["b_angle"], "wheel:fl")
+    assert_allclose(np.asarray(line.get_ydata(), dtype=float), trace.steer[:, 0], rtol=0, atol=0)

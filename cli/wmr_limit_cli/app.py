@@ -274,7 +274,7 @@ def plot(
     Example: wmr-limit plot fig9.wmr -o fig9.png ; wmr-limit plot fig9.wmr --region 10.5
     """
     from wmr_limit import plotting
-    from wmr_limit.run import load_run, region_at, trace_frame
+    from wmr_limit.run import load_run, region_at
 
     name = "fig9.png" if region is None else f"region_{region:g}.png"
     try:
@@ -290,7 +290,7 @@ def plot(
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
         target = output if output is not None else default
         if region is None:
-            figure = plotting.fig9(trace_frame(trace), model, title=str(item))
+            figure = plotting.fig9(trace, model, title=str(item))
         else:
             figure = plotting.region_figure(model, *region_at(trace, model, region, source))
         plotting.save_figure(figure, target)

@@ -53,8 +53,6 @@ from pathlib import Path
 from types import FrameType
 from typing import NoReturn, TypeVar
 
-import pandas as pd
-
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.base import LogReader
 from wmr_limit.methods import Method
@@ -65,10 +63,10 @@ from wmr_limit.run import (
     STAGING_PREFIX,
     is_run_folder,
     load_run,
-    trace_frame,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
+from wmr_limit.trace import Trace
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -334,12 +332,12 @@ class MethodRun:
     Attributes:
         method: the method.
         stats: its statistics (:func:`wmr_limit.stats.compute_stats`).
-        trace: its trace, columns as in ``trace.csv``; None unless asked for.
+        trace: its trace; None unless asked for.
     """
 
     method: Method
     stats: LogStats
-    trace: pd.DataFrame | None = None
+    trace: Trace | None = None
 
 
 def compare_methods(
@@ -350,7 +348,7 @@ def compare_methods(
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
         _, result, stats = replay_request(dataclasses.replace(request, options=options))
-        runs.append(MethodRun(method, stats, trace_frame(result.trace) if keep_traces else None))
+        runs.append(MethodRun(method, stats, result.trace if keep_traces else None))
     return runs
 
 

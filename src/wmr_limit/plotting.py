@@ -28,7 +28,7 @@ Every axes and every artist a reader (or a test) may look for carries a ``gid``:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
@@ -46,6 +46,8 @@ from wmr_limit.kinematics import unit_to_icr_point
 from wmr_limit.limiter import StepResult
 from wmr_limit.region import BorderCircle, Region, RegionPiece
 from wmr_limit.robot import Robot
+from wmr_limit.run import trace_frame
+from wmr_limit.trace import Trace, wheel_column
 
 __all__ = ["FIGURE_FORMATS", "compare_figure", "fig9", "region_figure", "save_figure"]
 
@@ -89,6 +91,12 @@ class _PathLine(NamedTuple):
     label: str
     gid: str
     style: dict[str, Any]
+
+
+def _frame(trace: Trace | pd.DataFrame) -> pd.DataFrame:
+    """The trace as a table with ``trace.csv``'s column names (a replay's :class:`Trace`, a
+    run folder's, or a DataFrame built by hand with those names)."""
+    return trace_frame(trace) if isinstance(trace, Trace) else trace
 
 
 def _column(trace: pd.DataFrame, name: str) -> FloatArray:
@@ -217,14 +225,14 @@ def _trace_columns(robot: Robot, unlimited: str) -> dict[tuple[str, str, str], s
     columns = {}
     for name in robot.wheel_names:
         if unlimited == "set":
-            columns[("a", "angle", name)] = f"steer_des_{name}"
+            columns[("a", "angle", name)] = wheel_column("steer_des", name)
         else:
-            columns[("a", "angle", name)] = f"steer_unl_{name}"
-            columns[("a", "rate", name)] = f"steer_rate_unl_{name}"
-            columns[("a", "accel", name)] = f"steer_accel_unl_{name}"
-        columns[("b", "angle", name)] = f"steer_{name}"
-        columns[("b", "rate", name)] = f"steer_rate_{name}"
-        columns[("b", "accel", name)] = f"steer_accel_{name}"
+            columns[("a", "angle", name)] = wheel_column("steer_unl", name)
+            columns[("a", "rate", name)] = wheel_column("steer_rate_unl", name)
+            columns[("a", "accel", name)] = wheel_column("steer_accel_unl", name)
+        columns[("b", "angle", name)] = wheel_column("steer", name)
+        columns[("b", "rate", name)] = wheel_column("steer_rate", name)
+        columns[("b", "accel", name)] = wheel_column("steer_accel", name)
     return columns
 
 
@@ -369,7 +377,7 @@ def _steering_panels(
 
 
 def fig9(
-    trace: pd.DataFrame,
+    trace: Trace | pd.DataFrame,
     robot: Robot,
     *,
     title: str | None = None,
@@ -400,6 +408,7 @@ def fig9(
     Raises:
         ValueError: a column the figure needs is missing.
     """
+    trace = _frame(trace)
     columns = _trace_columns(robot, unlimited)
     path_columns = ["x", "y", "x_des", "y_des", "x_unl", "y_unl"]
     _require(trace, ["t", *columns.values(), *path_columns])
@@ -948,9 +957,11 @@ def _largest_set_rate(trace: pd.DataFrame, names: Sequence[str]) -> tuple[FloatA
     Raises:
         ValueError: the trace lacks ``t``, ``x``, ``y`` or a ``steer_set_<w>`` column.
     """
-    _require(trace, ["t", "x", "y", *(f"steer_set_{w}" for w in names)])
+    _require(trace, ["t", "x", "y", *(wheel_column("steer_set", w) for w in names)])
     t = _column(trace, "t")
-    rates = np.vstack([_differences(t, _column(trace, f"steer_set_{w}"))[0] for w in names])
+    rates = np.vstack(
+        [_differences(t, _column(trace, wheel_column("steer_set", w)))[0] for w in names]
+    )
     largest = np.max(np.abs(rates), axis=0) if rates.size else rates
     return t, largest
 
@@ -976,7 +987,7 @@ def _compared_paths(traces: dict[str, pd.DataFrame], colors: dict[str, str]) -> 
 
 
 def compare_figure(
-    traces: dict[str, pd.DataFrame], robot: Robot, *, title: str | None = None
+    traces: Mapping[str, Trace | pd.DataFrame], robot: Robot, *, title: str | None = None
 ) -> Figure:
     """Limiting methods side by side on one log: steering rate over time and the paths.
 
@@ -993,8 +1004,9 @@ def compare_figure(
     """
     if not traces:
         raise ValueError("compare_figure needs at least one trace")
+    frames = {method: _frame(trace) for method, trace in traces.items()}
     rates = {
-        method: _largest_set_rate(trace, robot.wheel_names) for method, trace in traces.items()
+        method: _largest_set_rate(trace, robot.wheel_names) for method, trace in frames.items()
     }
     count = len(traces)
     fig = Figure(figsize=(14.0, max(4.0, 1.9 * count + 1.0)), layout="constrained")
@@ -1007,7 +1019,7 @@ def compare_figure(
         grid[:, 1],
         gid="paths",
         title="driven paths (limited pipeline)",
-        paths=_compared_paths(traces, colors),
+        paths=_compared_paths(frames, colors),
         legend_fontsize=8,
     )
 
