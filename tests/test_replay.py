@@ -87,7 +87,7 @@ def test_unsorted_and_duplicate_timestamps_are_sorted_and_counted() -> None:
 
 
 def test_log_mode_needs_wheel_states() -> None:
-    with pytest.raises(LogReadError, match="--state log needs measured wheel states"):
+    with pytest.raises(LogReadError, match="`state_source` log needs measured wheel states"):
         replay(
             iter(straight_then_sideways()), ROBOT, ReplayOptions(state_source="log"), source="x.csv"
         )

@@ -26,6 +26,9 @@ FLAGS = {
     "force": "--force",
     "strict": "--strict",
     "jobs": "--jobs",
+    "cmd_topic": "--cmd-topic",
+    "state_topic": "--state-topic",
+    "region": "--region",
 }
 
 

@@ -407,14 +407,15 @@ def replay(
 def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str) -> None:
     if data.command_times.size == 0:
         raise LogReadError(
-            "no desired commands found; check the command topic (--cmd-topic) or the vx, vy,"
+            "no desired commands found; check the command topic (`cmd_topic`) or the vx, vy,"
             " omega columns",
             path=source,
         )
     if options.state_source == "log" and data.state_times.size == 0:
         raise LogReadError(
-            "--state log needs measured wheel states, and this log has none; use --state sim"
-            " or check the state topic (--state-topic)",
+            "`state_source` log needs measured wheel states, and this log has none; use"
+            " `state_source` sim"
+            " or check the state topic (`state_topic`)",
             path=source,
         )
 

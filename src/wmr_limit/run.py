@@ -38,7 +38,7 @@ import pandas as pd
 
 from wmr_limit import __version__
 from wmr_limit.errors import LogReadError, OutputError
-from wmr_limit.io.atomic import atomic_path, atomic_write_text
+from wmr_limit.io.atomic import atomic_path, atomic_write_text, json_value
 from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
@@ -263,7 +263,7 @@ def _write_files(
         diagnostics=_diagnostics(result),
     )
     write_trace_csv(stage / "trace.csv", trace)
-    atomic_write_text(stage / "stats.json", json.dumps(_jsonable(stats), indent=2) + "\n")
+    atomic_write_text(stage / "stats.json", json.dumps(json_value(stats), indent=2) + "\n")
     run_info = {
         "tool": "wmr-limit",
         "version": __version__,
@@ -277,20 +277,7 @@ def _write_files(
         **(extra or {}),
         "status": "complete",
     }
-    atomic_write_text(stage / "run.json", json.dumps(_jsonable(run_info), indent=2) + "\n")
-
-
-def _jsonable(value: Any) -> Any:
-    """Replace non-finite floats by None (JSON has no NaN) and numpy scalars by Python ones."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    atomic_write_text(stage / "run.json", json.dumps(json_value(run_info), indent=2) + "\n")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -377,7 +364,7 @@ def region_at(
     times = trace.t
     if not (times[0] - robot.period <= time_s <= times[-1] + robot.period):
         raise OutputError(
-            f"--region {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
+            f"`region` {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
         )
     k = int(np.argmin(np.abs(times - time_s)))
     n = len(robot.wheels)

@@ -49,7 +49,7 @@ from wmr_limit.io._msgdefs import (
     normalize_ros_type,
     schema_bytes,
 )
-from wmr_limit.io.atomic import atomic_path
+from wmr_limit.io.atomic import atomic_path, json_value
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.robot import Robot
 
@@ -605,19 +605,5 @@ def _json_bytes(value: Any) -> bytes:
     try:
         text = json.dumps(value, separators=_JSON_SEPARATORS, allow_nan=False)
     except (ValueError, TypeError):
-        text = json.dumps(_plain(value), separators=_JSON_SEPARATORS, allow_nan=False)
+        text = json.dumps(json_value(value), separators=_JSON_SEPARATORS, allow_nan=False)
     return text.encode("utf-8")
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
