@@ -31,6 +31,7 @@ FLAGS = {
     "columns": "--columns",
     "time_unit": "--time-unit",
     "robot": "--robot",
+    "region": "--region",
 }
 
 
