@@ -386,3 +386,19 @@ def test_detection_uses_the_map_and_notes_options_it_ignores(tmp_path: Path) -> 
     writers.write_log_mcap_json(mcap, ROBOT, [CommandSample(0.0, 1.0, 2.0, 3.0)], [])
     with open_log(mcap, ROBOT, csv_options=options) as log:
         assert any("columns and time_unit ignored" in n for n in log.info().notes)
+
+
+def test_a_header_longer_than_the_sniffed_start(tmp_path: Path) -> None:
+    """PlotJuggler exports of big bags have thousands of columns: a header of 200 kB."""
+    others = [f"/topic_{k:05d}/some/long/field/name/value" for k in range(5000)]
+    path = tmp_path / "wide.csv"
+    path.write_text(
+        ",".join(
+            ["__time", *others, "/cmd_vel/linear/x", "/cmd_vel/linear/y", "/cmd_vel/angular/z"]
+        )
+        + "\n"
+        + ",".join(["1.5", *([""] * len(others)), "0.5", "0", "0.25"])
+        + "\n",
+        encoding="utf-8",
+    )
+    assert samples_of(path) == [CommandSample(1.5, 0.5, 0.0, 0.25)]

@@ -623,14 +623,25 @@ class CsvLogReader(ReaderFiles):
             )
 
     def _header(self) -> CsvHeader:
+        """The header row, however long (the lines before it: blank, comments, ``sep=``)."""
+        lines: list[str] = []
         with self._file.text() as handle:
             try:
-                head = handle.read(64 * 1024)
+                for line in handle:
+                    stripped = line.strip()
+                    if not stripped or stripped.startswith("#"):
+                        lines.append("\n")  # keeps the line numbers
+                        continue
+                    lines.append(line)
+                    if not (len(lines) == 1 and _is_sep(stripped)):
+                        break
             except UnicodeDecodeError as err:
                 raise LogReadError(
-                    f"not UTF-8 text ({err.reason}); save the CSV as UTF-8", path=self.path
+                    f"not UTF-8 text ({err.reason}); save the CSV as UTF-8",
+                    path=self.path,
+                    where=f"line {len(lines) + 1}",
                 ) from err
-        header = sniff_header(head)
+        header = sniff_header("".join(lines))
         if header is None:
             raise LogReadError(
                 "the file is empty; a CSV log needs a header row (t, vx, vy, omega, ...)",
