@@ -223,7 +223,7 @@ def _hold(times: FloatArray, ticks: FloatArray) -> NDArray[np.intp]:
 
 def _forward_fill(values: FloatArray) -> FloatArray:
     """Fill NaN with the last finite value above it, per column; leading NaN with the first."""
-    out = values.copy()
+    out: FloatArray = values.copy()
     for column in range(out.shape[1]):
         col = out[:, column]
         valid = np.isfinite(col)

@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import ConfigError
 
 __all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot", "robot_to_toml"]

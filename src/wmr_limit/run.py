@@ -24,7 +24,6 @@ import shutil
 import signal
 import tempfile
 import threading
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -35,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from wmr_limit import __version__
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import LogReadError, OutputError
 from wmr_limit.io.atomic import atomic_path, atomic_write_text
 from wmr_limit.io.base import LogReader
@@ -466,7 +466,8 @@ def trace_frame(result: ReplayResult) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
     measured = f"steer_meas_{result.robot.wheel_names[0]}" in result.columns
     names = trace_columns(result.robot, measured)
-    return pd.DataFrame({name: result.columns[name] for name in names})
+    frame: pd.DataFrame = pd.DataFrame({name: result.columns[name] for name in names})
+    return frame
 
 
 def region_at(
