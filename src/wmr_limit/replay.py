@@ -64,7 +64,7 @@ FloatArray = NDArray[np.float64]
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.
-class StateSource(str, Enum):  # noqa: UP042
+class StateSource(str, Enum):
     """The wheel state the limiter sees: ``sim`` (closed loop, the servo model's) or ``log``
     (the measured states, open loop)."""
 
@@ -325,7 +325,7 @@ def _hold(times: FloatArray, ticks: FloatArray) -> NDArray[np.intp]:
 
 def _forward_fill(values: FloatArray) -> FloatArray:
     """Fill NaN with the last finite value above it, per column; leading NaN with the first."""
-    out = values.copy()
+    out: FloatArray = values.copy()
     for column in range(out.shape[1]):
         col = out[:, column]
         valid = np.isfinite(col)

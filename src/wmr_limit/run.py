@@ -28,7 +28,6 @@ import shutil
 import signal
 import tempfile
 import threading
-import tomllib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -39,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from wmr_limit import __version__
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import LogReadError, OutputError
 from wmr_limit.io.atomic import atomic_path, atomic_write_text, json_value
 from wmr_limit.io.base import LogReader
@@ -358,7 +358,8 @@ def load_run(path: Path) -> RunFolder:
 
 def trace_frame(trace: Trace) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
-    return pd.DataFrame(dict(trace.columns()))
+    frame: pd.DataFrame = pd.DataFrame(dict(trace.columns()))
+    return frame
 
 
 def region_at(
