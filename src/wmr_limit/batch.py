@@ -57,16 +57,15 @@ from pathlib import Path
 from types import FrameType
 from typing import NoReturn, TypeVar
 
-import pandas as pd
-
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.atomic import file_kind, is_inside, os_error_message, real_path
 from wmr_limit.io.base import LogReader
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
-    OUTPUT_FILES,
+    RUN_FILES,
     file_sha256,
     input_state,
     is_run_folder,
@@ -74,10 +73,10 @@ from wmr_limit.run import (
     is_tool_run,
     load_run,
     remove_staging_folder,
-    trace_frame,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
+from wmr_limit.trace import Trace
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -108,7 +107,7 @@ T = TypeVar("T")
 Progress = Callable[[int, int], None]
 """Called with (ticks done, ticks in all) while a log is replayed."""
 
-LOG_SUFFIXES = (".mcap", ".csv")
+LOG_SUFFIXES = (".mcap", ".csv", ".wpilog")
 """The files :func:`find_logs` takes from a folder of logs."""
 
 _UNWIND_S = 2.0
@@ -125,8 +124,8 @@ def find_logs(items: Iterable[str | Path]) -> list[Path]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
-    one log; any other folder stands for the ``.mcap`` and ``.csv`` files in it, in name order
-    (not recursive).  A path that does not exist is passed on: opening it says so.
+    one log; any other folder stands for the ``.mcap``, ``.csv`` and ``.wpilog`` files in it, in
+    name order (not recursive).  A path that does not exist is passed on: opening it says so.
 
     Raises:
         LogReadError: a pattern matches nothing, or a folder holds no log.
@@ -242,7 +241,7 @@ def input_paths(items: Iterable[Path]) -> list[Path]:
     protected: list[Path] = []
     for item in items:
         if is_run_folder(item):
-            protected += [item / name for name in OUTPUT_FILES]
+            protected += [item / name for name in RUN_FILES]
         else:
             protected.append(item)
     return protected
@@ -272,7 +271,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
             raise OutputError(
                 f"{out}: the output folder is the input or inside it; choose another `out`"
             )
-        for name in OUTPUT_FILES:
+        for name in RUN_FILES:
             if _same_file(target / name, source):
                 raise OutputError(
                     f"{out}: writing {name} would overwrite the input {log}; choose another `out`"
@@ -298,7 +297,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
             f"{out}: folder exists and is not empty; pass `force` to replace its run,"
             " or choose another `out`"
         )
-    present = [name for name in OUTPUT_FILES if name in entries]
+    present = [name for name in RUN_FILES if name in entries]
     for name in present:
         mode = (out / name).lstat().st_mode
         if not stat.S_ISREG(mode):
@@ -492,6 +491,7 @@ class LogRequest:
         state_topic: the wheel-state topic (None: the format's default).
         strict: a log that needed recovery (truncated, mended) is an error.
         validate_crc: check MCAP chunk CRCs; a mismatch is an error.
+        csv_options: a CSV log's column map and time unit (None: wmr-limit's own columns).
     """
 
     log: Path
@@ -501,6 +501,7 @@ class LogRequest:
     state_topic: str | None = None
     strict: bool = False
     validate_crc: bool = False
+    csv_options: CsvOptions | None = None
 
 
 def open_request(request: LogRequest) -> LogReader:
@@ -515,6 +516,7 @@ def open_request(request: LogRequest) -> LogReader:
         state_topic=request.state_topic,
         strict=request.strict,
         validate_crc=request.validate_crc,
+        csv_options=request.csv_options,
     )
 
 
@@ -609,12 +611,12 @@ class MethodRun:
     Attributes:
         method: the method.
         stats: its statistics (:func:`wmr_limit.stats.compute_stats`).
-        trace: its trace, columns as in ``trace.csv``; None unless asked for.
+        trace: its trace; None unless asked for.
     """
 
     method: Method
     stats: LogStats
-    trace: pd.DataFrame | None = None
+    trace: Trace | None = None
 
 
 def compare_methods(
@@ -625,7 +627,7 @@ def compare_methods(
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
         _, result, stats = replay_request(dataclasses.replace(request, options=options))
-        runs.append(MethodRun(method, stats, trace_frame(result.trace) if keep_traces else None))
+        runs.append(MethodRun(method, stats, result.trace if keep_traces else None))
     return runs
 
 

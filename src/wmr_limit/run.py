@@ -3,7 +3,9 @@
 A run folder holds
 
 * ``commands.csv`` and ``commands.mcap``: the optimized commands (MCAP in the input's
-  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics);
+  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics); for a
+  ``.wpilog`` input also ``commands.wpilog``
+  (:func:`~wmr_limit.io.wpilog_writer.write_commands_wpilog`);
 * ``trace.csv``: one row per tick, the columns of :class:`~wmr_limit.trace.Trace`;
 * ``stats.json``: :func:`wmr_limit.stats.compute_stats`;
 * ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
@@ -31,7 +33,6 @@ import signal
 import stat
 import tempfile
 import threading
-import tomllib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -42,8 +43,15 @@ import numpy as np
 import pandas as pd
 
 from wmr_limit import __version__
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import LogReadError, OutputError
-from wmr_limit.io.atomic import atomic_path, atomic_write_text, file_kind, os_error_message
+from wmr_limit.io.atomic import (
+    atomic_path,
+    atomic_write_text,
+    file_kind,
+    json_value,
+    os_error_message,
+)
 from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
@@ -54,7 +62,9 @@ from wmr_limit.stats import LogStats
 from wmr_limit.trace import FloatArray, Trace, trace_columns
 
 __all__ = [
+    "OPTIONAL_OUTPUT_FILES",
     "OUTPUT_FILES",
+    "RUN_FILES",
     "STAGING_MARKER",
     "STAGING_PREFIX",
     "RunFolder",
@@ -72,6 +82,13 @@ __all__ = [
 
 OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run.json")
 """The files of a run folder, in the order they are put in place (``run.json`` last)."""
+
+OPTIONAL_OUTPUT_FILES = ("commands.wpilog",)
+"""Files a run folder holds for some inputs only (``commands.wpilog``: a .wpilog input's
+limited commands and module setpoints, for AdvantageScope); put in place first."""
+
+RUN_FILES = (*OPTIONAL_OUTPUT_FILES, *OUTPUT_FILES)
+"""Every file a run folder may hold: what a new run replaces, and no more."""
 
 STAGING_PREFIX = ".wmr-partial-"
 """The name of every staging folder starts so (a hidden folder inside the run folder)."""
@@ -150,7 +167,7 @@ def _tool_file(name: str) -> bool:
     """Whether a name in a staging folder is one the tool writes there: a run file, an
     atomic write's temporary (``.<name>.*.tmp``), the marker."""
     temporary = name.startswith(".") and name.endswith(".tmp")
-    return name in OUTPUT_FILES or name == STAGING_MARKER or temporary
+    return name in RUN_FILES or name == STAGING_MARKER or temporary
 
 
 def remove_staging_folder(path: Path) -> bool:
@@ -318,7 +335,7 @@ def _publish(stage: Path, out: Path) -> None:
         OutputError: an earlier run's file is not a regular file (nothing was moved), or
             taking back failed (the message says where the earlier files are).
     """
-    earlier = [name for name in OUTPUT_FILES if os.path.lexists(out / name)]
+    earlier = [name for name in RUN_FILES if os.path.lexists(out / name)]
     for name in earlier:
         mode = (out / name).lstat().st_mode
         if not stat.S_ISREG(mode):
@@ -326,6 +343,7 @@ def _publish(stage: Path, out: Path) -> None:
                 f"{out / name}: is {file_kind(mode)}, not a file of a run; move it away, or"
                 " write the run elsewhere"
             )
+    optional = [name for name in OPTIONAL_OUTPUT_FILES if (stage / name).exists()]
     aside = make_staging_folder(out) if earlier else None
     put_aside: list[str] = []
     moved_in: list[str] = []
@@ -334,7 +352,7 @@ def _publish(stage: Path, out: Path) -> None:
             assert aside is not None
             (out / name).replace(aside / name)
             put_aside.append(name)
-        for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
+        for name in (*optional, *OUTPUT_FILES):  # run.json is last in OUTPUT_FILES
             (stage / name).replace(out / name)
             moved_in.append(name)
     except BaseException as err:
@@ -451,8 +469,10 @@ def _write_files(
         commands=commands,
         diagnostics=_diagnostics(result),
     )
+    if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
+        writers.write_commands_wpilog(stage / "commands.wpilog", times, trace, result.robot)
     write_trace_csv(stage / "trace.csv", trace)
-    atomic_write_text(stage / "stats.json", json.dumps(_jsonable(stats), indent=2) + "\n")
+    atomic_write_text(stage / "stats.json", json.dumps(json_value(stats), indent=2) + "\n")
     run_info = {
         "tool": "wmr-limit",
         "version": __version__,
@@ -466,20 +486,7 @@ def _write_files(
         **(extra or {}),
         "status": "complete",
     }
-    atomic_write_text(stage / "run.json", json.dumps(_jsonable(run_info), indent=2) + "\n")
-
-
-def _jsonable(value: Any) -> Any:
-    """Replace non-finite floats by None (JSON has no NaN) and numpy scalars by Python ones."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    atomic_write_text(stage / "run.json", json.dumps(json_value(run_info), indent=2) + "\n")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -550,7 +557,8 @@ def load_run(path: Path) -> RunFolder:
 
 def trace_frame(trace: Trace) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
-    return pd.DataFrame(dict(trace.columns()))
+    frame: pd.DataFrame = pd.DataFrame(dict(trace.columns()))
+    return frame
 
 
 def region_at(
@@ -566,7 +574,7 @@ def region_at(
     times = trace.t
     if not (times[0] - robot.period <= time_s <= times[-1] + robot.period):
         raise OutputError(
-            f"--region {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
+            f"`region` {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
         )
     k = int(np.argmin(np.abs(times - time_s)))
     n = len(robot.wheels)

@@ -3,6 +3,9 @@
 Every writer writes a temporary file beside the target and renames it only when complete
 (:func:`wmr_limit.io.atomic.atomic_path`), so an exception leaves no file under the name.
 
+WPILib data logs (``.wpilog``) are written by :mod:`wmr_limit.io.wpilog_writer`
+(:func:`write_log_wpilog`, :func:`write_commands_wpilog`, re-exported here).
+
 ROS 2 files go through the ``mcap`` package's public :class:`mcap.writer.Writer`: the
 ``ros2msg`` schemas are the definitions of :mod:`wmr_limit.io._msgdefs`, the CDR payloads are
 encoded by :mod:`wmr_limit.io._cdr` (tests/io decodes them with ``mcap_ros2`` and rosbags).
@@ -49,8 +52,9 @@ from wmr_limit.io._msgdefs import (
     normalize_ros_type,
     schema_bytes,
 )
-from wmr_limit.io.atomic import atomic_path
+from wmr_limit.io.atomic import atomic_path, json_value
 from wmr_limit.io.base import CommandSample, WheelSample
+from wmr_limit.io.wpilog_writer import write_commands_wpilog, write_log_wpilog
 from wmr_limit.robot import Robot
 
 __all__ = [
@@ -59,9 +63,11 @@ __all__ = [
     "Compression",
     "write_commands_csv",
     "write_commands_mcap",
+    "write_commands_wpilog",
     "write_log_csv",
     "write_log_mcap_json",
     "write_log_mcap_ros2",
+    "write_log_wpilog",
 ]
 
 #: Uncompressed bytes per MCAP chunk.  Small enough that a truncated file loses little.
@@ -605,19 +611,5 @@ def _json_bytes(value: Any) -> bytes:
     try:
         text = json.dumps(value, separators=_JSON_SEPARATORS, allow_nan=False)
     except (ValueError, TypeError):
-        text = json.dumps(_plain(value), separators=_JSON_SEPARATORS, allow_nan=False)
+        text = json.dumps(json_value(value), separators=_JSON_SEPARATORS, allow_nan=False)
     return text.encode("utf-8")
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
