@@ -206,6 +206,7 @@ def test_replacing_a_run_puts_run_json_aside_first(
     for name in OUTPUT_FILES:
         (tmp_path / name).write_text(f"old {name}")
         (stage / name).write_text(f"new {name}")
+    (tmp_path / "commands.wpilog").write_text("old, of a .wpilog input")  # not in the new run
     moves: list[tuple[str, str]] = []
     real_replace = Path.replace
 
@@ -220,7 +221,8 @@ def test_replacing_a_run_puts_run_json_aside_first(
     assert {(tmp_path / name).read_text() for name in OUTPUT_FILES} == {
         f"new {name}" for name in OUTPUT_FILES
     }
-    assert file_names(tmp_path) == {*OUTPUT_FILES, stage.name}  # the aside folder is gone
+    # The aside folder is gone, and with it the earlier run's commands.wpilog: runs never mix.
+    assert file_names(tmp_path) == {*OUTPUT_FILES, stage.name}
 
 
 def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
