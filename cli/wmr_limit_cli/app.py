@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -22,6 +23,7 @@ from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
 from wmr_limit.methods import METHODS, Method
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
     Gate,
@@ -87,9 +89,19 @@ def interruptible(note: str = "") -> Iterator[None]:
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
-def resolve_robot(path: Path | None) -> Robot:
-    """The robot from ``--robot FILE``, or the paper's platform."""
-    return paper_robot() if path is None else load_robot(path)
+def resolve_robot(
+    path: Path | None,
+    kx: float | None = None,
+    ky: float | None = None,
+    kyaw: float | None = None,
+) -> Robot:
+    """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
+    ``[pilot]`` gains (validated: a ConfigError names the gain)."""
+    robot = paper_robot() if path is None else load_robot(path)
+    given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
+    if not given:
+        return robot
+    return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
 
 
 def replay_options(
@@ -98,6 +110,7 @@ def replay_options(
     servo: ServoKind,
     timeout: float = 0.5,
     method: Method = Method.PAPER,
+    pilot: PilotMode = PilotMode.TRACK,
 ) -> ReplayOptions:
     options = ReplayOptions(
         period=period,
@@ -105,6 +118,7 @@ def replay_options(
         servo=ServoConfig(kind=servo),
         command_timeout=timeout,
         method=method,
+        pilot=pilot,
     )
     options.validate()
     return options
@@ -141,6 +155,10 @@ def replay(
     state_topic: opt.StateTopic = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     timeout: opt.Timeout = 0.5,
     force: opt.Force = False,
     strict: opt.Strict = False,
@@ -157,8 +175,8 @@ def replay(
     """
     try:
         paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, timeout, method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, timeout, method, pilot)
         requests = [
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
             for p in paths
@@ -199,6 +217,10 @@ def stats(
     state_topic: opt.StateTopic = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
@@ -213,8 +235,8 @@ def stats(
         raise fail("choose one of --json and --markdown")
     try:
         paths = batch.find_runs_or_logs(items)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, method=method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, method=method, pilot=pilot)
     except WmrLimitError as err:
         raise fail(err) from err
     requests = [
@@ -267,6 +289,10 @@ def plot(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
     (b) limiting, limits as lines, and (c) the driven paths.
@@ -283,8 +309,9 @@ def plot(
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
             default = item / name
         else:
-            options = replay_options(period, state, servo)
-            request = LogRequest(item, resolve_robot(robot), options, cmd_topic, state_topic)
+            options = replay_options(period, state, servo, pilot=pilot)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+            request = LogRequest(item, model, options, cmd_topic, state_topic)
             _, result, _ = batch.replay_request(request)
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
@@ -323,6 +350,10 @@ def compare(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     jobs: opt.Jobs = None,
 ) -> None:
     """Run several limiting methods on the same logs and print one table: violations,
@@ -337,8 +368,8 @@ def compare(
     chosen = parse_methods(methods)
     try:
         paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, pilot=pilot)
     except WmrLimitError as err:
         raise fail(err) from err
     requests = [LogRequest(p, model, options, cmd_topic, state_topic) for p in paths]

@@ -13,6 +13,7 @@ import typer
 
 import wmr_limit
 from wmr_limit.methods import Method
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import StateSource
 from wmr_limit.servo import ServoKind
 
@@ -21,6 +22,10 @@ FLAGS = {
     "state_source": "--state",
     "servo.kind": "--servo",
     "method": "--method",
+    "pilot": "--pilot",
+    "pilot.kx": "--pilot-kx",
+    "pilot.ky": "--pilot-ky",
+    "pilot.kyaw": "--pilot-kyaw",
     "command_timeout": "--timeout",
     "out": "--out",
     "force": "--force",
@@ -98,6 +103,40 @@ MethodChoice = Annotated[
         "--method",
         "-m",
         help="Limiting method: paper (the paper's), setpoint (FRC setpoint generator), per-wheel, axis, none.",
+    ),
+]
+Pilot = Annotated[
+    PilotMode,
+    typer.Option(
+        "--pilot",
+        help="Path controller in front of both pipelines: 'track' (feedforward of the log's"
+        " command plus feedback on each pipeline's own pose error, as in the paper's"
+        " experiment) or 'none' (the log's commands, open loop).",
+    ),
+]
+PilotKx = Annotated[
+    float | None,
+    typer.Option(
+        "--pilot-kx",
+        help="Pilot gain on the x position error (robot frame), 1/s (default: the robot"
+        " file's [pilot] kx).",
+        show_default=False,
+    ),
+]
+PilotKy = Annotated[
+    float | None,
+    typer.Option(
+        "--pilot-ky",
+        help="Pilot gain on the y position error (robot frame), 1/s (default: [pilot] ky).",
+        show_default=False,
+    ),
+]
+PilotKyaw = Annotated[
+    float | None,
+    typer.Option(
+        "--pilot-kyaw",
+        help="Pilot gain on the heading error, 1/s (default: [pilot] kyaw).",
+        show_default=False,
     ),
 ]
 Strict = Annotated[

@@ -58,7 +58,7 @@ import pandas as pd
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.base import LogReader
 from wmr_limit.methods import Method
-from wmr_limit.replay import ReplayOptions, ReplayResult, replay
+from wmr_limit.replay import ReplayOptions, ReplayResult, collect_samples, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
     OUTPUT_FILES,
@@ -278,7 +278,11 @@ def replay_log(
 ) -> tuple[ReplayResult, LogStats]:
     """Replay an opened log and compute its statistics (no files written); the reader's
     warnings come first in the result's and the statistics' warnings."""
-    result = replay(reader.samples(), robot, options, source=str(reader.path), progress=progress)
+    source = str(reader.path)
+    data = collect_samples(reader.samples(), robot, source)  # a whole pass: start_ns is known
+    result = replay(
+        data, robot, options, source=source, progress=progress, start_ns=reader.start_ns
+    )
     result.warnings[:0] = reader.warnings
     stats = compute_stats(result)
     stats["warnings"] = list(result.warnings)

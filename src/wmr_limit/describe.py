@@ -1,4 +1,8 @@
-"""What ``wmr-limit info`` prints about a log: format, topics, types, counts, rates, joints."""
+"""What ``wmr-limit info`` prints about a log: format, topics, types, counts, rates, joints.
+
+Log times are printed exactly, from the readers' integer nanoseconds: the start (the first
+message's log time, ``t = 0`` of every output of a replay), the end, and the span between.
+"""
 
 from __future__ import annotations
 
@@ -22,13 +26,14 @@ def describe_log(
 
     with open_log(log, robot, cmd_topic=cmd_topic, state_topic=state_topic) as reader:
         summary = reader.info()
-    lines = [
-        f"{log}",
-        f"  format     {summary.format}",
-        f"  duration   {summary.duration:.3f} s",
-    ]
-    if summary.start_time is not None:
-        lines.append(f"  start      {summary.start_time:.9f} s (log clock)")
+    lines = [f"{log}", f"  format     {summary.format}"]
+    start = _stamp(summary.start_ns, summary.start_time)
+    if start is not None:
+        lines.append(f"  start      {start} s log time (t = 0 of every output)")
+    end = _stamp(summary.end_ns, summary.end_time)
+    if end is not None:
+        lines.append(f"  end        {end} s log time")
+    lines.append(f"  span       {summary.span:.3f} s, first message to last")
     lines += _topic_lines(summary)
     lines.append(f"  commands   from {reader.command_topic} ({reader.command_type})")
     if reader.has_wheel_states:
@@ -42,6 +47,14 @@ def describe_log(
     lines += [f"  note: {note}" for note in summary.notes]
     lines += [f"  warning: {warning}" for warning in reader.warnings]
     return "\n".join(lines)
+
+
+def _stamp(ns: int | None, seconds: float | None) -> str | None:
+    """A log time as exact decimal seconds (from integer ns), else as the float it is."""
+    if ns is None:
+        return None if seconds is None else f"{seconds:.9f}"
+    whole, fraction = divmod(abs(ns), 1_000_000_000)
+    return f"{'-' if ns < 0 else ''}{whole}.{fraction:09d}"
 
 
 def _topic_lines(summary: LogInfo) -> list[str]:

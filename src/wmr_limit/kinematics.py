@@ -32,6 +32,7 @@ __all__ = [
     "inverse_kinematics",
     "nearest_equivalent_angle",
     "odometry",
+    "odometry_matrix",
     "twist_to_unit",
     "unit_to_icr_point",
     "wheel_velocity",
@@ -162,6 +163,13 @@ def _rigid_matrix(robot: Robot) -> FloatArray:
     return np.asarray(rows, dtype=np.float64)
 
 
+def odometry_matrix(robot: Robot) -> FloatArray:
+    """The 3 x 2N least-squares map from wheel velocities ``(v_1x, v_1y, ..., v_Nx, v_Ny)``
+    (m/s) to the rigid twist (vx, vy, omega): the pseudo-inverse of Eq. 5's matrix, as
+    :func:`odometry` applies it."""
+    return np.asarray(np.linalg.pinv(_rigid_matrix(robot)), dtype=np.float64)
+
+
 def odometry(
     robot: Robot, steer: FloatArray, wheel_speed: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -182,7 +190,7 @@ def odometry(
     matrix = _rigid_matrix(robot)
     velocities = np.stack((wheel_speed * np.cos(steer), wheel_speed * np.sin(steer)), axis=-1)
     stacked = velocities.reshape(*velocities.shape[:-2], 2 * len(robot.wheels))
-    twist = stacked @ np.linalg.pinv(matrix).T
+    twist = stacked @ odometry_matrix(robot).T
     residual = stacked - twist @ matrix.T
     slip = np.sqrt(np.sum(residual * residual, axis=-1) / len(robot.wheels))
     return twist, slip

@@ -1,13 +1,22 @@
 """The replay engine: a log's desired commands, tick by tick, through two pipelines.
 
-* limited: desired -> :class:`~wmr_limit.limiter.Limiter` -> servo model;
-* unlimited: desired -> inverse kinematics -> servo model (the paper's Fig. 9(a)).
+* limited: command -> :class:`~wmr_limit.limiter.Limiter` -> servo model;
+* unlimited: command -> inverse kinematics -> servo model (the paper's Fig. 9(a)).
 
-Time base.  Ticks are ``t0 + k T`` from the first command, T the robot's period (or the
-``period`` option).  Commands and measured wheel states are sampled by zero-order hold (the
-latest sample at or before the tick); a command older than ``command_timeout`` counts as zero,
-as ROS controllers do, and such ticks are counted.  Measured states older than
-``state_timeout`` count as gaps.
+Pilot.  With ``pilot="track"`` (the default) each pipeline's command is the pilot's
+(:mod:`wmr_limit.pilot`): the log's command as feedforward plus feedback on that pipeline's
+own pose error against the desired path (the integral of the log's commands), as the
+paper's experiment had a path controller in the loop.  With ``pilot="none"`` the command is
+the log's, open loop (version 0.1's replay, unchanged).
+
+Time base.  One clock for everything: seconds since the log's first message (``start_ns``,
+integer nanoseconds of log time, as the reader reports it).  Ticks lie on the grid ``k T`` of
+that clock (T the robot's period, or the ``period`` option), from the first grid point at or
+after the first command to the last at or before the last command; tick k's log time is
+``start_ns + round(k T 1e9)`` ns, exactly.  Commands and measured wheel states are sampled by
+zero-order hold (the latest sample at or before the tick, with :data:`STAMP_TOLERANCE`); a
+command older than ``command_timeout`` counts as zero, as ROS controllers do, and such ticks
+are counted.  Measured states older than ``state_timeout`` count as gaps.
 
 State source.  ``sim`` (closed loop, default): the limiter sees the limited pipeline's servo
 state.  ``log`` (open loop): it sees the measured wheel states of the log, the steering rate
@@ -29,6 +38,7 @@ from array import array
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,17 +48,20 @@ from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, odometry
 from wmr_limit.limiter import LimiterOptions, WheelState
 from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
+from wmr_limit.pilot import Odometer, PilotMode, Pose, pilot_command
 from wmr_limit.robot import Robot
 from wmr_limit.servo import Servo, ServoConfig
 from wmr_limit.trace import Trace
 
 __all__ = [
+    "STAMP_TOLERANCE",
     "CollectedSamples",
     "MeasuredStates",
     "ReplayCounts",
     "ReplayOptions",
     "ReplayResult",
     "StateSource",
+    "TickGrid",
     "TickRecord",
     "assemble_trace",
     "collect_samples",
@@ -83,6 +96,13 @@ MAX_TICKS = 50_000_000
 MAX_COMMAND_GAP = 3600.0
 """s; a longer stretch without any command is taken as a bad timestamp, not a pause."""
 
+STAMP_TOLERANCE = 1e-6
+"""s; a sample stamped up to this much after a tick counts as at the tick.  Readers give
+log times as float seconds, which on an epoch clock (1.7e9 s) resolve only 0.24 us: without
+it, a sample stamped exactly on a tick could land on either side of it."""
+
+_NANOSECONDS = 1_000_000_000
+
 
 @dataclass(frozen=True, slots=True)
 class ReplayOptions:
@@ -98,6 +118,9 @@ class ReplayOptions:
         method: which limiter the limited pipeline uses (:data:`wmr_limit.methods.METHODS`;
             ``"paper"`` is the paper's).
         axis_limits: the ``axis`` method's limits (None: its defaults).
+        pilot: ``"track"``: the pilot (:mod:`wmr_limit.pilot`, the robot's
+            :class:`~wmr_limit.robot.PilotGains`) commands each pipeline, closing the loop
+            on its pose; ``"none"``: the log's commands, open loop.
     """
 
     period: float | None = None
@@ -108,6 +131,7 @@ class ReplayOptions:
     limiter: LimiterOptions = field(default_factory=LimiterOptions)
     method: Method = Method.PAPER
     axis_limits: AxisLimits | None = None
+    pilot: PilotMode = PilotMode.TRACK
 
     def validate(self) -> None:
         """Raise :class:`~wmr_limit.errors.ConfigError` unless every option is valid; its
@@ -133,6 +157,10 @@ class ReplayOptions:
             raise ConfigError(
                 f"must be one of {', '.join(METHODS)}, got {self.method!r}", key="method"
             )
+        if self.pilot not in tuple(PilotMode):
+            raise ConfigError(
+                f"must be one of {', '.join(PilotMode)}, got {self.pilot!r}", key="pilot"
+            )
         if self.axis_limits is not None:
             self.axis_limits.validate()
         self.servo.validate()
@@ -141,7 +169,8 @@ class ReplayOptions:
 
 @dataclass(slots=True)
 class CollectedSamples:
-    """A log's samples as packed, time-sorted arrays."""
+    """A log's samples as packed, time-sorted arrays (times in s, on the clock the samples
+    came with: the reader's log clock, or seconds since the log's start once shifted)."""
 
     command_times: FloatArray
     commands: FloatArray  # (n, 3): vx, vy, omega
@@ -182,7 +211,9 @@ class ReplayResult:
         robot: the robot replayed (with the period used).
         options: the options used.
         period: s, the control period T.
-        start_time: s on the log's clock, the first command's time (tick 0).
+        start_ns: log time, integer ns, of the log's first message: ``t = 0`` of the trace
+            and of every output.
+        first_tick: the grid index k of the first tick (its ``t`` is ``k T``).
         trace: the columns, see :class:`~wmr_limit.trace.Trace`.
         counts: see :class:`ReplayCounts`.
         warnings: what was mended on the way, one line each.
@@ -191,7 +222,8 @@ class ReplayResult:
     robot: Robot
     options: ReplayOptions
     period: float
-    start_time: float
+    start_ns: int
+    first_tick: int
     trace: Trace
     counts: ReplayCounts
     warnings: list[str]
@@ -199,6 +231,13 @@ class ReplayResult:
     @property
     def ticks(self) -> int:
         return self.trace.ticks
+
+    def log_times_ns(self) -> NDArray[np.int64]:
+        """Every tick's log time, integer ns: ``start_ns + round(k T 1e9)``, exactly on the
+        grid (no float rounding of the absolute time)."""
+        k = np.arange(self.first_tick, self.first_tick + self.ticks, dtype=np.float64)
+        offsets = np.rint(k * (self.period * 1e9)).astype(np.int64)
+        return offsets + np.int64(self.start_ns)
 
 
 @dataclass(frozen=True, slots=True)
@@ -231,7 +270,8 @@ class TickRecord:
     """What the per-tick loop (:func:`run_ticks`) produces, before assembly.
 
     Per-wheel arrays are ``(ticks, wheels)``; speeds are ground speeds (m/s) as the servo
-    models keep them.
+    models keep them.  The pilot's commands and the poses it saw (start frame, x, y in m,
+    yaw in rad, at each tick before its motion) are ``(ticks, 3)``, None without the pilot.
     """
 
     command: FloatArray  # (ticks, 3): the limited command
@@ -257,6 +297,10 @@ class TickRecord:
     speed_unl: FloatArray
     saturated_limited: int
     saturated_unlimited: int
+    pilot: FloatArray | None = None  # (ticks, 3): the limiter's input
+    pilot_unl: FloatArray | None = None  # (ticks, 3): the unlimited pipeline's command
+    pose: FloatArray | None = None  # (ticks, 3): the limited pipeline's pose
+    pose_unl: FloatArray | None = None  # (ticks, 3): the unlimited pipeline's pose
 
 
 def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> CollectedSamples:
@@ -296,7 +340,22 @@ def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> Col
     drive = np.frombuffer(st_d, dtype=np.float64).reshape(-1, n).copy()
     command_times, (commands,) = _sorted(command_times, (commands,), "commands", warnings)
     state_times, (steer, drive) = _sorted(state_times, (steer, drive), "wheel states", warnings)
+    if state_times.size:
+        warnings += _missing_wheel_values(robot, steer, drive)
     return CollectedSamples(command_times, commands, state_times, steer, drive, warnings)
+
+
+def _missing_wheel_values(robot: Robot, steer: FloatArray, drive: FloatArray) -> list[str]:
+    """A warning for each wheel value that no wheel-state sample carries (it is taken as 0)."""
+    warnings = []
+    for i, wheel in enumerate(robot.wheel_names):
+        for values, what in ((steer, "steering angle; 0 rad"), (drive, "drive speed; 0 rad/s")):
+            if not np.isfinite(values[:, i]).any():
+                name, taken = what.split("; ")
+                warnings.append(
+                    f"no wheel-state sample has a {name} for wheel '{wheel}'; taken as {taken}"
+                )
+    return warnings
 
 
 def _sorted(
@@ -319,8 +378,9 @@ def _sorted(
 
 
 def _hold(times: FloatArray, ticks: FloatArray) -> NDArray[np.intp]:
-    """Index of the latest sample at or before each tick (-1 where there is none)."""
-    return np.searchsorted(times, ticks, side="right") - 1
+    """Index of the latest sample at or before each tick, within :data:`STAMP_TOLERANCE`
+    (-1 where there is none)."""
+    return np.searchsorted(times, ticks + STAMP_TOLERANCE, side="right") - 1
 
 
 def _forward_fill(values: FloatArray) -> FloatArray:
@@ -347,6 +407,7 @@ def replay(
     *,
     source: str = "<log>",
     progress: ProgressCallback | None = None,
+    start_ns: int | None = None,
 ) -> ReplayResult:
     """Replay a log through the limited and the unlimited pipeline.
 
@@ -355,11 +416,15 @@ def replay(
     (the per-tick loop), :func:`assemble_trace` (columns, paths).
 
     Args:
-        samples: a reader's :meth:`~wmr_limit.io.base.LogReader.samples`, or collected ones.
+        samples: a reader's :meth:`~wmr_limit.io.base.LogReader.samples`, or collected ones;
+            times in s on the log's clock.
         robot: the robot (its period unless ``options.period`` is set).
         options: replay options.
         source: the log's name, for messages.
         progress: called as ``progress(done, total)`` every few thousand ticks.
+        start_ns: log time, ns, of the log's first message (the reader's
+            :attr:`~wmr_limit.io.base.LogReader.start_ns`), ``t = 0`` of the result; None:
+            the earliest sample's time.
 
     Raises:
         LogReadError: no commands, no wheel states in ``log`` mode, absurd timestamps.
@@ -374,8 +439,14 @@ def replay(
         else collect_samples(samples, robot, source)
     )
     _require_samples(data, options, source)
-    t0 = float(data.command_times[0])
-    ticks = tick_grid(data.command_times, robot.period, source)
+    if start_ns is None:
+        origin = _earliest(data)
+        start_ns = round(origin * _NANOSECONDS)
+    else:
+        origin = start_ns / _NANOSECONDS
+    data = _shifted(data, origin)
+    grid = tick_grid(data.command_times, robot.period, source)
+    ticks = grid.times
     desired, stale = hold_commands(data, ticks, options.command_timeout)
     measured = hold_states(data, ticks, options.state_timeout)
     log_states = (
@@ -391,7 +462,7 @@ def replay(
         log_states,
         progress,
     )
-    trace = assemble_trace(robot, ticks - t0, desired, measured, record)
+    trace = assemble_trace(robot, ticks, desired, measured, record)
     counts = ReplayCounts(
         stale_command_ticks=int(np.count_nonzero(stale)),
         state_gap_ticks=measured.gap_ticks if measured is not None else ticks.size,
@@ -401,7 +472,7 @@ def replay(
         flags=dict(sorted(record.flags.items())),
     )
     warnings = [*data.warnings, *_count_warnings(counts, options)]
-    return ReplayResult(robot, options, robot.period, t0, trace, counts, warnings)
+    return ReplayResult(robot, options, robot.period, start_ns, grid.first, trace, counts, warnings)
 
 
 def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str) -> None:
@@ -419,8 +490,32 @@ def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str
         )
 
 
-def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArray:
-    """The ticks ``t0 + k T`` on the log's clock, from the first command to the last, s.
+def _earliest(data: CollectedSamples) -> float:
+    """s, the earliest sample's time (commands are required; states are optional)."""
+    first = float(data.command_times[0])
+    return min(first, float(data.state_times[0])) if data.state_times.size else first
+
+
+def _shifted(data: CollectedSamples, origin: float) -> CollectedSamples:
+    """The samples with their times as seconds since ``origin`` (s on their clock)."""
+    if origin == 0.0:
+        return data
+    return dataclasses.replace(
+        data, command_times=data.command_times - origin, state_times=data.state_times - origin
+    )
+
+
+class TickGrid(NamedTuple):
+    """The replay's ticks: ``times[i] = (first + i) T``, s on the samples' clock."""
+
+    first: int
+    times: FloatArray
+
+
+def tick_grid(command_times: FloatArray, period: float, source: str) -> TickGrid:
+    """The ticks on the grid ``k T`` of the samples' clock (s), from the first grid point at
+    or after the first command to the last at or before the last command (each within
+    :data:`STAMP_TOLERANCE`).
 
     Raises:
         LogReadError: the commands span more than :data:`MAX_TICKS` ticks, or pause for more
@@ -445,7 +540,11 @@ def tick_grid(command_times: FloatArray, period: float, source: str) -> FloatArr
                 " probably wrong, or split the log there",
                 path=source,
             )
-    return t0 + period * np.arange(count, dtype=np.float64)
+    slack = STAMP_TOLERANCE / period
+    first_tick = math.ceil(t0 / period - slack)
+    count = max(math.floor(float(command_times[-1]) / period + slack) - first_tick + 1, 1)
+    steps = np.arange(first_tick, first_tick + count, dtype=np.float64)
+    return TickGrid(first_tick, steps * period)
 
 
 def hold_commands(
@@ -505,10 +604,13 @@ def run_ticks(
 ) -> TickRecord:
     """The per-tick loop: both pipelines, tick by tick (the replay's hot path).
 
-    Limited: the desired command -> limiter (seeing ``log_states[k]`` in ``log`` mode, else
-    the limited servo's state) -> servo.  Unlimited: the desired command -> inverse
-    kinematics (branch nearest the previous set values, Eq. 8) -> servo.  Both servos start
-    at ``initial``.
+    Limited: the command -> limiter (seeing ``log_states[k]`` in ``log`` mode, else the
+    limited servo's state) -> servo.  Unlimited: the command -> inverse kinematics (branch
+    nearest the previous set values, Eq. 8) -> servo.  Both servos start at ``initial``.
+    The command is ``desired[k]`` (``pilot="none"``), or each pipeline's pilot command
+    (``pilot="track"``): ``desired[k]`` as feedforward and feedback on that pipeline's pose
+    (its servo odometry, :class:`~wmr_limit.pilot.Odometer`) against the desired path
+    (:func:`integrate_path` of ``desired``).
 
     The loop keeps Python objects out of its body where it can (bound methods, packed
     arrays); it is the piece a compiled kernel would replace.
@@ -543,9 +645,30 @@ def run_ticks(
     desired_rows = desired.tolist()
     step_limited, step_unlimited = servo_lim.step, servo_unl.step
     sim_state = servo_lim.state
+    piloted = options.pilot == PilotMode.TRACK
+    gains = robot.pilot
+    reference_path = (
+        list(zip(*(a.tolist() for a in integrate_path(desired, robot.period)), strict=True))
+        if piloted
+        else []
+    )
+    odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
+    pilot_out = {name: array("d") for name in ("pilot", "pilot_unl", "pose", "pose_unl")}
+    put_pilot, put_pilot_unl = pilot_out["pilot"].extend, pilot_out["pilot_unl"].extend
+    put_pose, put_pose_unl = pilot_out["pose"].extend, pilot_out["pose_unl"].extend
     for k in range(count):
-        # Limited pipeline.
         command = Twist(*desired_rows[k])
+        command_unl = command
+        if piloted:
+            reference = Pose(*reference_path[k])
+            pose, pose_unl = odometer_lim.pose, odometer_unl.pose
+            command = pilot_command(reference, command, pose, gains)
+            command_unl = pilot_command(reference, command_unl, pose_unl, gains)
+            put_pilot(command)
+            put_pilot_unl(command_unl)
+            put_pose(pose)
+            put_pose_unl(pose_unl)
+        # Limited pipeline.
         state = log_states[k] if log_states is not None else sim_state
         started = perf()
         result = limiter.step(command, state)
@@ -553,10 +676,13 @@ def run_ticks(
         sim_state = step_limited(result.steer_set, result.wheel_speed_set)
         saturated_lim += any(servo_lim.saturated)
         # Unlimited pipeline.
-        steer_des, speed_des = inverse_kinematics(robot, command, reference_des)
+        steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
         reference_des = steer_des
         step_unlimited(steer_des, speed_des)
         saturated_unl += any(servo_unl.saturated)
+        if piloted:
+            odometer_lim.advance(servo_lim.steer, servo_lim.speed)
+            odometer_unl.advance(servo_unl.steer, servo_unl.speed)
         # Record.
         opt = result.command
         put_vx(opt.vx)
@@ -595,6 +721,11 @@ def run_ticks(
     def wheels(name: str) -> FloatArray:
         return np.frombuffer(out[name], dtype=np.float64).reshape(count, n)
 
+    def triples(name: str) -> FloatArray | None:
+        if not piloted:
+            return None
+        return np.frombuffer(pilot_out[name], dtype=np.float64).reshape(count, 3)
+
     return TickRecord(
         command=np.column_stack([scalar("vx"), scalar("vy"), scalar("omega")]),
         distance=scalar("distance"),
@@ -607,6 +738,10 @@ def run_ticks(
         **{name: wheels(name) for name in _LOOP_WHEEL_SERIES},
         saturated_limited=saturated_lim,
         saturated_unlimited=saturated_unl,
+        pilot=triples("pilot"),
+        pilot_unl=triples("pilot_unl"),
+        pose=triples("pose"),
+        pose_unl=triples("pose_unl"),
     )
 
 
@@ -627,17 +762,28 @@ def assemble_trace(
     """The trace from the loop's record: drive speeds in rad/s, odometry, the three paths.
 
     Args:
-        times: s since the first command, one per tick.
-        desired: (ticks, 3) the desired commands.
+        times: s since the log's first message, one per tick.
+        desired: (ticks, 3) the log's (desired) commands.
         measured: the log's states on the grid, or None.
         record: what :func:`run_ticks` produced.
+
+    The limited and unlimited paths are the poses the pilot saw when the replay was
+    piloted, else :func:`integrate_path` of each pipeline's servo odometry.
     """
     radii = np.array([w.radius for w in robot.wheels])
     twist_lim, slip_lim = odometry(robot, record.steer, record.speed)
     twist_unl, slip_unl = odometry(robot, record.steer_unl, record.speed_unl)
-    x, y, yaw = integrate_path(twist_lim, robot.period)
+    if record.pose is not None and record.pose_unl is not None:
+        x, y, yaw = (record.pose[:, i].copy() for i in range(3))
+        x_unl, y_unl, yaw_unl = (record.pose_unl[:, i].copy() for i in range(3))
+    else:
+        x, y, yaw = integrate_path(twist_lim, robot.period)
+        x_unl, y_unl, yaw_unl = integrate_path(twist_unl, robot.period)
     x_des, y_des, yaw_des = integrate_path(desired, robot.period)
-    x_unl, y_unl, yaw_unl = integrate_path(twist_unl, robot.period)
+
+    def part(values: FloatArray | None, i: int) -> FloatArray | None:
+        return None if values is None else values[:, i].copy()
+
     return Trace(
         wheel_names=robot.wheel_names,
         t=times,
@@ -647,6 +793,12 @@ def assemble_trace(
         vx_opt=record.command[:, 0].copy(),
         vy_opt=record.command[:, 1].copy(),
         omega_opt=record.command[:, 2].copy(),
+        vx_pilot=part(record.pilot, 0),
+        vy_pilot=part(record.pilot, 1),
+        omega_pilot=part(record.pilot, 2),
+        vx_pilot_unl=part(record.pilot_unl, 0),
+        vy_pilot_unl=part(record.pilot_unl, 1),
+        omega_pilot_unl=part(record.pilot_unl, 2),
         feasible=record.feasible,
         modified=record.modified,
         case=np.array(record.cases, dtype=object),

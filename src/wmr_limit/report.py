@@ -92,16 +92,19 @@ def summary(label: str, stats: LogStats, out: str | None = None) -> str:
     """The few lines ``wmr-limit replay`` prints per log."""
     ticks = stats["ticks"]
     lim = stats["limits"]
+    basis = stats["violation_basis"]
+    against = " (set values outside the window of the measured state)"
     lines = [
         f"{label}: {ticks} ticks, {stats['duration_s']:.1f} s at {1 / stats['period_s']:.0f} Hz"
-        f" (state {stats['state_source']}, servo {stats['servo']})",
+        f" (state {stats['state_source']}, servo {stats['servo']}, pilot {stats['pilot']})",
         f"  infeasible        {stats['infeasible_ticks']} ticks ({_pct(stats['infeasible_ticks'], ticks)}),"
         f" modified {stats['modified_ticks']} ({_pct(stats['modified_ticks'], ticks)})",
         f"  steering rate     max {_num(stats['steer_rate_max']['desired'])} rad/s desired ->"
         f" {_num(stats['steer_rate_max']['limited'])} rad/s limited (limit {_num(lim['steer_rate'])})",
         f"  steering accel    max {_num(stats['steer_accel_max']['desired'])} rad/s^2 desired ->"
         f" {_num(stats['steer_accel_max']['limited'])} rad/s^2 limited (limit {_num(lim['steer_accel'])})",
-        f"  violating ticks   {stats['violations']['desired']} desired -> {stats['violations']['limited']} limited",
+        f"  violating ticks   {stats['violations']['desired']} desired -> {stats['violations']['limited']} limited"
+        + (against if basis == "measured_window" else ""),
         f"  wheel slip RMS    {_num(stats['slip_rms']['unlimited'])} m/s unlimited ->"
         f" {_num(stats['slip_rms']['limited'])} m/s limited",
         f"  path deviation    max {_num(stats['path_deviation_max_m']['unlimited'])} m unlimited,"
@@ -109,6 +112,13 @@ def summary(label: str, stats: LogStats, out: str | None = None) -> str:
         f"  limiter time      p50 {_num(stats['limiter_us']['p50'], 1)} us,"
         f" p99 {_num(stats['limiter_us']['p99'], 1)} us per tick",
     ]
+    over_speed = stats["measured_over_speed_ticks"]
+    if basis == "measured_window" and over_speed:
+        lines.insert(
+            5,
+            f"  measured states   {over_speed} ticks with a wheel faster than its steering rate"
+            " limit (its window: braking)",
+        )
     for warning in stats.get("warnings", []):
         lines.append(f"  warning: {warning}")
     if out is not None:

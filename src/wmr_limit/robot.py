@@ -22,10 +22,21 @@ from typing import Any
 
 from wmr_limit.errors import ConfigError
 
-__all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot", "robot_to_toml"]
+__all__ = [
+    "Limits",
+    "PilotGains",
+    "Robot",
+    "Wheel",
+    "load_robot",
+    "paper_robot",
+    "parse_robot",
+    "robot_to_toml",
+]
 
 _LIMIT_KEYS = ("steer_rate", "steer_accel", "wheel_speed", "wheel_accel")
-_ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels")
+_PILOT_GAINS = ("kx", "ky", "kyaw")
+_PILOT_KEYS = (*_PILOT_GAINS, "max_correction", "max_yaw_correction")
+_ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels", "pilot")
 _WHEEL_KEYS = ("name", "position", "radius", "steer_joint", "drive_joint", *_LIMIT_KEYS)
 
 #: Plausible control periods, s: beyond them a value is a unit mix-up (ms for s) or a typo.
@@ -70,6 +81,65 @@ class Limits:
 
 
 @dataclass(frozen=True, slots=True)
+class PilotGains:
+    """The pilot's gains (:mod:`wmr_limit.pilot`): proportional feedback on the pose error,
+    in the robot frame, and bounds on that feedback.
+
+    Attributes:
+        kx: vx correction per m of position error along the robot's x axis, 1/s.
+        ky: vy correction per m of position error along the robot's y axis, 1/s.
+        kyaw: omega correction per rad of heading error, 1/s.
+        max_correction: m/s, the largest translational correction (the length of
+            ``(kx e_x, ky e_y)``); the feedforward is never cut.
+        max_yaw_correction: rad/s, the largest yaw-rate correction.
+
+    The default gains close an error with a time constant of 0.25 s, as FRC path followers
+    are tuned (PathPlanner's examples use 5 1/s).  A gain times the control period must not
+    exceed 1: beyond that the correction overshoots the error within one tick.  The bounds
+    keep a pipeline that cannot follow (the unlimited one, its servos saturated, its wheels
+    slipping) from winding its corrections up without end.
+    """
+
+    kx: float = 4.0
+    ky: float = 4.0
+    kyaw: float = 4.0
+    max_correction: float = 1.0
+    max_yaw_correction: float = 2.0
+
+    def validate(self, period: float, *, path: Path | None = None) -> None:
+        """Raise :class:`ConfigError` (key ``pilot.<name>``) unless every gain is a finite
+        number in [0, 1 / period] and every bound a positive finite number."""
+        for name in ("max_correction", "max_yaw_correction"):
+            value = getattr(self, name)
+            if not _is_positive_finite(value):
+                unit = "m/s" if name == "max_correction" else "rad/s"
+                raise ConfigError(
+                    f"must be a positive finite number in {unit}, got {value!r}; it bounds the"
+                    f" pilot's correction (default {getattr(PilotGains(), name)!r} {unit})",
+                    path=path,
+                    key=f"pilot.{name}",
+                )
+        for name in _PILOT_GAINS:
+            value = getattr(self, name)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (ok and math.isfinite(value) and value >= 0):
+                raise ConfigError(
+                    f"must be a finite gain >= 0 in 1/s, got {value!r}; 4.0 closes a pose"
+                    " error with a time constant of 0.25 s, 0 turns this feedback off",
+                    path=path,
+                    key=f"pilot.{name}",
+                )
+            if value * period > 1.0:
+                raise ConfigError(
+                    f"gain {value!r} 1/s times the control period {period!r} s is"
+                    f" {value * period:.3g}, above 1: the correction would overshoot the error"
+                    f" every tick; use at most {1.0 / period:.6g} 1/s",
+                    path=path,
+                    key=f"pilot.{name}",
+                )
+
+
+@dataclass(frozen=True, slots=True)
 class Wheel:
     """One steered wheel module.
 
@@ -104,6 +174,8 @@ class Robot:
             size is sqrt(vx^2 + vy^2 + (L omega)^2)); it sets where the ICR distance measure
             switches from 'near the robot' to 'towards infinity'.  Default: the largest
             distance of a wheel from the reference point.
+        pilot: the gains of the path controller a replay puts in front of the limiter
+            (the robot file's ``[pilot]`` table; :mod:`wmr_limit.pilot`).
     """
 
     name: str
@@ -111,6 +183,7 @@ class Robot:
     wheels: tuple[Wheel, ...]
     reference_point: tuple[float, float] = (0.0, 0.0)
     length_scale: float = field(default=0.0)
+    pilot: PilotGains = field(default_factory=PilotGains)
 
     def __post_init__(self) -> None:
         if (
@@ -166,6 +239,7 @@ class Robot:
                 key="length_scale",
             )
         _check_distinct_positions(self.wheels, path)
+        self.pilot.validate(self.period, path=path)
 
     def with_limits(self, **overrides: float | None) -> Robot:
         """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
@@ -304,6 +378,7 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
     length_scale = _number(data, "length_scale", path, required=False)
     limits_table = _limits_table(data, path)
+    pilot = _pilot_table(data, path)
     wheels = tuple(
         _parse_wheel(entry, f"wheels[{index}]", limits_table, path)
         for index, entry in enumerate(_wheel_tables(data, path))
@@ -315,6 +390,7 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
             wheels=wheels,
             reference_point=reference,
             length_scale=length_scale or 0.0,
+            pilot=pilot,
         )
     except ConfigError as err:
         if path is None or err.path is not None:
@@ -329,6 +405,22 @@ def _limits_table(data: Mapping[str, Any], path: Path | None) -> Mapping[str, An
         raise ConfigError("must be a table [limits]", path=path, key="limits")
     _reject_unknown(table, _LIMIT_KEYS, "limits", path)
     return table
+
+
+def _pilot_table(data: Mapping[str, Any], path: Path | None) -> PilotGains:
+    """The robot's ``[pilot]`` gains (every key optional; validated with the period)."""
+    table = data.get("pilot", {})
+    if not isinstance(table, Mapping):
+        raise ConfigError("must be a table [pilot]", path=path, key="pilot")
+    _reject_unknown(table, _PILOT_KEYS, "pilot", path)
+    defaults = PilotGains()
+    gains = {
+        key: _number(table, key, path, required=False, prefix="pilot")
+        if key in table
+        else getattr(defaults, key)
+        for key in _PILOT_KEYS
+    }
+    return PilotGains(**gains)
 
 
 def _wheel_tables(data: Mapping[str, Any], path: Path | None) -> list[Any]:
@@ -433,6 +525,15 @@ def robot_to_toml(robot: Robot) -> str:
             value = getattr(wheel.limits, key)
             if value is not None and common[key] is None:
                 lines.append(f"{key} = {value!r}   # {_unit(key)}, this wheel only")
+    lines += [
+        "",
+        "[pilot]                        # path controller of a replay (--pilot track), 1/s each",
+        f"kx = {robot.pilot.kx!r}   # 1/s, vx per m of x error (robot frame)",
+        f"ky = {robot.pilot.ky!r}   # 1/s, vy per m of y error (robot frame)",
+        f"kyaw = {robot.pilot.kyaw!r}   # 1/s, omega per rad of heading error",
+        f"max_correction = {robot.pilot.max_correction!r}   # m/s, largest (kx e_x, ky e_y)",
+        f"max_yaw_correction = {robot.pilot.max_yaw_correction!r}   # rad/s, largest kyaw e_yaw",
+    ]
     return "\n".join(lines) + "\n"
 
 

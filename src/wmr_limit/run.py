@@ -6,8 +6,14 @@ A run folder holds
   encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics);
 * ``trace.csv``: one row per tick, the columns of :class:`~wmr_limit.trace.Trace`;
 * ``stats.json``: :func:`wmr_limit.stats.compute_stats`;
-* ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
-  ``"status": "complete"``, written last.
+* ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, the
+  log's start (``start_time_ns``) and ``"status": "complete"``, written last.
+
+One time base: every ``t`` (``commands.csv``, ``trace.csv``, the ``/wmr/limiter`` messages)
+is seconds since the log's first message, whose log time is ``start_time_ns`` (integer ns)
+in ``run.json``; the log times of ``commands.mcap`` are ``start_time_ns + round(k T 1e9)``
+ns for tick k, exactly on the grid (plus ``commands_mcap_time_offset_ns`` when that would
+be negative, as a CSV log's clock may be).
 
 Files are written into a hidden staging folder and renamed into place when all are complete,
 ``run.json`` last; an interrupted run leaves nothing.  Replacing a run
@@ -239,12 +245,13 @@ def _write_files(
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
     trace = result.trace
-    times = result.start_time + trace.t
-    # MCAP log times are unsigned nanoseconds: a CSV log that starts before t = 0 is shifted
-    # to start at 0 there (commands.csv keeps the log's own clock); run.json says so.
-    mcap_offset = -min(0.0, float(times[0])) if times.size else 0.0
+    log_times = result.log_times_ns()
+    # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there is
+    # shifted to start at 0 (t in every file stays seconds since the log's start); run.json
+    # says by how much.
+    mcap_offset = -min(0, int(log_times[0])) if log_times.size else 0
     commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
-    writers.write_commands_csv(stage / "commands.csv", times, commands)
+    writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
     if reader.format in ("mcap-ros2", "rosbag2"):
         encoding, topic, message_type = (
             "ros2",
@@ -258,7 +265,7 @@ def _write_files(
         encoding=encoding,
         topic=topic,
         message_type=message_type,
-        times=times + mcap_offset,
+        log_times_ns=(log_times + np.int64(mcap_offset)).tolist(),
         commands=commands,
         diagnostics=_diagnostics(result),
     )
@@ -273,7 +280,10 @@ def _write_files(
         "robot": robot_to_toml(result.robot),
         "options": _options_dict(result.options),
         "warnings": list(result.warnings),
-        "commands_mcap_time_offset_s": mcap_offset,
+        "time_base": "t is seconds since the log's first message, at log time start_time_ns",
+        "start_time_ns": result.start_ns,
+        "first_tick": result.first_tick,
+        "commands_mcap_time_offset_ns": mcap_offset,
         **(extra or {}),
         "status": "complete",
     }
@@ -403,6 +413,14 @@ def region_at(
         if k > 0
         else None
     )
-    desired = Twist(float(trace.vx_des[k]), float(trace.vy_des[k]), float(trace.omega_des[k]))
+    # The limiter's input: the pilot's command when the replay was piloted.
+    given = (
+        (trace.vx_pilot, trace.vy_pilot, trace.omega_pilot)
+        if trace.vx_pilot is not None
+        and trace.vy_pilot is not None
+        and trace.omega_pilot is not None
+        else (trace.vx_des, trace.vy_des, trace.omega_des)
+    )
+    desired = Twist(float(given[0][k]), float(given[1][k]), float(given[2][k]))
     step = limit_command(limiter, desired, state, previous=previous)
     return limiter.region(state), step

@@ -1,12 +1,29 @@
 """Limit-violation statistics of a replay (the numbers ``wmr-limit stats`` gates CI on).
 
-Set-value sequences are checked with the paper's first difference quotient (Eq. 10): the
-steering rate at tick k is ``(s_k - s_(k-1)) / T`` (``s_(-1)`` being the initial angle) and
-the acceleration the difference of rates over T.  A tick *violates* when some wheel's rate or
-acceleration exceeds its limit by more than :data:`VIOLATION_TOLERANCE`.
+What a violation is depends on the state source, because each mode knows something else:
 
-``desired`` is the inverse kinematics of the desired commands (what the wheels are asked to
-do without limiting), ``limited`` the limiter's set values.
+* ``sim`` (closed loop): the set values are what the simulated actuators did follow, so the
+  *set-value sequences* are checked with the paper's first difference quotient (Eq. 10): the
+  steering rate at tick k is ``(s_k - s_(k-1)) / T`` (``s_(-1)`` being the initial angle) and
+  the acceleration the difference of rates over T.  A tick violates when some wheel's rate or
+  acceleration exceeds its limit by more than :data:`VIOLATION_TOLERANCE`.
+* ``log`` (measured states): the measured wheels followed the log's original commands, not
+  the limited ones, so differences of consecutive set values are not what any actuator did.
+  What the log does tell is where each wheel *was*: a tick violates when some wheel's set
+  value lies outside the window reachable from its measured state at that tick (Eq. 11-13,
+  Eq. 12 corrected: the measured angle, its first-difference rate, the rate and acceleration
+  limits) by more than ``VIOLATION_TOLERANCE * T`` rad.  The rate and acceleration figures
+  are those each set value asks of the wheel from there: ``(s_k - m_k) / T`` and its change
+  from the measured rate, over T.  A measured over-speed (``|rate|`` above the limit by more
+  than ``a T``) leaves one reachable angle, braking as hard as allowed (so the rate figure
+  may stay above the limit without a violation); such ticks are counted
+  (``measured_over_speed_ticks``).  Encoder noise moves the windows with the measurements:
+  the limiter still keeps its set values inside them (``least_violating`` ticks when no
+  ICR fits all), so noise shows in the cases, not as violations.
+
+``desired`` is the unlimited pipeline's set values (the inverse kinematics of its command:
+the log's, or the pilot's when piloted; in ``log`` mode taken on the branch ``phi + k pi``
+nearest the window, as a wheel drives both ways, Eq. 8), ``limited`` the limiter's.
 
 The result is a :class:`LogStats`, a typed dictionary that is exactly the ``stats.json``
 document (so it is written and read back without conversion).
@@ -15,7 +32,7 @@ document (so it is written and read back without conversion).
 from __future__ import annotations
 
 import math
-from typing import TypedDict
+from typing import Literal, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,15 +50,22 @@ __all__ = [
     "StatsLimits",
     "TotalStats",
     "UnlimitedLimited",
+    "ViolationBasis",
     "WheelStats",
     "compute_stats",
+    "measured_steering_rates",
     "set_value_dynamics",
 ]
 
 VIOLATION_TOLERANCE = 1e-6
-"""rad/s and rad/s^2 by which a rate or acceleration may exceed its limit."""
+"""rad/s and rad/s^2 by which a rate or acceleration may exceed its limit (in ``log`` mode,
+this over one period, rad, by which a set value may leave its window)."""
 
 FloatArray = NDArray[np.float64]
+
+ViolationBasis = Literal["set_value_sequence", "measured_window"]
+"""What ``violations`` counts: ``sim`` mode's rate/acceleration of the set-value sequences,
+or ``log`` mode's set values outside the window reachable from the measured state."""
 
 
 class DesiredLimited(TypedDict):
@@ -125,13 +149,20 @@ class TotalStats(TypedDict):
 
 
 class LogStats(TotalStats):
-    """The ``stats.json`` document of one replay (keys in the README and docs)."""
+    """The ``stats.json`` document of one replay (keys in the README and docs).
+
+    ``duration_s`` is ticks times the period: the time the replay's ticks cover, each tick
+    holding its command for one period (the same meaning in every output).
+    """
 
     duration_s: float
     period_s: float
     state_source: str
+    pilot: str
     method: str
     servo: str
+    violation_basis: ViolationBasis
+    measured_over_speed_ticks: int | None
     limits: StatsLimits
     modified_fraction: float
     path_deviation_final_m: UnlimitedLimited
@@ -176,15 +207,85 @@ class _Dynamics:
         )
 
 
+class _WindowCheck:
+    """``log`` mode: set values against the window reachable from the measured state at the
+    tick (Eq. 11-13, Eq. 12 corrected), and the rate and acceleration they ask from there;
+    (ticks, wheels) each.  With ``any_branch`` a set value may be taken as ``phi + k pi``
+    (the branch nearest the window; of two inside, the one nearest the measured angle)."""
+
+    def __init__(
+        self,
+        angles: FloatArray,
+        measured: FloatArray,
+        robot: Robot,
+        period: float,
+        *,
+        any_branch: bool,
+    ):
+        rate_limits = np.array([w.limits.steer_rate for w in robot.wheels])
+        steps = np.array([w.limits.steer_accel for w in robot.wheels]) * period
+        measured_rates = measured_steering_rates(measured, period)
+        rate_lo = np.maximum(measured_rates - steps, -rate_limits)
+        rate_hi = np.minimum(measured_rates + steps, rate_limits)
+        braking = rate_lo > rate_hi  # a measured over-speed: the one angle of hard braking
+        brake = np.where(measured_rates > 0, measured_rates - steps, measured_rates + steps)
+        rate_lo = np.where(braking, brake, rate_lo)
+        rate_hi = np.where(braking, brake, rate_hi)
+        lo = measured + rate_lo * period
+        hi = measured + rate_hi * period
+        if any_branch:
+            angles = _nearest_branch(angles, lo, hi, measured)
+        outside = np.maximum(np.maximum(lo - angles, angles - hi), 0.0)
+        self.over = outside > VIOLATION_TOLERANCE * period
+        self.rates = (angles - measured) / period
+        self.accels = (self.rates - measured_rates) / period
+        self.over_speed = np.abs(measured_rates) > rate_limits + VIOLATION_TOLERANCE
+
+
+def measured_steering_rates(measured: FloatArray, period: float) -> FloatArray:
+    """rad/s, the measured steering rates by first difference (Eq. 10), 0 at tick 0 (as the
+    replay's ``log`` mode gives them to the limiter)."""
+    first = np.zeros((1, measured.shape[1]))
+    return np.vstack([first, np.diff(measured, axis=0) / period])
+
+
+def _nearest_branch(
+    angles: FloatArray, lo: FloatArray, hi: FloatArray, measured: FloatArray
+) -> FloatArray:
+    """Of ``angles + k pi``, the one least outside ``[lo, hi]``; of several inside (a window
+    of pi or more), the one nearest ``measured``."""
+    turns = np.round((0.5 * (lo + hi) - angles) / math.pi)
+    candidates = np.stack([angles + (turns + k) * math.pi for k in (-1.0, 0.0, 1.0)])
+    outside = np.maximum(np.maximum(lo - candidates, candidates - hi), 0.0)
+    least = outside.min(axis=0)
+    motion = np.where(
+        outside <= least + 1e-12, np.abs(candidates - measured), np.inf
+    )  # the least violating, then the least motion
+    choice = np.argmin(motion, axis=0)
+    return np.asarray(np.take_along_axis(candidates, choice[None], axis=0)[0], dtype=np.float64)
+
+
 def compute_stats(result: ReplayResult) -> LogStats:
     """The ``stats.json`` content of a replay (keys documented in the README)."""
     robot = result.robot
     trace = result.trace
     period = result.period
     ticks = result.ticks
-    initial = trace.steer[0] - trace.steer_rate[0] * period
-    desired = _Dynamics(trace.steer_des, initial, robot, period)
-    limited = _Dynamics(trace.steer_set, initial, robot, period)
+    over_speed: int | None = None
+    basis: ViolationBasis = "set_value_sequence"
+    if result.options.state_source == "log" and trace.steer_meas is not None:
+        basis = "measured_window"
+        measured = trace.steer_meas
+        desired: _Dynamics | _WindowCheck = _WindowCheck(
+            trace.steer_des, measured, robot, period, any_branch=True
+        )
+        check = _WindowCheck(trace.steer_set, measured, robot, period, any_branch=False)
+        limited: _Dynamics | _WindowCheck = check
+        over_speed = int(np.count_nonzero(check.over_speed.any(axis=1)))
+    else:
+        initial = trace.steer[0] - trace.steer_rate[0] * period
+        desired = _Dynamics(trace.steer_des, initial, robot, period)
+        limited = _Dynamics(trace.steer_set, initial, robot, period)
     unlimited_dev, limited_dev = _path_deviation(trace)
     infeasible = int(np.count_nonzero(~trace.feasible))
     modified = int(np.count_nonzero(trace.modified))
@@ -194,8 +295,11 @@ def compute_stats(result: ReplayResult) -> LogStats:
         "duration_s": ticks * period,
         "period_s": period,
         "state_source": result.options.state_source,
+        "pilot": result.options.pilot,
         "method": result.options.method,
         "servo": result.options.servo.kind,
+        "violation_basis": basis,
+        "measured_over_speed_ticks": over_speed,
         "limits": _limits(robot, period),
         "infeasible_ticks": infeasible,
         "modified_ticks": modified,
@@ -253,9 +357,18 @@ def _path_deviation(trace: Trace) -> tuple[FloatArray, FloatArray]:
 
 
 def _command_deviation(trace: Trace, length_scale: float) -> CommandDeviation:
-    dvx = trace.vx_opt - trace.vx_des
-    dvy = trace.vy_opt - trace.vy_des
-    domega = trace.omega_opt - trace.omega_des
+    """What the limiter changed: its output minus its input (the log's command, or the
+    pilot's when piloted)."""
+    given = (
+        (trace.vx_pilot, trace.vy_pilot, trace.omega_pilot)
+        if trace.vx_pilot is not None
+        and trace.vy_pilot is not None
+        and trace.omega_pilot is not None
+        else (trace.vx_des, trace.vy_des, trace.omega_des)
+    )
+    dvx = trace.vx_opt - given[0]
+    dvy = trace.vy_opt - given[1]
+    domega = trace.omega_opt - given[2]
     return {
         "vx": _rms(dvx),
         "vy": _rms(dvy),
@@ -275,7 +388,9 @@ def _limiter_times(limiter_us: FloatArray) -> LimiterTimes:
     }
 
 
-def _per_wheel(robot: Robot, desired: _Dynamics, limited: _Dynamics) -> dict[str, WheelStats]:
+def _per_wheel(
+    robot: Robot, desired: _Dynamics | _WindowCheck, limited: _Dynamics | _WindowCheck
+) -> dict[str, WheelStats]:
     return {
         wheel.name: {
             "limits": {

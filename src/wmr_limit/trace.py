@@ -6,10 +6,13 @@ plots read from.  A field's metadata gives its unit, its meaning and whether it 
 per-wheel group: a per-wheel field is a ``(ticks, wheels)`` array, written as one column
 ``<group>_<wheel>`` per wheel in the robot's wheel order.
 
-Time: ``t`` is seconds since the first command of the log (the tick grid ``k T``).  Frames
-and units: REP 103, SI (m, s, rad).  ``_des`` is the desired command and its inverse
-kinematics, ``_opt`` / no suffix the limited pipeline, ``_unl`` the unlimited pipeline
-(desired -> inverse kinematics -> servo), ``_meas`` the log's measured wheel states.
+Time: ``t`` is seconds since the log's first message (any topic; the log time of that
+message is ``start_time_ns`` in ``run.json``); ticks lie on the grid ``k T`` of that clock.
+Frames and units: REP 103, SI (m, s, rad).  ``_des`` is the log's (desired) command, the
+desired path and the unlimited pipeline's set values, ``_opt`` / no suffix the limited
+pipeline, ``_unl`` the unlimited pipeline (-> inverse kinematics -> servo), ``_pilot`` the
+pilot's commands (present when the replay was piloted), ``_meas`` the log's measured wheel
+states (present when the log has them).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 ColumnKind = Literal["float", "bool", "text"]
+OptionalGroup = Literal["measured", "piloted"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,7 +48,9 @@ class Column:
         doc: what the column holds.
         kind: ``float``, ``bool`` (written 0/1) or ``text``.
         per_wheel: whether it is a ``(ticks, wheels)`` group.
-        optional: present only for some logs (the measured wheel states).
+        optional: present only for some replays (see ``present_with``).
+        present_with: for an optional column, when it is present: ``"measured"`` (the log
+            has wheel states) or ``"piloted"`` (the replay ran the pilot); ``""`` otherwise.
     """
 
     name: str
@@ -53,18 +59,25 @@ class Column:
     kind: ColumnKind
     per_wheel: bool
     optional: bool
+    present_with: OptionalGroup | Literal[""] = ""
 
 
-def column(unit: str, doc: str, kind: ColumnKind = "float") -> Any:
-    """A :class:`Trace` field for a one-value-per-tick column (the registry's entry)."""
-    return dataclasses.field(metadata={"unit": unit, "doc": doc, "kind": kind, "wheel": False})
+def column(
+    unit: str, doc: str, kind: ColumnKind = "float", *, optional: OptionalGroup | None = None
+) -> Any:
+    """A :class:`Trace` field for a one-value-per-tick column (the registry's entry);
+    ``optional`` ones (present only with that group) default to None."""
+    meta = {"unit": unit, "doc": doc, "kind": kind, "wheel": False}
+    if optional is not None:
+        return dataclasses.field(default=None, metadata={**meta, "optional": optional})
+    return dataclasses.field(metadata=meta)
 
 
-def wheel_group(unit: str, doc: str, *, optional: bool = False) -> Any:
+def wheel_group(unit: str, doc: str, *, optional: OptionalGroup | None = None) -> Any:
     """A :class:`Trace` field for a per-wheel group; ``optional`` ones default to None."""
     meta = {"unit": unit, "doc": doc, "kind": "float", "wheel": True}
-    if optional:
-        return dataclasses.field(default=None, metadata={**meta, "optional": True})
+    if optional is not None:
+        return dataclasses.field(default=None, metadata={**meta, "optional": optional})
     return dataclasses.field(metadata=meta)
 
 
@@ -77,17 +90,38 @@ class Trace:
     """
 
     wheel_names: tuple[str, ...]
-    t: FloatArray = column("s", "time since the first command (the tick grid k T)")
-    vx_des: FloatArray = column("m/s", "desired command, x (zero-order hold; 0 when stale)")
-    vy_des: FloatArray = column("m/s", "desired command, y")
-    omega_des: FloatArray = column("rad/s", "desired command, yaw rate")
+    t: FloatArray = column("s", "time since the log's first message (the tick grid k T)")
+    vx_des: FloatArray = column("m/s", "log's (desired) command, x (zero-order hold; 0 when stale)")
+    vy_des: FloatArray = column("m/s", "log's (desired) command, y")
+    omega_des: FloatArray = column("rad/s", "log's (desired) command, yaw rate")
     vx_opt: FloatArray = column("m/s", "limited (optimized) command, x")
     vy_opt: FloatArray = column("m/s", "limited command, y")
     omega_opt: FloatArray = column("rad/s", "limited command, yaw rate")
+    vx_pilot: FloatArray | None = column(
+        "m/s", "limited pipeline: the pilot's command (the limiter's input), x", optional="piloted"
+    )
+    vy_pilot: FloatArray | None = column(
+        "m/s", "limited pipeline: the pilot's command, y", optional="piloted"
+    )
+    omega_pilot: FloatArray | None = column(
+        "rad/s", "limited pipeline: the pilot's command, yaw rate", optional="piloted"
+    )
+    vx_pilot_unl: FloatArray | None = column(
+        "m/s", "unlimited pipeline: the pilot's command (to inverse kinematics), x",
+        optional="piloted",
+    )  # fmt: skip
+    vy_pilot_unl: FloatArray | None = column(
+        "m/s", "unlimited pipeline: the pilot's command, y", optional="piloted"
+    )
+    omega_pilot_unl: FloatArray | None = column(
+        "rad/s", "unlimited pipeline: the pilot's command, yaw rate", optional="piloted"
+    )
     feasible: NDArray[np.bool_] = column("", "the desired command was feasible", "bool")
     modified: NDArray[np.bool_] = column("", "the limiter changed the command", "bool")
     case: NDArray[np.object_] = column("", "the limiter's case (feasible, border, ...)", "text")
-    steer_des: FloatArray = wheel_group("rad", "steering set value of the desired command (IK)")
+    steer_des: FloatArray = wheel_group(
+        "rad", "unlimited pipeline: steering set value (IK of its command: the log's or pilot's)"
+    )
     steer_set: FloatArray = wheel_group("rad", "steering set value of the limited command")
     steer_lo: FloatArray = wheel_group("rad", "steering window, lower bound (Eq. 11-13)")
     steer_hi: FloatArray = wheel_group("rad", "steering window, upper bound (Eq. 11-13)")
@@ -101,15 +135,15 @@ class Trace:
     steer_accel_unl: FloatArray = wheel_group("rad/s^2", "unlimited pipeline: steering accel")
     drive_unl: FloatArray = wheel_group("rad/s", "unlimited pipeline: servo drive joint speed")
     steer_meas: FloatArray | None = wheel_group(
-        "rad", "measured steering angle (the log's, zero-order hold)", optional=True
+        "rad", "measured steering angle (the log's, zero-order hold)", optional="measured"
     )
     drive_meas: FloatArray | None = wheel_group(
-        "rad/s", "measured drive joint speed (the log's)", optional=True
+        "rad/s", "measured drive joint speed (the log's)", optional="measured"
     )
     x: FloatArray = column("m", "limited pipeline: odometry path, x (start frame)")
     y: FloatArray = column("m", "limited pipeline: odometry path, y")
     yaw: FloatArray = column("rad", "limited pipeline: odometry heading")
-    x_des: FloatArray = column("m", "desired path (integral of the desired commands), x")
+    x_des: FloatArray = column("m", "desired path (integral of the log's commands), x")
     y_des: FloatArray = column("m", "desired path, y")
     yaw_des: FloatArray = column("rad", "desired path, heading")
     x_unl: FloatArray = column("m", "unlimited pipeline: odometry path, x")
@@ -129,6 +163,11 @@ class Trace:
     def measured(self) -> bool:
         """Whether the log's measured wheel states are in the trace."""
         return self.steer_meas is not None
+
+    @property
+    def piloted(self) -> bool:
+        """Whether the replay ran the pilot (its commands are in the trace)."""
+        return self.vx_pilot is not None
 
     def wheels(self, group: str) -> FloatArray:
         """A per-wheel group as a ``(ticks, wheels)`` float array."""
@@ -151,7 +190,7 @@ class Trace:
 
     def column_names(self) -> list[str]:
         """The present columns' names in ``trace.csv`` order."""
-        return trace_column_names(self.wheel_names, measured=self.measured)
+        return trace_column_names(self.wheel_names, measured=self.measured, piloted=self.piloted)
 
     @classmethod
     def from_columns(cls, columns: Mapping[str, NDArray[Any]], wheel_names: Sequence[str]) -> Trace:
@@ -174,6 +213,8 @@ class Trace:
                     [np.asarray(columns[k], dtype=np.float64) for k in keys]
                 ).reshape(-1, len(names))
             else:
+                if spec.optional and spec.name not in columns:
+                    continue
                 if spec.name not in columns:
                     raise KeyError(spec.name)
                 values[spec.name] = np.asarray(columns[spec.name], dtype=_DTYPES[spec.kind])
@@ -188,11 +229,15 @@ def trace_columns() -> tuple[Column, ...]:
     return _REGISTRY
 
 
-def trace_column_names(wheel_names: Sequence[str], *, measured: bool = False) -> list[str]:
-    """The trace's flat column names in file order; ``measured`` adds the log's states."""
+def trace_column_names(
+    wheel_names: Sequence[str], *, measured: bool = False, piloted: bool = False
+) -> list[str]:
+    """The trace's flat column names in file order; ``measured`` adds the log's states,
+    ``piloted`` the pilot's commands."""
+    present = {"measured": measured, "piloted": piloted}
     names: list[str] = []
     for spec in _REGISTRY:
-        if spec.optional and not measured:
+        if spec.optional and not present[spec.present_with]:
             continue
         if spec.per_wheel:
             names += [wheel_column(spec.name, w) for w in wheel_names]
@@ -219,7 +264,8 @@ def _registry() -> tuple[Column, ...]:
                 doc=meta["doc"],
                 kind=meta["kind"],
                 per_wheel=meta["wheel"],
-                optional=meta.get("optional", False),
+                optional="optional" in meta,
+                present_with=meta.get("optional", ""),
             )
         )
     return tuple(columns)

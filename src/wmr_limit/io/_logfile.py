@@ -107,6 +107,8 @@ class ReaderFiles:
     """
 
     _open_files: list[LogFile]
+    #: Log time, integer ns, of the log's first message (see LogReader.start_ns).
+    start_ns: int | None = None
 
     def close(self) -> None:
         """Close the log's files.  Attributes stay readable; reading raises ValueError."""

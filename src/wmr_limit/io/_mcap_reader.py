@@ -43,6 +43,7 @@ __all__ = [
     "NAME_CHECK_MESSAGES",
     "BadMessageError",
     "CommandDecoder",
+    "DrivePositions",
     "McapReaderBase",
     "SkipMessageError",
     "StateDecoder",
@@ -60,6 +61,12 @@ _LISTED_TOPICS = 25
 CommandDecoder = Callable[[bytes], tuple[float, float, float]]
 #: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
 StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
+
+
+class DrivePositions(tuple[float, ...]):
+    """What a state decoder returns as ``drive`` when the message has drive joint
+    *positions* (rad) but no velocities: the sample pass turns them into speeds (rad/s) by
+    differences over the log time, with a warning, instead of leaving no value."""
 
 
 class SkipMessageError(Exception):
@@ -377,6 +384,7 @@ class McapReaderBase(ReaderFiles):
         cmd_topic = self.command_topic
         topics = frozenset({cmd_topic, self.state_topic} if self.has_wheel_states else {cmd_topic})
         command, state = stream.command, stream.state
+        firsts: list[int] = []
         for file_index, mcap in enumerate(self._files):
             scan = FileScan(mcap, problems, validate_crc=self._validate_crc)
             for channel, schema, log_time, data, offset in scan.messages(topics):
@@ -388,7 +396,10 @@ class McapReaderBase(ReaderFiles):
                     sample = state(file_index, channel, schema, log_time, data, offset)
                 if sample is not None:
                     yield sample
+            if scan.first_log_time is not None:
+                firsts.append(scan.first_log_time)
         stream.finish()
+        self.start_ns = min(firsts) if firsts else None
 
     def _check_names(self, expected: Sequence[str], seen: dict[str, None], count: int) -> None:
         missing = [name for name in expected if name not in seen]
@@ -418,6 +429,8 @@ class McapReaderBase(ReaderFiles):
         joint_names, wheel_names = self._split_names(names)
         firsts = [t.first for t in tallies.values() if t.first is not None]
         lasts = [t.last for t in tallies.values() if t.last is not None]
+        if firsts:
+            self.start_ns = min(firsts)
         return LogInfo(
             path=self.path,
             format=self.format,
@@ -427,6 +440,8 @@ class McapReaderBase(ReaderFiles):
             start_time=min(firsts) / _NANOSECONDS if firsts else None,
             end_time=max(lasts) / _NANOSECONDS if lasts else None,
             notes=tuple(notes),
+            start_ns=min(firsts) if firsts else None,
+            end_ns=max(lasts) if lasts else None,
         )
 
     def _split_names(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -505,6 +520,10 @@ class _SamplePass:
         self.state_count = 0
         self.last_command = -1  # log time, ns
         self.last_state = -1
+        count = len(reader.robot.wheels)
+        self.drive_positions: list[float] = [math.nan] * count  # rad, the last per wheel
+        self.drive_times: list[int] = [-1] * count  # ns
+        self.positions_only = 0  # state messages whose drive speeds came from positions
 
     def command(
         self,
@@ -572,6 +591,9 @@ class _SamplePass:
         problem = _state_problem(steer, drive)
         if problem is None and log_time < self.last_state:
             problem = _EARLIER
+        if problem is None and type(drive) is DrivePositions:
+            drive = self._speeds_from_positions(drive, log_time)
+            problem = _state_problem(steer, drive)
         if problem is not None:
             self.skips.add(topic, problem, log_time, offset)
             return None
@@ -579,6 +601,28 @@ class _SamplePass:
         if not self.names_checked:
             self._note_names(names)
         return WheelSample(log_time / _NANOSECONDS, steer, drive)
+
+    def _speeds_from_positions(
+        self, positions: Sequence[float], log_time: int
+    ) -> tuple[float, ...]:
+        """rad/s: each drive joint's position change since its previous message over the
+        log time between (a backward difference; NaN for a joint's first message)."""
+        self.positions_only += 1
+        speeds = []
+        for i, position in enumerate(positions):
+            if math.isnan(position):
+                speeds.append(math.nan)
+                continue
+            before, when = self.drive_positions[i], self.drive_times[i]
+            step = log_time - when
+            speeds.append(
+                (position - before) * _NANOSECONDS / step
+                if when >= 0 and step > 0 and math.isfinite(before)
+                else math.nan
+            )
+            self.drive_positions[i] = position
+            self.drive_times[i] = log_time
+        return tuple(speeds)
 
     def _note_names(self, names: Sequence[str]) -> None:
         """Collect names until NAME_CHECK_MESSAGES state messages, then check them."""
@@ -593,3 +637,9 @@ class _SamplePass:
         if not self.names_checked and self.state_count:
             self.reader._check_names(self.expected, self.seen_names, self.state_count)
         self.skips.flush()
+        if self.positions_only:
+            self.skips.problems.warnings.append(
+                f"{self.reader.path.name}: {self.positions_only} wheel-state messages on"
+                f" {self.reader.state_topic} have no drive velocities; the drive speeds were"
+                " taken from differences of the drive joints' positions over the log time"
+            )

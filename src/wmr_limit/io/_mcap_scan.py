@@ -246,8 +246,9 @@ class _StopScanError(Exception):
 class FileScan:
     """One front-to-back pass over an MCAP file.
 
-    After (or during) iteration, ``channels``, ``schemas`` and ``message_count`` (every message
-    record read, all topics) describe what was read;
+    After (or during) iteration, ``channels``, ``schemas``, ``message_count`` (every message
+    record read, all topics) and ``first_log_time`` (the earliest log time, ns, of those
+    messages, all topics) describe what was read;
     with ``tally=True``, ``tally`` maps channel id to [count, first, last log time in ns].
     """
 
@@ -266,6 +267,7 @@ class FileScan:
         self.channels: dict[int, Channel] = {}
         self.schemas: dict[int, Schema] = {}
         self.message_count = 0
+        self.first_log_time: int | None = None
         self.tally: dict[int, list[int]] | None = {} if tally else None
         self._data_end = False
         self._orphans = 0
@@ -510,6 +512,7 @@ class FileScan:
         schemas = self.schemas
         counting = self.tally is not None
         head_size = _MESSAGE_HEAD.size
+        earliest = self.first_log_time
         for opcode, start, end in spans:
             if opcode == Opcode.MESSAGE:
                 if end - start < head_size:
@@ -523,6 +526,9 @@ class FileScan:
                 if channel is None:
                     self._orphan(offset)
                     continue
+                if earliest is None or log_time < earliest:
+                    earliest = log_time
+                    self.first_log_time = log_time
                 if counting:
                     self._count(channel_id, log_time)
                 if topics is None or channel.topic in topics:

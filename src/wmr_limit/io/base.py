@@ -8,6 +8,11 @@ NaN where a message carried no value for that wheel.
 A reader holds its file open from when it is made until it is closed, and is a context
 manager (``with open_log(path, robot) as log:``); see :class:`LogReader`.
 
+The log's start: :attr:`LogReader.start_ns` is the log time, as an exact integer of ns, of the
+log's first message (any topic; a CSV log's first row): ``t = 0`` of every output.  Sample
+times are floats, which on an epoch clock resolve only 0.24 us; the integer keeps the tick
+grid's log times exact.
+
 Readers collect recoverable problems (a truncated file, skipped rows) as human-readable
 strings in :attr:`LogReader.warnings` while they stream, and raise
 :class:`~wmr_limit.errors.LogReadError` for anything that stops them.
@@ -109,9 +114,15 @@ class LogInfo:
     start_time: float | None = None
     end_time: float | None = None
     notes: tuple[str, ...] = field(default=())
+    start_ns: int | None = None
+    end_ns: int | None = None
 
     @property
-    def duration(self) -> float:
+    def span(self) -> float:
+        """s from the first message to the last (0 without messages); not a replay's
+        ``duration_s``, which is ticks times the period."""
+        if self.start_ns is not None and self.end_ns is not None:
+            return (self.end_ns - self.start_ns) / 1e9
         if self.start_time is None or self.end_time is None:
             return 0.0
         return self.end_time - self.start_time
@@ -155,6 +166,9 @@ class LogReader(Protocol):
         has_wheel_states: whether the log carries measured wheel states at all.
         warnings: recoverable problems met on opening and by the latest :meth:`samples`
             pass so far, each with counts.
+        start_ns: log time, integer ns, of the log's first message (any topic): the time
+            origin of a replay.  Known once a :meth:`samples` pass has run to its end (or
+            :meth:`info` was called); None before, and for a log without messages.
     """
 
     path: Path
@@ -163,6 +177,7 @@ class LogReader(Protocol):
     command_type: str
     has_wheel_states: bool
     warnings: list[str]
+    start_ns: int | None
 
     def samples(self) -> Iterator[Sample]:
         """Stream every command and wheel-state record, in file order."""

@@ -18,6 +18,10 @@ Rows
     both gives the command first.  Rows with only ``t`` are skipped (a warning counts them),
     as are blank lines and lines starting with ``#``.
 
+The log's start (:attr:`~wmr_limit.io.base.LogReader.start_ns`) is the ``t`` of the first
+row with a sample, read from its text as an exact decimal (``1700000000.003`` is
+1700000000003000000 ns, not the nearest float's nanoseconds).
+
 Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
     no ``t`` column, missing command columns, duplicate columns, steer_/drive_ columns for
     wheels the robot does not have, a row with a different number of cells than the header,
@@ -30,6 +34,7 @@ Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
 from __future__ import annotations
 
 import csv
+import decimal
 import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -178,6 +183,7 @@ class CsvLogReader(ReaderFiles):
         self._notes = list(notes)
         self._file = file if file is not None else _open(self.path)
         self._open_files = [self._file]
+        self._end_ns: int | None = None
         try:
             self._layout = _Layout(self._header(), robot, self.path)
         except BaseException:
@@ -242,9 +248,14 @@ class CsvLogReader(ReaderFiles):
             )
 
     def _parse(self) -> Iterator[Sample | int]:
-        """Samples, and the line number of each row that has only t."""
+        """Samples, and the line number of each row that has only t.  Sets ``start_ns`` at
+        the first row with a sample and ``_end_ns`` at the end (exact, from the cells' text)."""
         self._check_open()
         parse = _RowParser(self._layout, self.path)
+        t_at = self._layout.t
+        last_text: str | None = None
+        last_t = 0.0
+        self.start_ns = None
         with self._file.text() as handle:
             rows = self._rows(handle)
             next(rows)  # the header, checked in __init__
@@ -258,6 +269,12 @@ class CsvLogReader(ReaderFiles):
                     yield wheels
                 elif command is None:
                     yield line
+                    continue
+                if last_text is None:
+                    self.start_ns = _exact_ns(row[t_at], t)
+                last_text = row[t_at]
+                last_t = t
+        self._end_ns = None if last_text is None else _exact_ns(last_text, last_t)
 
     def info(self) -> LogInfo:
         """Counts and time ranges of the commands and wheel states (reads the whole file)."""
@@ -304,7 +321,18 @@ class CsvLogReader(ReaderFiles):
             start_time=min(firsts.values()) if firsts else None,
             end_time=max(lasts.values()) if lasts else None,
             notes=tuple(notes),
+            start_ns=self.start_ns if firsts else None,
+            end_ns=self._end_ns if lasts else None,
         )
+
+
+def _exact_ns(text: str, value: float) -> int:
+    """The time cell ``text`` (s, already read as ``value``) in integer ns, exactly."""
+    try:
+        exact = decimal.Decimal(text.strip()) * 1_000_000_000
+        return int(exact.to_integral_value(rounding=decimal.ROUND_HALF_EVEN))
+    except (decimal.InvalidOperation, ValueError, OverflowError):
+        return round(value * 1e9)
 
 
 def _open(path: Path) -> LogFile:

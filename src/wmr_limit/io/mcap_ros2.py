@@ -15,9 +15,11 @@ Wheel states
     message that lacks some configured joints gives NaN for them (publishers may split the
     joints over several messages); a configured joint that none of the first
     :data:`~wmr_limit.io._mcap_reader.NAME_CHECK_MESSAGES` messages (or none at all) names
-    is an error that lists the joint names the log has.  An empty ``position`` or
-    ``velocity`` array (allowed by the message definition) gives NaN; a message whose
-    non-empty arrays differ in length from ``name`` is skipped and counted in the warnings.
+    is an error that lists the joint names the log has.  An empty ``position`` array
+    (allowed by the message definition) gives NaN; an empty ``velocity`` array gives drive
+    speeds from the differences of the drive joints' positions over the log time, with a
+    warning (never silent zeros); a message whose non-empty arrays differ in length from
+    ``name`` is skipped and counted in the warnings.
 Timestamps
     Every sample is stamped with the MCAP **log time** (ns, converted to seconds): Twist has
     no header, so log time is the only clock that commands and joint states share, and it is
@@ -53,6 +55,7 @@ from wmr_limit.io import _cdr
 from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_reader import (
     CommandDecoder,
+    DrivePositions,
     McapReaderBase,
     SkipMessageError,
     StateDecoder,
@@ -250,7 +253,10 @@ class McapRos2Reader(McapReaderBase):
                 cache[names] = indices
             steer_at, drive_at = indices
             steer = tuple(position[i] if i >= 0 and position else nan for i in steer_at)
-            drive = tuple(velocity[i] if i >= 0 and velocity else nan for i in drive_at)
+            if velocity or not position or max(drive_at) < 0:
+                drive = tuple(velocity[i] if i >= 0 and velocity else nan for i in drive_at)
+            else:  # drive joints without velocities: their positions, differenced later
+                drive = DrivePositions(position[i] if i >= 0 else nan for i in drive_at)
             return steer, drive, names
 
         return state

@@ -15,7 +15,8 @@ change between its versions and the committed sample logs must regenerate exactl
 limiter outputs use zstd.
 
 Log times are ``round(t * 1e9)`` ns, so t must be >= 0 s for MCAP; a reader gives back t to
-within 0.5 ns.
+within 0.5 ns.  :func:`write_commands_mcap` also takes the log times as integer ns
+(``log_times_ns``), written as given: the replay's exact tick grid.
 """
 
 from __future__ import annotations
@@ -311,11 +312,12 @@ def write_commands_mcap(
     encoding: str,
     topic: str,
     message_type: str,
-    times: npt.ArrayLike,
+    times: npt.ArrayLike | None = None,
     commands: npt.ArrayLike,
     diagnostics: Iterable[dict[str, Any] | bytes],
     compression: Compression = "zstd",
     chunk_size: int = 1024 * 1024,
+    log_times_ns: Sequence[int] | None = None,
 ) -> None:
     """Write the limited commands, in the input's encoding, and per-tick diagnostics as MCAP.
 
@@ -327,7 +329,7 @@ def write_commands_mcap(
         topic: the output topic, used as given (the CLI passes ``<command topic>_limited``,
             or ``/wmr/cmd_limited`` for JSON input).
         message_type: see ``encoding``.
-        times: shape (n,), s (>= 0); the log time of tick k.
+        times: shape (n,), s (>= 0); the log time of tick k (rounded to ns).
         commands: shape (n, 3): vx, vy (m/s), omega (rad/s).
         diagnostics: one JSON-serialisable dict per tick (numpy scalars and arrays are
             converted, non-finite floats become null), or its JSON encoded as bytes; written
@@ -336,14 +338,26 @@ def write_commands_mcap(
             command; consumed lazily.  Empty: no diagnostics channel.
         compression: MCAP chunk compression.
         chunk_size: uncompressed bytes per chunk.
+        log_times_ns: instead of ``times``: the log time of tick k, integer ns (>= 0),
+            written exactly.
 
     Raises:
-        ValueError: unknown encoding or message type, mismatched shapes, or a number of
-            diagnostics that is neither 0 nor n.
+        ValueError: unknown encoding or message type, mismatched shapes, both or neither of
+            ``times`` and ``log_times_ns``, a negative log time, or a number of diagnostics
+            that is neither 0 nor n.
     """
-    t, cmd = _as_columns(times, commands)
+    if (times is None) == (log_times_ns is None):
+        raise ValueError("give the log times as one of times (s) and log_times_ns (ns)")
+    if log_times_ns is not None:
+        stamps = [int(x) for x in log_times_ns]
+        if any(x < 0 for x in stamps):
+            raise ValueError("MCAP log times must be >= 0 ns")
+        _, cmd = _as_columns(np.zeros(len(stamps)), commands)
+    else:
+        assert times is not None  # checked above
+        t, cmd = _as_columns(times, commands)
+        stamps = [_nanoseconds(x) for x in t.tolist()]
     command = _CommandFormat.of(encoding, message_type)
-    stamps = [_nanoseconds(x) for x in t.tolist()]
     pending = _Diagnostics(diagnostics, len(stamps))
     with _mcap_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
         cmd_channel = command.register(writer, topic)

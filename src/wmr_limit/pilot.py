@@ -1,0 +1,153 @@
+"""The pilot: a holonomic path-tracking law in front of the limiter (the paper's Fig. 8(b)).
+
+The paper's experiment had a path controller, the "pilot", between the path planner and the
+limiter: "path deviations are assumed to be corrected in higher order control loops ...
+deviations are very small as shown in Fig. 9(c)".  A replay that integrates the limited
+commands open loop has none, so its path drifts; :func:`pilot_command` closes that loop the
+way holonomic drive controllers do (WPILib's ``HolonomicDriveController``, PathPlanner's
+``PPHolonomicDriveController``): the reference twist as feedforward, plus proportional
+feedback on the pose error.
+
+Reference.  The desired path and its timing: the pose reached by integrating the log's
+commands (``x_des, y_des, yaw_des`` of the trace), and the log's command at the tick as the
+reference twist, given in the reference pose's frame.
+
+Law.  With the robot at pose (x, y, psi) and the reference at (x_r, y_r, psi_r), all in the
+start frame (m, rad), the heading error ``e_psi = psi_r - psi`` (wrapped to [-pi, pi]) and
+the position error in the robot frame ``(e_x, e_y) = R(-psi) (x_r - x, y_r - y)``::
+
+    (vx, vy) = R(e_psi) (vx_r, vy_r) + (kx e_x, ky e_y)
+    omega    = omega_r + kyaw e_psi
+
+``R(e_psi)`` turns the reference velocity from the reference's frame into the robot's.  The
+correction ``(kx e_x, ky e_y)`` is shortened to at most ``max_correction`` (m/s) and
+``kyaw e_psi`` clamped to ``max_yaw_correction`` (rad/s); the feedforward is never cut.
+With zero error the command is the reference twist exactly (bit for bit).  Gains and bounds
+are :class:`~wmr_limit.robot.PilotGains`, from the robot file's ``[pilot]`` table.
+
+Pose.  :class:`Odometer` is a pipeline's dead reckoning from its own wheels: the
+least-squares rigid twist of the wheel states (:func:`~wmr_limit.kinematics.odometry`) held
+over one period, with the heading at the period's midpoint (as
+:func:`wmr_limit.replay.integrate_path`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from enum import Enum
+from typing import NamedTuple
+
+from wmr_limit.kinematics import Twist, odometry_matrix
+from wmr_limit.robot import PilotGains, Robot
+
+__all__ = ["Odometer", "PilotMode", "Pose", "pilot_command"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+# str and Enum, not StrEnum: that is Python 3.11+.
+class PilotMode(str, Enum):  # noqa: UP042
+    """Whether a replay puts the pilot in front of both pipelines: ``track`` (closed loop on
+    each pipeline's own pose) or ``none`` (the log's commands, open loop)."""
+
+    TRACK = "track"
+    NONE = "none"
+
+    def __str__(self) -> str:  # "track", not "PilotMode.TRACK"
+        return self.value
+
+
+class Pose(NamedTuple):
+    """A pose in the start frame: x, y in m, yaw in rad (counter-clockwise, unwrapped)."""
+
+    x: float
+    y: float
+    yaw: float
+
+
+def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotGains) -> Twist:
+    """The pilot's command (robot frame) that brings ``pose`` onto ``reference``.
+
+    Args:
+        reference: where the desired path is at this tick (start frame, m, rad).
+        feedforward: the reference twist at this tick, in the reference's frame (m/s, rad/s).
+        pose: where the robot is (start frame, m, rad).
+        gains: the proportional gains, 1/s.
+
+    Returns:
+        ``R(e_psi) (vx_r, vy_r) + (kx e_x, ky e_y)`` and ``omega_r + kyaw e_psi``, the
+        corrections bounded (module docstring); the reference twist itself when the error
+        is zero.
+    """
+    heading_error = math.remainder(reference.yaw - pose.yaw, _TWO_PI)
+    dx = reference.x - pose.x
+    dy = reference.y - pose.y
+    cos_yaw = math.cos(pose.yaw)
+    sin_yaw = math.sin(pose.yaw)
+    error_x = cos_yaw * dx + sin_yaw * dy
+    error_y = cos_yaw * dy - sin_yaw * dx
+    vx, vy, omega = feedforward
+    if heading_error != 0.0:
+        cos_e = math.cos(heading_error)
+        sin_e = math.sin(heading_error)
+        vx, vy = cos_e * vx - sin_e * vy, sin_e * vx + cos_e * vy
+    correction_x = gains.kx * error_x
+    correction_y = gains.ky * error_y
+    size = math.hypot(correction_x, correction_y)
+    if size > gains.max_correction:
+        shrink = gains.max_correction / size
+        correction_x *= shrink
+        correction_y *= shrink
+    turn = gains.kyaw * heading_error
+    bound = gains.max_yaw_correction
+    turn = -bound if turn < -bound else bound if turn > bound else turn
+    return Twist(vx + correction_x, vy + correction_y, omega + turn)
+
+
+class Odometer:
+    """One pipeline's dead reckoning: its pose from its wheels, tick by tick.
+
+    Starts at the origin.  :meth:`advance` moves the pose by one period with the rigid twist
+    of the wheel states after the tick (least squares, Eq. 5), heading at the midpoint: the
+    same pose as :func:`wmr_limit.replay.integrate_path` of
+    :func:`~wmr_limit.kinematics.odometry`, computed one tick at a time.
+    """
+
+    __slots__ = ("_period", "_rows", "pose")
+
+    def __init__(self, robot: Robot) -> None:
+        matrix = odometry_matrix(robot)
+        self._rows = tuple(tuple(float(v) for v in row) for row in matrix.tolist())
+        self._period = robot.period
+        self.pose = Pose(0.0, 0.0, 0.0)
+
+    def twist(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Twist:
+        """The least-squares rigid twist of wheels at ``steer`` (rad) driving at
+        ``wheel_speed`` (signed ground speeds, m/s)."""
+        velocities: list[float] = []
+        cos, sin = math.cos, math.sin
+        for angle, speed in zip(steer, wheel_speed, strict=True):
+            velocities.append(speed * cos(angle))
+            velocities.append(speed * sin(angle))
+        row_x, row_y, row_omega = self._rows
+        return Twist(
+            sum(a * v for a, v in zip(row_x, velocities, strict=True)),
+            sum(a * v for a, v in zip(row_y, velocities, strict=True)),
+            sum(a * v for a, v in zip(row_omega, velocities, strict=True)),
+        )
+
+    def advance(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Pose:
+        """Move the pose by one period with the wheels' twist; returns the new pose."""
+        vx, vy, omega = self.twist(steer, wheel_speed)
+        x, y, yaw = self.pose
+        period = self._period
+        heading = yaw + 0.5 * omega * period
+        cos_h = math.cos(heading)
+        sin_h = math.sin(heading)
+        self.pose = Pose(
+            x + (vx * cos_h - vy * sin_h) * period,
+            y + (vx * sin_h + vy * cos_h) * period,
+            yaw + omega * period,
+        )
+        return self.pose
