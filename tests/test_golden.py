@@ -1,4 +1,5 @@
-"""Golden stats.json for the shipped sample logs (sim and log state sources).
+"""Golden stats.json for the shipped sample logs (sim and log state sources, piloted as
+by default and open loop).
 
 The numbers may only change on purpose: rerun with ``WMR_LIMIT_UPDATE_GOLDEN=1`` to rewrite
 ``tests/golden/*.json`` and review the diff.  Timings (``limiter_us``) are left out; floats
@@ -23,10 +24,12 @@ from wmr_limit.robot import paper_robot
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = Path(__file__).parent / "golden"
 CASES = [
-    ("fig9.mcap", "sim"),
-    ("fig9_ros2.mcap", "sim"),
-    ("fig9.csv", "sim"),
-    ("fig9.mcap", "log"),
+    ("fig9.mcap", "sim", "track"),
+    ("fig9_ros2.mcap", "sim", "track"),
+    ("fig9.csv", "sim", "track"),
+    ("fig9.mcap", "log", "track"),
+    ("fig9.mcap", "sim", "none"),
+    ("fig9.mcap", "log", "none"),
 ]
 
 
@@ -53,13 +56,16 @@ def assert_close(actual: Any, expected: Any, where: str = "") -> None:
         assert actual == expected, (where, actual, expected)
 
 
-@pytest.mark.parametrize(("name", "state"), CASES, ids=[f"{n}-{s}" for n, s in CASES])
-def test_sample_stats_match_the_golden_file(name: str, state: str) -> None:
+@pytest.mark.parametrize(
+    ("name", "state", "pilot"), CASES, ids=[f"{n}-{s}-{p}" for n, s, p in CASES]
+)
+def test_sample_stats_match_the_golden_file(name: str, state: str, pilot: str) -> None:
     robot = paper_robot()
+    options = ReplayOptions(state_source=state, pilot=pilot)  # type: ignore[arg-type]
     with open_log(ROOT / "sample_logs" / name, robot) as reader:
-        _, stats = replay_log(reader, robot, ReplayOptions(state_source=state))  # type: ignore[arg-type]
+        _, stats = replay_log(reader, robot, options)
     actual = json.loads(json.dumps(without_timings(stats)))
-    golden = GOLDEN / f"{name.replace('.', '_')}_{state}.json"
+    golden = GOLDEN / f"{name.replace('.', '_')}_{state}_{pilot}.json"
     if os.environ.get("WMR_LIMIT_UPDATE_GOLDEN"):
         golden.write_text(json.dumps(actual, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     expected = json.loads(golden.read_text(encoding="utf-8"))
@@ -68,9 +74,9 @@ def test_sample_stats_match_the_golden_file(name: str, state: str) -> None:
 
 def test_the_three_encodings_give_the_same_sim_replay() -> None:
     documents = [
-        json.loads((GOLDEN / f"{n.replace('.', '_')}_sim.json").read_text(encoding="utf-8"))
-        for n, s in CASES
-        if s == "sim"
+        json.loads((GOLDEN / f"{n.replace('.', '_')}_{s}_{p}.json").read_text(encoding="utf-8"))
+        for n, s, p in CASES
+        if s == "sim" and p == "track"
     ]
     for other in documents[1:]:
         assert_close(other, documents[0])

@@ -16,8 +16,9 @@ from wmr_limit.errors import LimiterError
 from wmr_limit.io.base import CommandSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
 from wmr_limit.limiter import Limiter, LimiterOptions, StepResult, WheelState, limit_command
+from wmr_limit.pilot import PilotMode
 from wmr_limit.region import admits_all
-from wmr_limit.replay import replay
+from wmr_limit.replay import ReplayOptions, replay
 from wmr_limit.robot import Limits, Robot, Wheel, paper_robot
 
 ROBOT = paper_robot()
@@ -539,14 +540,15 @@ def test_replay_with_fast_actuators_turns_no_faster_than_the_unlimited_pipeline(
     (once, a quarter turn, or slower where the limits bind), then hold still on one branch."""
     robot = with_actuators(rate, accel, period)
     samples = [CommandSample(round(k * period, 9), 0.0, 0.4, 0.0) for k in range(80)]
-    result = replay(iter(samples), robot)
-    limited = np.abs(result.wheel_matrix("steer_rate"))
-    unlimited = np.abs(result.wheel_matrix("steer_rate_unl"))
+    # Open loop: the log's command as it is (a pilot would correct the start's lag on top).
+    result = replay(iter(samples), robot, ReplayOptions(pilot=PilotMode.NONE))
+    limited = np.abs(result.trace.wheels("steer_rate"))
+    unlimited = np.abs(result.trace.wheels("steer_rate_unl"))
     assert limited.max() <= unlimited.max() + 1e-9
     assert limited.max() <= min(rate, math.pi / 2 / period) + 1e-6
     assert limited[40:].max() < 1e-9  # at rest on the sideways heading
-    steer_set = result.wheel_matrix("steer_set")
+    steer_set = result.trace.wheels("steer_set")
     assert np.abs(np.diff(steer_set[40:], axis=0)).max() < 1e-12
-    drive_set = result.wheel_matrix("drive_set")
+    drive_set = result.trace.wheels("drive_set")
     assert np.all(np.sign(drive_set) == np.sign(drive_set[-1]))
-    assert np.all(result.columns["violation"] == 0.0)
+    assert np.all(result.trace.violation == 0.0)

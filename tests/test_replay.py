@@ -10,6 +10,7 @@ import pytest
 from wmr_limit.errors import LogReadError
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.limiter import WheelState
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import (
     CollectedSamples,
     ReplayOptions,
@@ -195,9 +196,44 @@ def _collected(
 
 def test_tick_grid_runs_from_the_first_command_to_the_last_on_the_period() -> None:
     times = np.array([10.0, 10.02, 10.5])
-    ticks = tick_grid(times, 0.1, "<test>")
-    np.testing.assert_allclose(ticks, 10.0 + 0.1 * np.arange(6), rtol=0, atol=1e-12)
-    assert tick_grid(np.array([3.0]), 0.05, "<test>").tolist() == [3.0]
+    grid = tick_grid(times, 0.1, "<test>")
+    assert grid.first == 100
+    np.testing.assert_allclose(grid.times, 10.0 + 0.1 * np.arange(6), rtol=0, atol=1e-12)
+    assert tick_grid(np.array([3.0]), 0.05, "<test>").times.tolist() == [3.0]
+
+
+def test_tick_grid_lies_on_the_grid_of_the_clock() -> None:
+    """Ticks are k T on the samples' clock (seconds since the log's start), the first at or
+    after the first command; a command a float rounding after a grid point is on it."""
+    grid = tick_grid(np.array([0.012, 0.5]), 0.1, "<test>")
+    assert grid.first == 1
+    assert grid.times.tolist() == [0.1 * k for k in range(1, 6)]
+    assert tick_grid(np.array([0.2 + 1e-7, 0.3]), 0.1, "<test>").first == 2
+
+
+def test_a_replay_starts_its_clock_at_the_logs_first_message() -> None:
+    """Wheel states 0.012 s before the first command: t = 0 is the first state, ticks are
+    on 0.05 s multiples of that clock, and tick k's log time is start + k T, in integer ns."""
+    start = 1_700_000_000_003_000_000  # ns, an epoch clock
+    offset = 0.012
+    commands = [CommandSample(start / 1e9 + offset + 0.05 * k, 0.2, 0.0, 0.0) for k in range(20)]
+    states = [WheelSample(start / 1e9 + 0.05 * k, (0.0,) * 4, (0.0,) * 4) for k in range(21)]
+    result = replay(iter(commands + states), ROBOT, start_ns=start)
+    assert result.start_ns == start
+    assert result.first_tick == 1  # 0.05 s: the first grid point after the first command
+    assert result.trace.t.tolist() == [0.05 * k for k in range(1, 20)]
+    stamps = result.log_times_ns()
+    assert stamps.tolist() == [start + 50_000_000 * k for k in range(1, 20)]
+    assert np.all(result.trace.vx_des == 0.2)  # every tick holds a fresh command
+
+
+def test_a_sample_stamped_on_a_tick_is_held_at_that_tick() -> None:
+    """On an epoch clock float seconds resolve 0.24 us: commands stamped exactly on the
+    ticks must still each be held at their own tick (no one-tick delays here and there)."""
+    start_s = 1_700_000_000.003
+    commands = [CommandSample(start_s + 0.05 * k, float(k), 0.0, 0.0) for k in range(200)]
+    result = replay(iter(commands), ROBOT, ReplayOptions(pilot=PilotMode.NONE))
+    assert result.trace.vx_des.tolist() == [float(k) for k in range(200)]
 
 
 def test_tick_grid_refuses_a_pause_of_hours_with_the_place() -> None:

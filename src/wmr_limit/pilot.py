@@ -80,11 +80,13 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
         corrections bounded (module docstring); the reference twist itself when the error
         is zero.
     """
-    heading_error = math.remainder(reference.yaw - pose.yaw, _TWO_PI)
-    dx = reference.x - pose.x
-    dy = reference.y - pose.y
-    cos_yaw = math.cos(pose.yaw)
-    sin_yaw = math.sin(pose.yaw)
+    x_ref, y_ref, yaw_ref = reference
+    x, y, yaw = pose
+    heading_error = math.remainder(yaw_ref - yaw, _TWO_PI)
+    dx = x_ref - x
+    dy = y_ref - y
+    cos_yaw = math.cos(yaw)
+    sin_yaw = math.sin(yaw)
     error_x = cos_yaw * dx + sin_yaw * dy
     error_y = cos_yaw * dy - sin_yaw * dx
     vx, vy, omega = feedforward
@@ -114,37 +116,52 @@ class Odometer:
     :func:`~wmr_limit.kinematics.odometry`, computed one tick at a time.
     """
 
-    __slots__ = ("_period", "_rows", "pose")
+    __slots__ = ("_columns", "_period", "pose")
 
     def __init__(self, robot: Robot) -> None:
-        matrix = odometry_matrix(robot)
-        self._rows = tuple(tuple(float(v) for v in row) for row in matrix.tolist())
+        rows = odometry_matrix(robot).tolist()  # 3 x 2N
+        # Per wheel, the coefficients of its (v_x, v_y) in vx, vy and omega.
+        self._columns = tuple(
+            (rows[0][2 * i], rows[0][2 * i + 1], rows[1][2 * i], rows[1][2 * i + 1],
+             rows[2][2 * i], rows[2][2 * i + 1])
+            for i in range(len(robot.wheels))
+        )  # fmt: skip
         self._period = robot.period
         self.pose = Pose(0.0, 0.0, 0.0)
 
     def twist(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Twist:
         """The least-squares rigid twist of wheels at ``steer`` (rad) driving at
         ``wheel_speed`` (signed ground speeds, m/s)."""
-        velocities: list[float] = []
+        vx = vy = omega = 0.0
         cos, sin = math.cos, math.sin
-        for angle, speed in zip(steer, wheel_speed, strict=True):
-            velocities.append(speed * cos(angle))
-            velocities.append(speed * sin(angle))
-        row_x, row_y, row_omega = self._rows
-        return Twist(
-            sum(a * v for a, v in zip(row_x, velocities, strict=True)),
-            sum(a * v for a, v in zip(row_y, velocities, strict=True)),
-            sum(a * v for a, v in zip(row_omega, velocities, strict=True)),
-        )
+        for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
+            self._columns, steer, wheel_speed, strict=True
+        ):
+            along = speed * cos(angle)
+            across = speed * sin(angle)
+            vx += xx * along + xy * across
+            vy += yx * along + yy * across
+            omega += wx * along + wy * across
+        return Twist(vx, vy, omega)
 
     def advance(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Pose:
         """Move the pose by one period with the wheels' twist; returns the new pose."""
-        vx, vy, omega = self.twist(steer, wheel_speed)
+        # The body of twist(), inlined: this runs twice per tick of a piloted replay.
+        vx = vy = omega = 0.0
+        cos, sin = math.cos, math.sin
+        for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
+            self._columns, steer, wheel_speed, strict=True
+        ):
+            along = speed * cos(angle)
+            across = speed * sin(angle)
+            vx += xx * along + xy * across
+            vy += yx * along + yy * across
+            omega += wx * along + wy * across
         x, y, yaw = self.pose
         period = self._period
         heading = yaw + 0.5 * omega * period
-        cos_h = math.cos(heading)
-        sin_h = math.sin(heading)
+        cos_h = cos(heading)
+        sin_h = sin(heading)
         self.pose = Pose(
             x + (vx * cos_h - vy * sin_h) * period,
             y + (vx * sin_h + vy * cos_h) * period,

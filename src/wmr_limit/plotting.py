@@ -197,7 +197,8 @@ def fig9(
         limiting", each have three axes (steering angle, rate, acceleration over time, one
         line per wheel); the rate and acceleration axes show the limits as dashed lines at
         +-limit; the two columns share their y-limits row by row.  Axes (c) shows the desired,
-        unlimited and limited paths with equal aspect.
+        unlimited and limited paths with equal aspect, its title saying whether the replay
+        was piloted (the trace has the pilot's columns) or open loop.
 
     Raises:
         ValueError: a column the figure needs is missing.
@@ -261,7 +262,8 @@ def fig9(
                 ax.tick_params(labelbottom=False)
 
     path_ax = fig.add_subplot(grid[:, 2])
-    path_ax.set_title("(c) driven path", fontsize=10)
+    loop = "with the pilot" if "vx_pilot" in trace.columns else "open loop (no pilot)"
+    path_ax.set_title(f"(c) driven path, {loop}", fontsize=10)
     path_ax.set_gid("c_path")
     path_ax.set_label("c_path")
     x_des, y_des = _column(trace, "x_des"), _column(trace, "y_des")

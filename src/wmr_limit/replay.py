@@ -648,7 +648,12 @@ def run_ticks(
     piloted = options.pilot == PilotMode.TRACK
     gains = robot.pilot
     reference_path = (
-        list(zip(*(a.tolist() for a in integrate_path(desired, robot.period)), strict=True))
+        [
+            Pose(*pose)
+            for pose in zip(
+                *(a.tolist() for a in integrate_path(desired, robot.period)), strict=True
+            )
+        ]
         if piloted
         else []
     )
@@ -660,7 +665,7 @@ def run_ticks(
         command = Twist(*desired_rows[k])
         command_unl = command
         if piloted:
-            reference = Pose(*reference_path[k])
+            reference = reference_path[k]
             pose, pose_unl = odometer_lim.pose, odometer_unl.pose
             command = pilot_command(reference, command, pose, gains)
             command_unl = pilot_command(reference, command_unl, pose_unl, gains)

@@ -97,25 +97,6 @@ class Trace:
     vx_opt: FloatArray = column("m/s", "limited (optimized) command, x")
     vy_opt: FloatArray = column("m/s", "limited command, y")
     omega_opt: FloatArray = column("rad/s", "limited command, yaw rate")
-    vx_pilot: FloatArray | None = column(
-        "m/s", "limited pipeline: the pilot's command (the limiter's input), x", optional="piloted"
-    )
-    vy_pilot: FloatArray | None = column(
-        "m/s", "limited pipeline: the pilot's command, y", optional="piloted"
-    )
-    omega_pilot: FloatArray | None = column(
-        "rad/s", "limited pipeline: the pilot's command, yaw rate", optional="piloted"
-    )
-    vx_pilot_unl: FloatArray | None = column(
-        "m/s", "unlimited pipeline: the pilot's command (to inverse kinematics), x",
-        optional="piloted",
-    )  # fmt: skip
-    vy_pilot_unl: FloatArray | None = column(
-        "m/s", "unlimited pipeline: the pilot's command, y", optional="piloted"
-    )
-    omega_pilot_unl: FloatArray | None = column(
-        "rad/s", "unlimited pipeline: the pilot's command, yaw rate", optional="piloted"
-    )
     feasible: NDArray[np.bool_] = column("", "the desired command was feasible", "bool")
     modified: NDArray[np.bool_] = column("", "the limiter changed the command", "bool")
     case: NDArray[np.object_] = column("", "the limiter's case (feasible, border, ...)", "text")
@@ -154,6 +135,25 @@ class Trace:
     limiter_us: FloatArray = column("us", "time the limiter took for the tick")
     icr_distance: FloatArray = column("rad", "angle from the desired to the chosen ICR (Eq. 27)")
     violation: FloatArray = column("rad", "largest window violation of the chosen ICR")
+    vx_pilot: FloatArray | None = column(
+        "m/s", "limited pipeline: the pilot's command (the limiter's input), x", optional="piloted"
+    )
+    vy_pilot: FloatArray | None = column(
+        "m/s", "limited pipeline: the pilot's command, y", optional="piloted"
+    )
+    omega_pilot: FloatArray | None = column(
+        "rad/s", "limited pipeline: the pilot's command, yaw rate", optional="piloted"
+    )
+    vx_pilot_unl: FloatArray | None = column(
+        "m/s", "unlimited pipeline: the pilot's command (to inverse kinematics), x",
+        optional="piloted",
+    )  # fmt: skip
+    vy_pilot_unl: FloatArray | None = column(
+        "m/s", "unlimited pipeline: the pilot's command, y", optional="piloted"
+    )
+    omega_pilot_unl: FloatArray | None = column(
+        "rad/s", "unlimited pipeline: the pilot's command, yaw rate", optional="piloted"
+    )
 
     @property
     def ticks(self) -> int:

@@ -744,7 +744,7 @@ def gaps() -> list[Case]:
             written_log(
                 "gap.mcap", "ros2", commands=[*commands, *later], states=[*states, *later_states]
             ),
-            ok(r"duration   301\.95\d s"),
+            ok(r"span       301\.950 s"),
             ok(rf"{stale} ticks had no command newer than 0.5 s; the command was taken as zero"),
         ),
         Case(
@@ -1111,16 +1111,18 @@ def test_reliability_doc_lists_what_the_suite_runs() -> None:
 
 
 def test_replay_of_a_log_with_negative_times(tmp_path: Path) -> None:
-    """CSV logs may start before t = 0; commands.mcap (unsigned log times) is shifted to
-    start at 0 and run.json says by how much, commands.csv keeps the log's clock."""
+    """CSV logs may start before t = 0; run.json keeps the start exactly (-5 s in ns),
+    commands.csv is on the one time base (seconds since the start: from 0), and
+    commands.mcap (unsigned log times) is shifted to start at 0, run.json saying by how much."""
     log = tmp_path / "neg.csv"
     log.write_text(csv_text([f"{-5 + 0.05 * k:.2f},0.5,0,0" for k in range(40)]))
     run = invoke("replay", log, "--out", tmp_path / "out", "-q")
     assert run.exit_code == 0, run
     info = json.loads((tmp_path / "out" / "run.json").read_text())
-    assert info["commands_mcap_time_offset_s"] == pytest.approx(5.0)
+    assert info["start_time_ns"] == -5_000_000_000
+    assert info["commands_mcap_time_offset_ns"] == 5_000_000_000
     first = (tmp_path / "out" / "commands.csv").read_text().splitlines()[1]
-    assert float(first.split(",")[0]) == pytest.approx(-5.0)
+    assert float(first.split(",")[0]) == 0.0
 
 
 def test_robot_toml_with_odd_strings_round_trips(tmp_path: Path) -> None:
