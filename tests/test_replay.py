@@ -273,3 +273,21 @@ def test_run_ticks_alone_gives_the_replays_record() -> None:
     assert np.array_equal(record.steer_set, whole.trace.steer_set)
     assert np.array_equal(record.command[:, 1], whole.trace.vy_opt)
     assert record.cases == whole.trace.case.tolist()
+
+
+def test_a_wheel_value_no_state_carries_is_a_warning_not_a_silent_zero() -> None:
+    nan = float("nan")
+    states = [WheelSample(k * T, (0.0,) * 4, (1.0, 1.0, nan, 1.0)) for k in range(5)]
+    commands = [CommandSample(k * T, 0.1, 0.0, 0.0) for k in range(5)]
+    result = replay(iter(commands + states), ROBOT, ReplayOptions(state_source="log"))  # type: ignore[arg-type]
+    assert result.warnings == [
+        "no wheel-state sample has a drive speed for wheel 'rl'; taken as 0 rad/s"
+    ]
+
+
+def test_the_pilot_option_is_checked() -> None:
+    from wmr_limit.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="must be one of track, none") as err:
+        ReplayOptions(pilot="magic").validate()  # type: ignore[arg-type]
+    assert err.value.key == "pilot"

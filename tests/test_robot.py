@@ -188,3 +188,55 @@ def test_of_several_problems_the_first_checked_is_reported(
     with pytest.raises(ConfigError) as caught:
         parse_robot(data)
     assert str(caught.value).startswith(message)
+
+
+PILOT = """
+[pilot]
+kx = 3.0
+ky = 2.5
+kyaw = 1.0
+max_correction = 0.5
+max_yaw_correction = 0.8
+"""
+
+
+def test_the_pilot_table_loads_and_round_trips(tmp_path: Path) -> None:
+    from wmr_limit.robot import PilotGains
+
+    robot = load_robot(write(tmp_path, EXAMPLE + PILOT))
+    assert robot.pilot == PilotGains(3.0, 2.5, 1.0, 0.5, 0.8)
+    assert load_robot(write(tmp_path, robot_to_toml(robot))) == robot
+    assert load_robot(write(tmp_path, EXAMPLE)).pilot == PilotGains()  # the defaults
+    partial = load_robot(write(tmp_path, EXAMPLE + "[pilot]\nkyaw = 0\n")).pilot
+    assert (partial.kx, partial.kyaw) == (PilotGains().kx, 0.0)
+    assert "[pilot]" in robot_to_toml(paper_robot())
+
+
+@pytest.mark.parametrize(
+    ("table", "fragment"),
+    [
+        ("kx = -1.0", "key 'pilot.kx': must be a finite gain >= 0 in 1/s, got -1.0; 4.0 closes"),
+        ("ky = nan", "key 'pilot.ky': must be a finite gain >= 0"),
+        ("kyaw = 25.0", "key 'pilot.kyaw': gain 25.0 1/s times the control period 0.05 s"),
+        ("kyaw = 25.0", "use at most 20 1/s"),
+        ("kx = true", "key 'pilot.kx': must be a number, got True"),
+        ("max_correction = 0.0", "key 'pilot.max_correction': must be a positive finite"),
+        ("max_yaw_correction = inf", "key 'pilot.max_yaw_correction': must be a positive"),
+        ("gain = 1.0", "key 'pilot.gain': unknown key; known keys here are kx, ky, kyaw"),
+    ],
+)
+def test_bad_pilot_gains_name_the_file_the_key_and_the_fix(
+    tmp_path: Path, table: str, fragment: str
+) -> None:
+    path = write(tmp_path, EXAMPLE + f"[pilot]\n{table}\n")
+    with pytest.raises(ConfigError) as info:
+        load_robot(path)
+    message = str(info.value)
+    assert fragment in message
+    assert str(path) in message
+    assert "\n" not in message
+
+
+def test_a_pilot_that_is_not_a_table_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"key 'pilot': must be a table \[pilot\]"):
+        load_robot(write(tmp_path, 'pilot = "fast"\n' + EXAMPLE))

@@ -35,6 +35,10 @@ def sample_replay(
     return replay(iter(commands + states), ROBOT, options)
 
 
+def _outside(angle: float, lo: float, hi: float) -> float:
+    return max(lo - angle, angle - hi, 0.0)
+
+
 def window_oracle(result: ReplayResult, group: str, *, any_branch: bool) -> tuple[int, float]:
     """(violating ticks, largest rate asked) of a set-value group against the windows of the
     measured states, tick by tick with the scalar core function."""
@@ -56,13 +60,13 @@ def window_oracle(result: ReplayResult, group: str, *, any_branch: bool) -> tupl
                 max_accel=wheel.limits.steer_accel,
             )
             value = float(values[k, i])
+            here = float(measured[k, i])
             branches = [value + j * math.pi for j in range(-3, 4)] if any_branch else [value]
-            miss = min(max(window.lo - b, b - window.hi, 0.0) for b in branches)
-            best = min(
-                branches,
-                key=lambda b: (max(window.lo - b, b - window.hi, 0.0), abs(b - measured[k, i])),
-            )
-            fastest = max(fastest, abs(best - measured[k, i]) / T)
+            # The least violating branch; of several inside, the least motion.
+            miss, best = min(
+                (_outside(b, window.lo, window.hi), abs(b - here), b) for b in branches
+            )[::2]
+            fastest = max(fastest, abs(best - here) / T)
             bad |= miss > VIOLATION_TOLERANCE * T
         violating += bad
     return violating, fastest

@@ -71,11 +71,18 @@ def traces() -> tuple[Trace, Trace]:
     return replay(iter(commands), ROBOT).trace, replay(iter(commands + states), ROBOT).trace
 
 
+# The pilot's commands (0.2), after all of 0.1's columns, present when the replay was piloted.
+PILOT = ["vx_pilot", "vy_pilot", "omega_pilot", "vx_pilot_unl", "vy_pilot_unl", "omega_pilot_unl"]
+
+
+@pytest.mark.parametrize("piloted", [False, True])
 @pytest.mark.parametrize("measured", [False, True])
-def test_column_names_are_the_published_file_order(measured: bool) -> None:
+def test_column_names_are_the_published_file_order(measured: bool, piloted: bool) -> None:
     groups = GROUPS + (["steer_meas", "drive_meas"] if measured else [])
     expected = [*HEAD, *(f"{g}_{w}" for g in groups for w in ROBOT.wheel_names), *TAIL]
-    assert trace_column_names(ROBOT.wheel_names, measured=measured) == expected
+    expected += PILOT if piloted else []
+    names = trace_column_names(ROBOT.wheel_names, measured=measured, piloted=piloted)
+    assert names == expected
 
 
 def test_every_registered_column_has_a_unit_and_a_meaning() -> None:
@@ -93,6 +100,16 @@ def test_the_trace_yields_its_columns_in_file_order(traces: tuple[Trace, Trace])
     without, with_states = traces
     assert not without.measured and with_states.measured
     assert wheel_column("steer_meas", "fl") in with_states.column_names()
+    assert without.piloted and with_states.piloted  # the default replay is piloted
+
+
+def test_from_columns_reads_a_trace_without_the_optional_columns(
+    traces: tuple[Trace, Trace],
+) -> None:
+    columns = {k: v for k, v in traces[0].columns() if k not in PILOT}
+    back = Trace.from_columns(columns, ROBOT.wheel_names)
+    assert not back.piloted and not back.measured
+    assert back.column_names() == [k for k in traces[0].column_names() if k not in PILOT]
 
 
 def test_a_written_trace_reads_back_to_the_same_values(

@@ -330,3 +330,59 @@ def test_replay_and_stats_take_a_method(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "s" / "stats.json").read_text())["method"] == "setpoint"
+
+
+def test_replay_stats_compare_and_plot_take_the_pilot(tmp_path: Path) -> None:
+    result = invoke("replay", SAMPLES / "fig9.csv", "--pilot", "none", "--out", tmp_path / "o")
+    assert result.exit_code == 0, result.output
+    assert "pilot none" in result.stdout.splitlines()[0]
+    info = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert info["options"]["pilot"] == "none"
+    header = (tmp_path / "o" / "trace.csv").read_text().splitlines()[0].split(",")
+    assert "vx_pilot" not in header
+    piloted = invoke("stats", SAMPLES / "fig9.csv", "--json")
+    open_loop = invoke("stats", SAMPLES / "fig9.csv", "--json", "--pilot", "none")
+    assert piloted.exit_code == open_loop.exit_code == 0
+    deviation = {
+        name: json.loads(r.stdout)[str(SAMPLES / "fig9.csv")]["path_deviation_max_m"]["limited"]
+        for name, r in (("track", piloted), ("none", open_loop))
+    }
+    assert deviation["track"] < deviation["none"]
+    result = invoke("compare", SAMPLES / "fig9.csv", "--methods", "paper", "--pilot", "none")
+    assert result.exit_code == 0 and "0.378" in result.stdout, result.output
+    result = invoke("plot", SAMPLES / "fig9.csv", "--pilot", "none", "-o", tmp_path / "p.png")
+    assert result.exit_code == 0, result.output
+
+
+def test_pilot_gains_on_the_command_line(tmp_path: Path) -> None:
+    result = invoke(
+        "replay", SAMPLES / "fig9.csv", "--pilot-kx", "1.5", "--pilot-kyaw", "0",
+        "--out", tmp_path / "g", "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    robot = (tmp_path / "g" / "run.json").read_text()
+    assert "kx = 1.5" in json.loads(robot)["robot"] and "kyaw = 0.0" in json.loads(robot)["robot"]
+    result = invoke("replay", SAMPLES / "fig9.csv", "--pilot-ky", "-1")
+    assert result.exit_code == 2
+    line = one_line_error(result)
+    assert "--pilot-ky must be a finite gain >= 0 in 1/s, got -1.0" in line
+    result = invoke("stats", SAMPLES / "fig9.csv", "--pilot-kx", "50")
+    assert result.exit_code == 2
+    assert "--pilot-kx gain 50.0 1/s times the control period 0.05 s" in one_line_error(result)
+    assert "use at most 20 1/s" in one_line_error(result)
+
+
+def test_log_mode_on_the_sample_passes_the_default_gate() -> None:
+    """0.1 said '18 desired -> 34 limited' here and failed its own gate."""
+    result = invoke("stats", SAMPLES / "fig9.mcap", "--state", "log", "--json")
+    assert result.exit_code == 0, result.output
+    stats = json.loads(result.stdout)[str(SAMPLES / "fig9.mcap")]
+    assert stats["violation_basis"] == "measured_window"
+    assert stats["violations"]["desired"] > 0 == stats["violations"]["limited"]
+
+
+def test_robot_prints_the_pilot_table() -> None:
+    result = invoke("robot")
+    assert "\n[pilot]" in result.stdout
+    for key in ("kx = 4.0", "ky = 4.0", "kyaw = 4.0", "max_correction = 1.0"):
+        assert key in result.stdout
