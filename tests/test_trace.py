@@ -71,7 +71,7 @@ def traces() -> tuple[Trace, Trace]:
     return replay(iter(commands), ROBOT).trace, replay(iter(commands + states), ROBOT).trace
 
 
-# The pilot's commands (0.2), after all of 0.1's columns, present when the replay was piloted.
+# The pilot's commands (added after 0.1): after 0.1's columns, only when piloted.
 PILOT = ["vx_pilot", "vy_pilot", "omega_pilot", "vx_pilot_unl", "vy_pilot_unl", "omega_pilot_unl"]
 
 
