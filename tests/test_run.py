@@ -99,4 +99,4 @@ def test_a_region_is_asked_for_on_the_same_clock(run_folder: Path) -> None:
     assert inside.exit_code == 0, inside.output
     outside = runner.invoke(app, ["plot", str(run_folder), "--region", "1700000001"])
     assert outside.exit_code == 2
-    assert "outside the run (0 to 1.950 s)" in outside.output
+    assert "outside the run (0.05 to 1.950 s, since the log's first message)" in outside.output
