@@ -142,7 +142,7 @@ def test_compare_methods_replays_each_method() -> None:
     assert [run.method for run in runs] == [Method.NONE, Method.PAPER]
     assert [run.stats["method"] for run in runs] == ["none", "paper"]
     assert runs[0].stats["violations"]["limited"] > 0 == runs[1].stats["violations"]["limited"]
-    assert all(run.trace is not None and len(run.trace) == run.stats["ticks"] for run in runs)
+    assert all(run.trace is not None and run.trace.ticks == run.stats["ticks"] for run in runs)
     assert batch.compare_methods(request, [Method.PAPER])[0].trace is None
 
 
