@@ -97,8 +97,11 @@ def test_fig9_axes_and_titles() -> None:
     assert axes["b_angle"].get_title() == "(b) steering angle, with limiting"
     assert axes["b_rate"].get_title() == "(b) steering rate, with limiting"
     assert axes["b_accel"].get_title() == "(b) steering acceleration, with limiting"
-    assert axes["c_path"].get_title() == "(c) driven path"
+    assert axes["c_path"].get_title() == "(c) driven path, open loop (no pilot)"
     assert fig.get_suptitle() == "test run"
+    piloted = synthetic_trace().assign(vx_pilot=0.0)  # the pilot's columns: a piloted replay
+    title = axes_by_gid(fig9(piloted, ROBOT))["c_path"].get_title()
+    assert title == "(c) driven path, with the pilot"
     assert tuple(fig.get_size_inches()) == (14.0, 9.0)
     for gid in TIME_AXES:
         assert "rad" in axes[gid].get_ylabel()
