@@ -82,7 +82,7 @@ __all__ = [
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.
-class Method(str, Enum):  # noqa: UP042
+class Method(str, Enum):
     """A limiting method for :func:`make_limiter`; its value is its name (``"per-wheel"``)."""
 
     PAPER = "paper"
