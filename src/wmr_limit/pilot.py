@@ -47,7 +47,7 @@ _TWO_PI = 2.0 * math.pi
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.
-class PilotMode(str, Enum):  # noqa: UP042
+class PilotMode(str, Enum):
     """Whether a replay puts the pilot in front of both pipelines: ``track`` (closed loop on
     each pipeline's own pose) or ``none`` (the log's commands, open loop)."""
 
