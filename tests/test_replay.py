@@ -223,7 +223,7 @@ def test_a_replay_starts_its_clock_at_the_logs_first_message() -> None:
     assert result.first_tick == 1  # 0.05 s: the first grid point after the first command
     assert result.trace.t.tolist() == [0.05 * k for k in range(1, 20)]
     stamps = result.log_times_ns()
-    assert stamps.tolist() == [start + 50_000_000 * k for k in range(1, 20)]
+    assert stamps == [start + 50_000_000 * k for k in range(1, 20)]
     assert np.all(result.trace.vx_des == 0.2)  # every tick holds a fresh command
 
 

@@ -232,12 +232,14 @@ class ReplayResult:
     def ticks(self) -> int:
         return self.trace.ticks
 
-    def log_times_ns(self) -> NDArray[np.int64]:
+    def log_times_ns(self) -> list[int]:
         """Every tick's log time, integer ns: ``start_ns + round(k T 1e9)``, exactly on the
-        grid (no float rounding of the absolute time)."""
+        grid (no float rounding of the absolute time; Python ints, as MCAP's log times are
+        unsigned 64-bit)."""
         k = np.arange(self.first_tick, self.first_tick + self.ticks, dtype=np.float64)
-        offsets = np.rint(k * (self.period * 1e9)).astype(np.int64)
-        return offsets + np.int64(self.start_ns)
+        offsets = np.rint(k * (self.period * 1e9)).astype(np.int64).tolist()
+        start = self.start_ns
+        return [start + offset for offset in offsets]
 
 
 @dataclass(frozen=True, slots=True)

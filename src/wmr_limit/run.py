@@ -249,7 +249,7 @@ def _write_files(
     # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there is
     # shifted to start at 0 (t in every file stays seconds since the log's start); run.json
     # says by how much.
-    mcap_offset = -min(0, int(log_times[0])) if log_times.size else 0
+    mcap_offset = -min(0, log_times[0]) if log_times else 0
     commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
     writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
     if reader.format in ("mcap-ros2", "rosbag2"):
@@ -265,7 +265,7 @@ def _write_files(
         encoding=encoding,
         topic=topic,
         message_type=message_type,
-        log_times_ns=(log_times + np.int64(mcap_offset)).tolist(),
+        log_times_ns=[stamp + mcap_offset for stamp in log_times],
         commands=commands,
         diagnostics=_diagnostics(result),
     )
