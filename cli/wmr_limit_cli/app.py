@@ -22,6 +22,7 @@ import typer
 from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
 from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, StateSource
@@ -104,6 +105,13 @@ def resolve_robot(
     return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
 
 
+def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
+    """``--columns`` and ``--time-unit`` (ConfigError when malformed); None when neither."""
+    if columns is None and time_unit is None:
+        return None
+    return CsvOptions.parse(columns, time_unit)
+
+
 def replay_options(
     period: float | None,
     state: StateSource,
@@ -153,6 +161,8 @@ def replay(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     pilot: opt.Pilot = PilotMode.TRACK,
@@ -168,8 +178,9 @@ def replay(
 ) -> None:
     """Replay logs through the limiter and write run folders.
 
-    Each run folder gets commands.csv and commands.mcap (the optimized commands), trace.csv
-    (one row per tick), stats.json and run.json. Prints a short summary per log.
+    Each run folder gets commands.csv and commands.mcap (the optimized commands; for a .wpilog
+    also commands.wpilog), trace.csv (one row per tick), stats.json and run.json. Prints a
+    short summary per log.
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
@@ -177,8 +188,9 @@ def replay(
         paths = batch.find_logs(logs)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
         options = replay_options(period, state, servo, timeout, method, pilot)
+        csv = csv_options(columns, time_unit)
         requests = [
-            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
+            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
             for p in paths
         ]
         outs = batch.out_dirs(paths, out)
@@ -215,6 +227,8 @@ def stats(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     pilot: opt.Pilot = PilotMode.TRACK,
@@ -237,10 +251,12 @@ def stats(
         paths = batch.find_runs_or_logs(items)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
         options = replay_options(period, state, servo, method=method, pilot=pilot)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
     requests = [
-        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc) for p in paths
+        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
+        for p in paths
     ]
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
@@ -288,6 +304,8 @@ def plot(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     pilot: opt.Pilot = PilotMode.TRACK,
     pilot_kx: opt.PilotKx = None,
@@ -311,7 +329,14 @@ def plot(
         else:
             options = replay_options(period, state, servo, pilot=pilot)
             model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
-            request = LogRequest(item, model, options, cmd_topic, state_topic)
+            request = LogRequest(
+                item,
+                model,
+                options,
+                cmd_topic,
+                state_topic,
+                csv_options=csv_options(columns, time_unit),
+            )
             _, result, _ = batch.replay_request(request)
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
@@ -349,6 +374,8 @@ def compare(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     pilot: opt.Pilot = PilotMode.TRACK,
     pilot_kx: opt.PilotKx = None,
@@ -370,9 +397,12 @@ def compare(
         paths = batch.find_logs(logs)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
         options = replay_options(period, state, servo, pilot=pilot)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
-    requests = [LogRequest(p, model, options, cmd_topic, state_topic) for p in paths]
+    requests = [
+        LogRequest(p, model, options, cmd_topic, state_topic, csv_options=csv) for p in paths
+    ]
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
     outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
@@ -409,6 +439,8 @@ def info(
     robot: opt.Robot = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
 ) -> None:
     """Show what a log holds: format, topics, message types and counts, rates, duration,
     joint names, and which of them the robot config would use.
@@ -418,7 +450,8 @@ def info(
     from wmr_limit.describe import describe_log
 
     try:
-        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic))
+        csv = csv_options(columns, time_unit)
+        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic, csv))
     except WmrLimitError as err:
         raise fail(err) from err
 
