@@ -16,8 +16,9 @@ from wmr_limit.errors import LimiterError
 from wmr_limit.io.base import CommandSample
 from wmr_limit.kinematics import Twist, inverse_kinematics, twist_to_unit
 from wmr_limit.limiter import Limiter, LimiterOptions, StepResult, WheelState, limit_command
+from wmr_limit.pilot import PilotMode
 from wmr_limit.region import admits_all
-from wmr_limit.replay import replay
+from wmr_limit.replay import ReplayOptions, replay
 from wmr_limit.robot import Limits, Robot, Wheel, paper_robot
 
 ROBOT = paper_robot()
@@ -539,7 +540,8 @@ def test_replay_with_fast_actuators_turns_no_faster_than_the_unlimited_pipeline(
     (once, a quarter turn, or slower where the limits bind), then hold still on one branch."""
     robot = with_actuators(rate, accel, period)
     samples = [CommandSample(round(k * period, 9), 0.0, 0.4, 0.0) for k in range(80)]
-    result = replay(iter(samples), robot)
+    # Open loop: the log's command as it is (a pilot would correct the start's lag on top).
+    result = replay(iter(samples), robot, ReplayOptions(pilot=PilotMode.NONE))
     limited = np.abs(result.trace.steer_rate)
     unlimited = np.abs(result.trace.steer_rate_unl)
     assert limited.max() <= unlimited.max() + 1e-9

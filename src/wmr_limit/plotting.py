@@ -376,6 +376,11 @@ def _steering_panels(
     return axes
 
 
+def _loop(trace: pd.DataFrame) -> str:
+    """Whether the paths of (c) were driven with the pilot (its columns are in the trace)."""
+    return "with the pilot" if "vx_pilot" in trace.columns else "open loop (no pilot)"
+
+
 def fig9(
     trace: Trace | pd.DataFrame,
     robot: Robot,
@@ -403,7 +408,8 @@ def fig9(
         limiting", each have three axes (steering angle, rate, acceleration over time, one
         line per wheel); the rate and acceleration axes show the limits as dashed lines at
         +-limit; the two columns share their y-limits row by row.  Axes (c) shows the desired,
-        unlimited and limited paths with equal aspect.
+        unlimited and limited paths with equal aspect, its title saying whether the replay
+        was piloted (the trace has the pilot's columns) or open loop.
 
     Raises:
         ValueError: a column the figure needs is missing.
@@ -420,7 +426,7 @@ def fig9(
         fig,
         grid[:, 2],
         gid="c_path",
-        title="(c) driven path",
+        title=f"(c) driven path, {_loop(trace)}",
         paths=_fig9_paths(trace),
         legend_fontsize=9,
     )

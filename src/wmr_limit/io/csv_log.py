@@ -44,6 +44,10 @@ Rows
     rows whose values are all in ignored columns (other topics of a PlotJuggler export) are
     skipped without one, as are blank lines and lines starting with ``#``.
 
+The log's start (:attr:`~wmr_limit.io.base.LogReader.start_ns`) is the ``t`` of the first
+row with a sample, read from its text as an exact decimal (``1700000000.003`` is
+1700000000003000000 ns, not the nearest float's nanoseconds).
+
 Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
     no time column, missing command columns, duplicate columns, steer_/drive_ columns for
     wheels the robot does not have, a PlotJuggler joint-state topic lacking some of the
@@ -58,6 +62,7 @@ Errors (:class:`~wmr_limit.errors.LogReadError`, naming the line and column)
 from __future__ import annotations
 
 import csv
+import decimal
 import itertools
 import math
 import re
@@ -588,6 +593,7 @@ class CsvLogReader(ReaderFiles):
         self._options = options if options is not None else CsvOptions()
         self._file = file if file is not None else _open(self.path)
         self._open_files = [self._file]
+        self._end_ns: int | None = None
         try:
             header = self._header()
             self._layout = _Layout(
@@ -763,10 +769,15 @@ class CsvLogReader(ReaderFiles):
 
     def _parse(self) -> Iterator[Sample | int | None]:
         """Samples; the line number of each row that has only t; None for a row whose values
-        are all in ignored columns."""
+        are all in ignored columns.  Sets ``start_ns`` at the first row with a sample and
+        ``_end_ns`` at the end (exact, from the cells' text)."""
         self._check_open()
         parse = _RowParser(self._layout, self.path, self._time_unit, self._decimal_comma)
         ignored = self._layout.ignored_cells
+        t_at = self._layout.t
+        last_text: str | None = None
+        last_t = 0.0
+        self.start_ns = None
         for line, row in self._data_rows():
             t = parse.time(line, row)
             command = parse.command(line, row, t)
@@ -777,6 +788,12 @@ class CsvLogReader(ReaderFiles):
                 yield wheels
             elif command is None:
                 yield None if any(row[i].strip() for i in ignored) else line
+                continue
+            if last_text is None:
+                self.start_ns = parse.exact_ns(row[t_at], t)
+            last_text = row[t_at]
+            last_t = t
+        self._end_ns = None if last_text is None else parse.exact_ns(last_text, last_t)
 
     def info(self) -> LogInfo:
         """Counts and time ranges of the commands and wheel states (reads the whole file)."""
@@ -832,6 +849,8 @@ class CsvLogReader(ReaderFiles):
             start_time=min(firsts.values()) if firsts else None,
             end_time=max(lasts.values()) if lasts else None,
             notes=tuple(notes),
+            start_ns=self.start_ns if firsts else None,
+            end_ns=self._end_ns if lasts else None,
         )
 
 
@@ -913,6 +932,16 @@ class _RowParser:
             )
         self.previous = t
         return t
+
+    def exact_ns(self, cell: str, seconds: float) -> int:
+        """The time cell (already read as ``seconds``) in integer ns, exactly: the decimal
+        text in its unit, not the nearest float's nanoseconds."""
+        text = cell.strip().replace(",", ".") if self.decimal_comma else cell.strip()
+        try:
+            exact = decimal.Decimal(text) * (1_000_000_000 // self.per_second)
+            return int(exact.to_integral_value(rounding=decimal.ROUND_HALF_EVEN))
+        except (decimal.InvalidOperation, ValueError, OverflowError):
+            return round(seconds * 1e9)
 
     def seconds(self, cell: str, line: int) -> float:
         """The time cell in seconds; integer counts of ms, us or ns divide exactly."""
