@@ -281,8 +281,8 @@ def test_the_memory_estimate_scales_with_ticks_and_wheels(
     from wmr_limit.errors import LogReadError
 
     times = np.array([0.0, 100.0])
-    ticks = replay.tick_grid(times, 0.01, "x.csv", wheels=4, memory=1 << 30)
-    assert ticks.size == 10_001
+    grid = replay.tick_grid(times, 0.01, "x.csv", wheels=4, memory=1 << 30)
+    assert grid.times.size == 10_001
     with pytest.raises(LogReadError, match=r"period") as caught:
         replay.tick_grid(times, 0.01, "x.csv", wheels=4, memory=1 << 20)
     assert "10001 ticks" in str(caught.value)

@@ -16,6 +16,7 @@ Exit codes:
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import os
@@ -37,6 +38,7 @@ from wmr_limit.errors import ConfigError, WmrLimitError
 from wmr_limit.io.atomic import os_error_message, output_file
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
     Gate,
@@ -210,9 +212,19 @@ def interruptible(note: str = "") -> Iterator[None]:
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
-def resolve_robot(path: Path | None) -> Robot:
-    """The robot from ``--robot FILE``, or the paper's platform."""
-    return paper_robot() if path is None else load_robot(path)
+def resolve_robot(
+    path: Path | None,
+    kx: float | None = None,
+    ky: float | None = None,
+    kyaw: float | None = None,
+) -> Robot:
+    """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
+    ``[pilot]`` gains (validated: a ConfigError names the gain)."""
+    robot = paper_robot() if path is None else load_robot(path)
+    given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
+    if not given:
+        return robot
+    return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
 
 
 def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
@@ -228,6 +240,7 @@ def replay_options(
     servo: ServoKind,
     timeout: float = 0.5,
     method: Method = Method.PAPER,
+    pilot: PilotMode = PilotMode.TRACK,
 ) -> ReplayOptions:
     options = ReplayOptions(
         period=period,
@@ -235,6 +248,7 @@ def replay_options(
         servo=ServoConfig(kind=servo),
         command_timeout=timeout,
         method=method,
+        pilot=pilot,
     )
     options.validate()
     return options
@@ -280,6 +294,10 @@ def replay(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     timeout: opt.Timeout = 0.5,
     force: opt.Force = False,
     strict: opt.Strict = False,
@@ -299,8 +317,8 @@ def replay(
         raise fail("--out -: a run folder cannot go to standard output; give a folder")
     try:
         paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, timeout, method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, timeout, method, pilot)
         csv = csv_options(columns, time_unit)
         requests = [
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
@@ -348,6 +366,10 @@ def stats(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
@@ -367,8 +389,8 @@ def stats(
         paths = batch.find_runs_or_logs(items)
         if junit is not None and not junit_stdout:
             junit = check_output(junit, "junit", paths, robot)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, method=method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -427,6 +449,10 @@ def plot(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
     (b) limiting, limits as lines, and (c) the driven paths.
@@ -445,10 +471,11 @@ def plot(
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
             default = item / name
         else:
-            options = replay_options(period, state, servo)
+            options = replay_options(period, state, servo, pilot=pilot)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
             request = LogRequest(
                 item,
-                resolve_robot(robot),
+                model,
                 options,
                 cmd_topic,
                 state_topic,
@@ -505,6 +532,10 @@ def compare(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     jobs: opt.Jobs = None,
 ) -> None:
     """Run several limiting methods on the same logs and print one table: violations,
@@ -525,8 +556,8 @@ def compare(
         paths = batch.find_logs(logs)
         if output is not None:
             check_output(output, "output", paths, robot)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
