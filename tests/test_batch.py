@@ -52,7 +52,9 @@ def test_find_logs_says_what_matched_nothing(tmp_path: Path) -> None:
     with pytest.raises(LogReadError, match=r"nothing\*\.mcap: no file matches this pattern"):
         batch.find_logs([str(tmp_path / "nothing*.mcap")])
     (tmp_path / "empty").mkdir()
-    with pytest.raises(LogReadError, match=r"empty: folder has no \.mcap or \.csv logs"):
+    with pytest.raises(
+        LogReadError, match=r"empty: folder has no logs \(\.mcap, .*it holds nothing"
+    ):
         batch.find_logs([tmp_path / "empty"])
 
 
@@ -69,8 +71,8 @@ def test_run_folders_are_told_apart_from_folders_of_logs(tmp_path: Path) -> None
     assert not batch.is_run_folder(tmp_path / "nowhere")
     found = batch.find_runs_or_logs([complete, str(tmp_path / "*.wmr"), logs])
     assert found == [complete, complete, incomplete, log]
-    with pytest.raises(LogReadError, match="folder has no"):
-        batch.find_logs([complete])  # as a log folder, a run folder holds no logs
+    with pytest.raises(LogReadError, match="a run folder .*, not a log; pass the log"):
+        batch.find_logs([complete])  # a run folder is no folder of logs
 
 
 # -- naming run folders -----------------------------------------------------------------------

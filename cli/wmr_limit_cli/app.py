@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -87,9 +88,37 @@ def interruptible(note: str = "") -> Iterator[None]:
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
-def resolve_robot(path: Path | None) -> Robot:
-    """The robot from ``--robot FILE``, or the paper's platform."""
-    return paper_robot() if path is None else load_robot(path)
+def resolve_robot(path: Path | None, joint_prefix: str | None = None) -> Robot:
+    """The robot from ``--robot FILE``, or the paper's platform; ``--joint-prefix`` replaces
+    its joint_prefix."""
+    model = paper_robot() if path is None else load_robot(path)
+    if joint_prefix is not None:
+        model = dataclasses.replace(model, joint_prefix=joint_prefix)
+    return model
+
+
+def note(text: str) -> None:
+    typer.echo(f"wmr-limit: note: {text}", err=True)
+
+
+def find_logs(items: list[str], *, runs: bool = False) -> list[Path]:
+    """:func:`wmr_limit.batch.find_logs` (or ``find_runs_or_logs``), saying on stderr what
+    folders of logs skip."""
+    skipped: list[str] = []
+    found = (batch.find_runs_or_logs if runs else batch.find_logs)(items, skipped=skipped)
+    for line in skipped:
+        note(line)
+    return found
+
+
+def run_note(folder: Path) -> str | None:
+    """The note run.json has on commands.mcap (an input format wmr-limit does not write)."""
+    try:
+        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        text = info["commands_mcap"]["note"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return text if isinstance(text, str) else None
 
 
 def replay_options(
@@ -139,6 +168,7 @@ def replay(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     timeout: opt.Timeout = 0.5,
@@ -156,8 +186,8 @@ def replay(
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
     try:
-        paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
+        paths = find_logs(logs)
+        model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo, timeout, method)
         requests = [
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
@@ -179,6 +209,9 @@ def replay(
                 errors += 1
             elif not quiet:
                 typer.echo(summary(str(path), outcome, f"{folder}/"))
+                written = run_note(folder)
+                if written is not None:
+                    typer.echo(f"  note: {written}")
     if errors:
         raise typer.Exit(EXIT_INPUT)
 
@@ -197,6 +230,7 @@ def stats(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     strict: opt.Strict = False,
@@ -212,8 +246,8 @@ def stats(
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     try:
-        paths = batch.find_runs_or_logs(items)
-        model = resolve_robot(robot)
+        paths = find_logs(items, runs=True)
+        model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo, method=method)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -266,6 +300,7 @@ def plot(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     servo: opt.Servo = ServoKind.LIMITED,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
@@ -284,7 +319,8 @@ def plot(
             default = item / name
         else:
             options = replay_options(period, state, servo)
-            request = LogRequest(item, resolve_robot(robot), options, cmd_topic, state_topic)
+            model = resolve_robot(robot, joint_prefix)
+            request = LogRequest(item, model, options, cmd_topic, state_topic)
             _, result, _ = batch.replay_request(request)
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
@@ -322,6 +358,7 @@ def compare(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     servo: opt.Servo = ServoKind.LIMITED,
     jobs: opt.Jobs = None,
 ) -> None:
@@ -336,8 +373,8 @@ def compare(
         raise fail("choose one of --json and --markdown")
     chosen = parse_methods(methods)
     try:
-        paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
+        paths = find_logs(logs)
+        model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -378,6 +415,7 @@ def info(
     robot: opt.Robot = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
 ) -> None:
     """Show what a log holds: format, topics, message types and counts, rates, duration,
     joint names, and which of them the robot config would use.
@@ -387,24 +425,38 @@ def info(
     from wmr_limit.describe import describe_log
 
     try:
-        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic))
+        model = resolve_robot(robot, joint_prefix)
+        typer.echo(describe_log(log, model, cmd_topic, state_topic))
     except WmrLimitError as err:
         raise fail(err) from err
 
 
 @app.command(name="robot")
-def robot_command(robot: opt.Robot = None) -> None:
+def robot_command(robot: opt.Robot = None, source: opt.RobotFrom = None) -> None:
     """Print a robot description as TOML, to start a config from.
 
     Without --robot it prints the built-in default, the paper's platform. With --robot it
     validates FILE and prints it resolved (per-wheel overrides applied, defaults filled in).
+    With --from it writes one from a URDF or a PathPlanner settings.json: what the file does
+    not give (steering acceleration, the period, ...) gets a placeholder and a note, on
+    stderr and as a # note: line at the top of the TOML.
 
-    Example: wmr-limit robot > my_robot.toml
+    Example: wmr-limit robot > my_robot.toml ; wmr-limit robot --from robot.urdf > my_robot.toml
     """
+    if robot is not None and source is not None:
+        raise fail("choose one of --robot and --from")
     try:
-        typer.echo(robot_to_toml(resolve_robot(robot)), nl=False)
+        if source is None:
+            typer.echo(robot_to_toml(resolve_robot(robot)), nl=False)
+            return
+        from wmr_limit.io.robot_import import import_robot, imported_robot_toml
+
+        imported = import_robot(source)
     except WmrLimitError as err:
         raise fail(err) from err
+    for text in imported.notes:
+        note(text)
+    typer.echo(imported_robot_toml(imported, source), nl=False)
 
 
 @app.command()

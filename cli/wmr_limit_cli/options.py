@@ -26,6 +26,7 @@ FLAGS = {
     "force": "--force",
     "strict": "--strict",
     "jobs": "--jobs",
+    "joint_prefix": "--joint-prefix",
 }
 
 
@@ -47,7 +48,8 @@ Version = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs.", show_default=False
+        help="Logs: .mcap, .db3, .bag, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders).",
+        show_default=False,
     ),
 ]
 Robot = Annotated[
@@ -85,6 +87,14 @@ StateTopic = Annotated[
     typer.Option(
         "--state-topic",
         help="Wheel-state topic (default /joint_states, /wmr/wheels).",
+        show_default=False,
+    ),
+]
+JointPrefix = Annotated[
+    str | None,
+    typer.Option(
+        "--joint-prefix",
+        help="Put before every steer_joint and drive_joint of the robot file to match the log's joint names (e.g. robot1/); overrides the file's joint_prefix.",
         show_default=False,
     ),
 ]
@@ -233,7 +243,16 @@ CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markd
 # -- info, sample ---------------------------------------------------------------------------
 
 Log = Annotated[
-    Path, typer.Argument(help="A log: .mcap, .csv or rosbag2 folder.", show_default=False)
+    Path,
+    typer.Argument(help="A log: .mcap, .db3, .bag, .csv or rosbag2 folder.", show_default=False),
+]
+RobotFrom = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="Write the robot file from a URDF or a PathPlanner settings.json (notes on what the file does not give go to stderr and into the TOML as # note: lines).",
+        show_default=False,
+    ),
 ]
 SampleOut = Annotated[
     Path, typer.Option("--out", "-o", help="Folder to write the sample logs into.")

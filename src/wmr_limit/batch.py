@@ -97,8 +97,10 @@ T = TypeVar("T")
 Progress = Callable[[int, int], None]
 """Called with (ticks done, ticks in all) while a log is replayed."""
 
-LOG_SUFFIXES = (".mcap", ".csv")
-"""The files :func:`find_logs` takes from a folder of logs."""
+LOG_SUFFIXES = (".mcap", ".db3", ".bag", ".wpilog", ".csv")
+"""The files :func:`find_logs` takes from a folder of logs (besides rosbag2 bag folders)."""
+
+_COMPRESSED_SUFFIXES = (".zst", ".zstd", ".gz", ".bz2", ".xz", ".lz4", ".zip")
 
 _UNWIND_S = 2.0
 """s a worker has after SIGTERM to unwind its work and exit before it is killed."""
@@ -110,46 +112,111 @@ _WORKER_INTERRUPTED = 130
 # -- finding logs -----------------------------------------------------------------------------
 
 
-def find_logs(items: Iterable[str | Path]) -> list[Path]:
+def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) -> list[Path]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
-    one log; any other folder stands for the ``.mcap`` and ``.csv`` files in it, in name order
-    (not recursive).  A path that does not exist is passed on: opening it says so.
+    one log, however many files it is split into.  Any other folder stands for the logs in it,
+    in name order: its files named as logs (:data:`LOG_SUFFIXES`) and its rosbag2 bag folders
+    (what ``ros2 bag record`` leaves over days); not deeper.  What else such a folder holds
+    is skipped, and ``skipped`` (when given) gets one line per kind, counted, saying why
+    (hidden files and folders, names starting with '.', are passed over without a word).  A
+    path that does not exist is passed on: opening it says so.
 
     Raises:
-        LogReadError: a pattern matches nothing, or a folder holds no log.
+        LogReadError: a pattern matches nothing, a folder holds no log, or a run folder is
+            given as a log.
     """
-    return _expand(items, keep_runs=False)
+    return _expand(items, keep_runs=False, skipped=skipped)
 
 
-def find_runs_or_logs(items: Iterable[str | Path]) -> list[Path]:
-    """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given or matched by a
-    pattern, stays as it is: what ``wmr-limit stats`` reads."""
-    return _expand(items, keep_runs=True)
+def find_runs_or_logs(
+    items: Iterable[str | Path], *, skipped: list[str] | None = None
+) -> list[Path]:
+    """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given, matched by a
+    pattern or inside a given folder, stays as it is: what ``wmr-limit stats`` reads."""
+    return _expand(items, keep_runs=True, skipped=skipped)
 
 
-def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path]:
+def _expand(
+    items: Iterable[str | Path], *, keep_runs: bool, skipped: list[str] | None
+) -> list[Path]:
     paths: list[Path] = []
     for item in map(str, items):
         matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]
         if not matches:
             raise LogReadError("no file matches this pattern", path=item)
         for path in map(Path, matches):
-            if keep_runs and is_run_folder(path):
+            if is_run_folder(path):
+                if not keep_runs:
+                    raise LogReadError(
+                        "a run folder (what `replay` writes), not a log; pass the log it was"
+                        " made from (its run.json names it), or read the run with `stats`",
+                        path=path,
+                    )
                 paths.append(path)
             elif path.is_dir() and not (path / "metadata.yaml").is_file():
-                paths.extend(_logs_in(path))
+                paths.extend(_logs_in(path, keep_runs=keep_runs, skipped=skipped))
             else:
                 paths.append(path)
     return paths
 
 
-def _logs_in(folder: Path) -> list[Path]:
-    logs = sorted(p for p in folder.iterdir() if p.suffix in LOG_SUFFIXES and p.is_file())
+#: What a folder of logs skips: (one, several, why).
+_Skip = tuple[str, str, str]
+
+
+def _logs_in(folder: Path, *, keep_runs: bool, skipped: list[str] | None) -> list[Path]:
+    """The logs in a folder of logs (see :func:`find_logs`), and what it skips."""
+    logs: list[Path] = []
+    kinds: Counter[_Skip] = Counter()
+    for entry in sorted(folder.iterdir()):
+        if entry.name.startswith("."):
+            continue
+        kind = _skip_kind(entry, keep_runs=keep_runs)
+        if kind is None:
+            logs.append(entry)
+        else:
+            kinds[kind] += 1
+    lines = [_counted(n, kind) for kind, n in kinds.items()]
+    if skipped is not None:
+        skipped += [f"{folder}: skipped {line}" for line in lines]
     if not logs:
-        raise LogReadError("folder has no .mcap or .csv logs and is no rosbag2 folder", path=folder)
+        raise LogReadError(
+            f"folder has no logs ({', '.join(LOG_SUFFIXES)} files or rosbag2 bag folders) and"
+            f" is no rosbag2 bag; it holds {'; '.join(lines) or 'nothing'}",
+            path=folder,
+        )
     return logs
+
+
+def _skip_kind(entry: Path, *, keep_runs: bool) -> _Skip | None:
+    """None for a log of a folder of logs, else what it is and why it is skipped."""
+    if entry.is_dir():
+        if (entry / "metadata.yaml").is_file() or (keep_runs and is_run_folder(entry)):
+            return None
+        if is_run_folder(entry):
+            return ("run folder", "run folders", "what `replay` writes, not logs")
+        return (
+            "folder",
+            "folders",
+            "no rosbag2 bag (no metadata.yaml); pass one itself to read the logs in it",
+        )
+    suffix = entry.suffix.lower()
+    if suffix in LOG_SUFFIXES and entry.is_file():
+        return None
+    if not entry.is_file():
+        return ("entry", "entries", "neither a file nor a folder")
+    if suffix in _COMPRESSED_SUFFIXES:
+        return (f"*{suffix} file", f"*{suffix} files", "compressed; decompress them to read them")
+    if not suffix:
+        return ("file without a suffix", "files without a suffix", "not named as a log")
+    return (f"*{suffix} file", f"*{suffix} files", "not a log format")
+
+
+def _counted(count: int, kind: _Skip) -> str:
+    one, several, why = kind
+    return f"{count} {one if count == 1 else several} ({why})"
 
 
 # -- naming and preparing run folders ---------------------------------------------------------

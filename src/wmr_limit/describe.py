@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import shlex
 from pathlib import Path
 
 from wmr_limit.io.base import LogInfo
-from wmr_limit.robot import Robot
+from wmr_limit.robot import Robot, find_joint_prefix
 
 __all__ = ["describe_log"]
 
@@ -58,11 +60,21 @@ def _topic_lines(summary: LogInfo) -> list[str]:
 
 
 def _joint_lines(summary: LogInfo, robot: Robot) -> list[str]:
-    """The log's joints, and whether each joint the robot uses is among them."""
+    """The log's joints, whether each joint the robot uses is among them, and the
+    ``joint_prefix`` that would make them all fit when the names differ only by one."""
     lines = [f"  joints     {', '.join(summary.joint_names)}", f"  robot '{robot.name}' uses"]
     seen = set(summary.joint_names)
-    for wheel in robot.wheels:
-        for role, joint in (("steer", wheel.steer_joint), ("drive", wheel.drive_joint)):
+    joints = zip(robot.wheels, robot.steer_joints, robot.drive_joints, strict=True)
+    for wheel, steer, drive in joints:
+        for role, joint in (("steer", steer), ("drive", drive)):
             mark = "ok" if joint in seen else "MISSING"
             lines.append(f"    {wheel.name} {role}: {joint} [{mark}]")
+    if not all(j in seen for j in robot.steer_joints + robot.drive_joints):
+        prefix = find_joint_prefix(robot, seen)
+        if prefix is not None:
+            lines.append(
+                f"  hint: the log's joints are the robot's with the prefix {prefix!r}: pass"
+                f" --joint-prefix {shlex.quote(prefix)}, or set joint_prefix = {json.dumps(prefix)}"
+                " in the robot file"
+            )
     return lines

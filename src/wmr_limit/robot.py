@@ -15,17 +15,34 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from wmr_limit.errors import ConfigError
 
-__all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot", "robot_to_toml"]
+__all__ = [
+    "Limits",
+    "Robot",
+    "Wheel",
+    "find_joint_prefix",
+    "load_robot",
+    "paper_robot",
+    "parse_robot",
+    "robot_to_toml",
+]
 
 _LIMIT_KEYS = ("steer_rate", "steer_accel", "wheel_speed", "wheel_accel")
-_ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels")
+_ROBOT_KEYS = (
+    "name",
+    "period",
+    "reference_point",
+    "length_scale",
+    "joint_prefix",
+    "limits",
+    "wheels",
+)
 _WHEEL_KEYS = ("name", "position", "radius", "steer_joint", "drive_joint", *_LIMIT_KEYS)
 
 #: Plausible control periods, s: beyond them a value is a unit mix-up (ms for s) or a typo.
@@ -104,6 +121,9 @@ class Robot:
             size is sqrt(vx^2 + vy^2 + (L omega)^2)); it sets where the ICR distance measure
             switches from 'near the robot' to 'towards infinity'.  Default: the largest
             distance of a wheel from the reference point.
+        joint_prefix: put before every ``steer_joint`` and ``drive_joint`` to give the joint
+            names logs carry (a namespace such as ``robot1/``); :attr:`steer_joints` and
+            :attr:`drive_joints` are the names with it.  Default: none.
     """
 
     name: str
@@ -111,6 +131,7 @@ class Robot:
     wheels: tuple[Wheel, ...]
     reference_point: tuple[float, float] = (0.0, 0.0)
     length_scale: float = field(default=0.0)
+    joint_prefix: str = ""
 
     def __post_init__(self) -> None:
         if (
@@ -127,6 +148,16 @@ class Robot:
     @property
     def wheel_names(self) -> tuple[str, ...]:
         return tuple(w.name for w in self.wheels)
+
+    @property
+    def steer_joints(self) -> tuple[str, ...]:
+        """Each wheel's steering joint as logs name it: :attr:`joint_prefix` + ``steer_joint``."""
+        return tuple(self.joint_prefix + w.steer_joint for w in self.wheels)
+
+    @property
+    def drive_joints(self) -> tuple[str, ...]:
+        """Each wheel's drive joint as logs name it: :attr:`joint_prefix` + ``drive_joint``."""
+        return tuple(self.joint_prefix + w.drive_joint for w in self.wheels)
 
     def validate(self, path: Path | None = None) -> None:
         """Raise :class:`ConfigError` with the key and the fix when the description is unusable."""
@@ -166,6 +197,13 @@ class Robot:
                 key="length_scale",
             )
         _check_distinct_positions(self.wheels, path)
+        if not isinstance(self.joint_prefix, str) or not self.joint_prefix.isprintable():
+            raise ConfigError(
+                f'must be a string of printable characters (such as "robot1/"), got'
+                f" {self.joint_prefix!r}",
+                path=path,
+                key="joint_prefix",
+            )
 
     def with_limits(self, **overrides: float | None) -> Robot:
         """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
@@ -303,6 +341,13 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     period = _number(data, "period", path, required=True)
     reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
     length_scale = _number(data, "length_scale", path, required=False)
+    joint_prefix = data.get("joint_prefix", "")
+    if not isinstance(joint_prefix, str):
+        raise ConfigError(
+            f'must be a string such as "robot1/", got {joint_prefix!r}',
+            path=path,
+            key="joint_prefix",
+        )
     limits_table = _limits_table(data, path)
     wheels = tuple(
         _parse_wheel(entry, f"wheels[{index}]", limits_table, path)
@@ -315,6 +360,7 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
             wheels=wheels,
             reference_point=reference,
             length_scale=length_scale or 0.0,
+            joint_prefix=joint_prefix,
         )
     except ConfigError as err:
         if path is None or err.path is not None:
@@ -410,6 +456,12 @@ def robot_to_toml(robot: Robot) -> str:
         f"period = {robot.period!r}                  # s, control period T",
         f"reference_point = [{robot.reference_point[0]!r}, {robot.reference_point[1]!r}]   # m",
         f"length_scale = {robot.length_scale!r}   # m, L: weighs omega against vx, vy",
+    ]
+    if robot.joint_prefix:
+        lines.append(
+            f"joint_prefix = {_toml_str(robot.joint_prefix)}   # before every joint name below"
+        )
+    lines += [
         "",
         "[limits]                       # for every wheel unless a wheel overrides a key",
     ]
@@ -434,6 +486,24 @@ def robot_to_toml(robot: Robot) -> str:
             if value is not None and common[key] is None:
                 lines.append(f"{key} = {value!r}   # {_unit(key)}, this wheel only")
     return "\n".join(lines) + "\n"
+
+
+def find_joint_prefix(robot: Robot, names: Iterable[str]) -> str | None:
+    """The joint prefix under which every joint of ``robot`` is among ``names`` (a log's
+    joint names), or None when no one prefix fits them all.
+
+    The robot's own :attr:`~Robot.joint_prefix` is not used: the answer is what it should
+    be ('' when the log has the bare ``steer_joint`` and ``drive_joint`` names).  When several
+    fit, the shortest.
+    """
+    present = set(names)
+    bare = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
+    first = bare[0]
+    candidates = sorted({n[: len(n) - len(first)] for n in present if n.endswith(first)}, key=len)
+    for prefix in candidates:
+        if all(prefix + joint in present for joint in bare):
+            return prefix
+    return None
 
 
 def _is_positive_finite(value: object) -> bool:

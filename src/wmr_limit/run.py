@@ -245,7 +245,7 @@ def _write_files(
     mcap_offset = -min(0.0, float(times[0])) if times.size else 0.0
     commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
     writers.write_commands_csv(stage / "commands.csv", times, commands)
-    if reader.format in ("mcap-ros2", "rosbag2"):
+    if reader.format in _ROS2_OUTPUT:
         encoding, topic, message_type = (
             "ros2",
             f"{reader.command_topic}_limited",
@@ -274,10 +274,29 @@ def _write_files(
         "options": _options_dict(result.options),
         "warnings": list(result.warnings),
         "commands_mcap_time_offset_s": mcap_offset,
+        "commands_mcap": _commands_mcap(reader.format, encoding, topic, message_type),
         **(extra or {}),
         "status": "complete",
     }
     atomic_write_text(stage / "run.json", json.dumps(_jsonable(run_info), indent=2) + "\n")
+
+
+#: Input formats whose limited commands go into commands.mcap as ROS 2 messages.
+_ROS2_OUTPUT = ("mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1")
+#: Of those, the ones wmr-limit does not write: the output is MCAP, and run.json says so.
+_NOT_WRITTEN = {"rosbag2-sqlite3": "a rosbag2 sqlite3 bag", "ros1": "a ROS 1 bag"}
+
+
+def _commands_mcap(format: str, encoding: str, topic: str, message_type: str) -> dict[str, str]:
+    """run.json's description of commands.mcap (with a note when the input's container is
+    not what it is written in)."""
+    described = {"encoding": encoding, "topic": topic, "message_type": message_type}
+    if format in _NOT_WRITTEN:
+        described["note"] = (
+            f"the input is {_NOT_WRITTEN[format]}; commands.mcap holds the limited commands as"
+            f" ROS 2 {message_type} on {topic}, in MCAP (ros2 bag, Foxglove and rosbags read it)"
+        )
+    return described
 
 
 def _jsonable(value: Any) -> Any:

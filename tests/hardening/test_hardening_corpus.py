@@ -156,7 +156,7 @@ def empty_and_not_a_log() -> list[Case]:
             "empty-folder",
             lambda folder: _mkdir(folder / "bag"),
             err("rosbag2 bag with a metadata.yaml"),
-            err("folder has no .mcap or .csv logs"),
+            err("folder has no logs .* it holds nothing"),
         ),
         same_error(
             "not-a-log",

@@ -75,7 +75,12 @@ def test_csv_topic_options_are_noted(tmp_path: Path) -> None:
             "junk.mcap",
             r"named .mcap, but it does not start with the MCAP magic bytes",
         ),
-        (b"SQLite format 3\x00" + bytes(100), "bag.db3", r"SQLite file.*ros2 bag convert"),
+        (
+            b"SQLite format 3\x00" + bytes(100),
+            "bag.db3",
+            r"bag.db3: a rosbag2 database that SQLite cannot open \(Cannot open database: file is"
+            r" not a database\); .*re-copy it",
+        ),
         (b"\x28\xb5\x2f\xfd" + bytes(100), "log.mcap.zstd", r"zstd-compressed file; decompress"),
         (
             b"hello,world\n1,2\n",

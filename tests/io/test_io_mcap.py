@@ -491,11 +491,14 @@ def test_rosbag2_without_file_list_uses_natural_order(tmp_path: Path) -> None:
     ("change", "pattern"),
     [
         ("missing", r"metadata.yaml: metadata.yaml lists bag_5.mcap, which is missing"),
+        # sqlite3 and compressed bags are read through rosbags (tests/io/test_io_rosbags.py),
+        # which wants the metadata.yaml that rosbag2 writes, not this file's few keys.
         (
             "sqlite",
-            r"storage_identifier: rosbag2 storage 'sqlite3' is not supported.*ros2 bag convert",
+            r"bag: metadata.yaml is incomplete or damaged \(.*topics_with_message_count.*ros2 bag"
+            r" reindex",
         ),
-        ("compressed", r"compression_format: compressed rosbag2 \('zstd', mode 'FILE'\)"),
+        ("compressed", r"bag: metadata.yaml is incomplete or damaged .*topics_with_message_count"),
         (
             "no-metadata",
             r"a folder must be a rosbag2 bag with a metadata.yaml; pass one of its MCAP files"

@@ -39,6 +39,7 @@ __all__ = [
     "encode_twist",
     "encode_twist_stamped",
     "joint_state",
+    "msgdef_sections",
     "standard_layout",
     "twist",
     "twist_stamped",
@@ -90,7 +91,7 @@ def standard_layout(type_name: str, msgdef: str) -> bool:
     expected = _LAYOUTS.get(type_name)
     if expected is None:
         return False
-    sections = _sections(msgdef)
+    sections = msgdef_sections(msgdef)
     if sections is None:
         return False
     for name, fields in expected.items():
@@ -102,8 +103,10 @@ def standard_layout(type_name: str, msgdef: str) -> bool:
     return True
 
 
-def _sections(msgdef: str) -> dict[str, list[tuple[str, str]]] | None:
-    """Section (short type name, "" for the main one) -> [(short field type, field name)]."""
+def msgdef_sections(msgdef: str) -> dict[str, list[tuple[str, str]]] | None:
+    """Section (short type name, "" for the main one) -> [(short field type, field name)] of
+    a concatenated message definition (ROS 2 ``ros2msg`` or a ROS 1 bag's); None when a line
+    is not ``type name``."""
     sections: dict[str, list[tuple[str, str]]] = {"": []}
     current = ""
     for raw in msgdef.splitlines():

@@ -4,12 +4,19 @@ A subclass says which message types it accepts on the command and state topics a
 decode one payload; this base resolves the topics (with errors that list what the log has),
 streams the samples, drops unusable messages with a counted warning (an error in strict
 mode), and builds :class:`~wmr_limit.io.base.LogInfo`.
+
+The messages come from MCAP files through four methods a reader of another container may
+replace (:mod:`wmr_limit.io.rosbag` does, for rosbags' readers): :meth:`McapReaderBase._open`,
+:meth:`~McapReaderBase._channels`, :meth:`~McapReaderBase._message_streams` and
+:meth:`~McapReaderBase._topic_infos`.  Such a reader presents its topics as MCAP
+:class:`~mcap.records.Channel` and :class:`~mcap.records.Schema` records (what they are in a
+rosbag2 MCAP file anyway), so decoding, checks and counting stay the same for every container.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -44,6 +51,7 @@ __all__ = [
     "BadMessageError",
     "CommandDecoder",
     "McapReaderBase",
+    "Message",
     "SkipMessageError",
     "StateDecoder",
     "describe_topics",
@@ -58,6 +66,8 @@ _NANOSECONDS = 1_000_000_000
 _LISTED_TOPICS = 25
 
 CommandDecoder = Callable[[bytes], tuple[float, float, float]]
+#: (channel, schema, log time in ns, payload, byte offset of its record or -1 when unknown)
+Message = tuple[Channel, Schema | None, int, bytes, int]
 #: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
 StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
 
@@ -102,7 +112,8 @@ class _Skips:
 
     def add(self, topic: str, reason: str, log_time: int, offset: int) -> None:
         reason = printable(reason, 200)
-        where = f"{topic} at t={log_time / _NANOSECONDS:.9g} s (record at byte {offset})"
+        record = f" (record at byte {offset})" if offset >= 0 else ""
+        where = f"{topic} at t={log_time / _NANOSECONDS:.9g} s{record}"
         if self.problems.strict:
             self.problems.report(f"message skipped: {reason}", where=where)
         entry = self.counts.get((topic, reason))
@@ -113,9 +124,10 @@ class _Skips:
 
     def flush(self) -> None:
         for (topic, reason), (count, first, offset) in self.counts.items():
+            record = f", record at byte {int(offset)}" if offset >= 0 else ""
             self.problems.report(
                 f"skipped {int(count)} messages on {topic}: {reason}"
-                f" (first at t={first:.9g} s, record at byte {int(offset)})"
+                f" (first at t={first:.9g} s{record})"
             )
         self.counts.clear()
 
@@ -224,24 +236,61 @@ class McapReaderBase(ReaderFiles):
         self._notes = list(notes)
         self._init_warnings: list[str] = []
         self._open_files = [] if file is None else [file]
+        self._files: list[McapFile] = []
         try:
-            if file is None:
-                for name in files if files is not None else [self.path]:
-                    self._open_files.append(open_mcap(Path(name)))
-            self._files = [McapFile(f) for f in self._open_files]
+            self._open(files)
             self._resolve_topics(explicit_state_topic=state_topic is not None)
         except BaseException:
             self.close()
             raise
         self.warnings.extend(self._init_warnings)
 
+    # -- the container: MCAP files here ------------------------------------------------------
+
+    def _open(self, files: Sequence[Path] | None) -> None:
+        """Open the log's files (``files``, else :attr:`path`; none when ``file`` was given)."""
+        if not self._open_files:
+            for name in files if files is not None else [self.path]:
+                self._open_files.append(open_mcap(Path(name)))
+        self._files = [McapFile(f) for f in self._open_files]
+
+    def _channels(self, wanted: Sequence[str]) -> tuple[TopicChannels, list[str]]:
+        """Every channel by topic, and notes on how they were found (looking at least until
+        every topic of ``wanted`` is found)."""
+        return collect_channels(self._files, validate_crc=self._validate_crc, wanted=wanted)
+
+    def _message_streams(
+        self, topics: frozenset[str], problems: Problems, *, validate_crc: bool
+    ) -> Iterator[tuple[int, Iterable[Message]]]:
+        """(file index, the messages on ``topics`` in that file's order) for each file;
+        recoverable damage goes to ``problems``."""
+        for file_index, mcap in enumerate(self._files):
+            yield file_index, FileScan(mcap, problems, validate_crc=validate_crc).messages(topics)
+
+    def _topic_infos(
+        self, notes: list[str]
+    ) -> tuple[tuple[TopicInfo, ...], int | None, int | None]:
+        """Every topic with its count and log times, and the log's first and last log time
+        (ns); notes on how they were found go to ``notes``."""
+        tallies: dict[str, _TopicTally] = {}
+        for mcap in self._files:
+            if mcap.load().indexed:
+                _tally_from_summary(mcap, tallies)
+            else:
+                notes += _tally_by_scan(mcap, tallies)
+        firsts = [t.first for t in tallies.values() if t.first is not None]
+        lasts = [t.last for t in tallies.values() if t.last is not None]
+        return (
+            tuple(t.info() for t in tallies.values()),
+            min(firsts) if firsts else None,
+            max(lasts) if lasts else None,
+        )
+
+    # -- topics -----------------------------------------------------------------------------
+
     def _resolve_topics(self, *, explicit_state_topic: bool) -> None:
         """Find the command and state topics and check their types (LogReadError)."""
-        topics, scan_notes = collect_channels(
-            self._files,
-            validate_crc=self._validate_crc,
-            wanted=(self.command_topic, self.state_topic),
-        )
+        topics, scan_notes = self._channels((self.command_topic, self.state_topic))
         self._notes += scan_notes
         self._topics = topics
         if self.command_topic not in topics:
@@ -377,9 +426,9 @@ class McapReaderBase(ReaderFiles):
         cmd_topic = self.command_topic
         topics = frozenset({cmd_topic, self.state_topic} if self.has_wheel_states else {cmd_topic})
         command, state = stream.command, stream.state
-        for file_index, mcap in enumerate(self._files):
-            scan = FileScan(mcap, problems, validate_crc=self._validate_crc)
-            for channel, schema, log_time, data, offset in scan.messages(topics):
+        streams = self._message_streams(topics, problems, validate_crc=self._validate_crc)
+        for file_index, messages in streams:
+            for channel, schema, log_time, data, offset in messages:
                 if channel.topic == cmd_topic:
                     sample: Sample | None = command(
                         file_index, channel, schema, log_time, data, offset
@@ -408,24 +457,17 @@ class McapReaderBase(ReaderFiles):
         and the wheel/joint names in the first state messages."""
         self._check_open()
         notes = list(self._notes)
-        tallies: dict[str, _TopicTally] = {}
-        for mcap in self._files:
-            if mcap.load().indexed:
-                _tally_from_summary(mcap, tallies)
-            else:
-                notes += _tally_by_scan(mcap, tallies)
+        topics, first, last = self._topic_infos(notes)
         names = self._names_in_first_states() if self.has_wheel_states else ()
         joint_names, wheel_names = self._split_names(names)
-        firsts = [t.first for t in tallies.values() if t.first is not None]
-        lasts = [t.last for t in tallies.values() if t.last is not None]
         return LogInfo(
             path=self.path,
             format=self.format,
-            topics=tuple(t.info() for t in tallies.values()),
+            topics=topics,
             joint_names=joint_names,
             wheel_names=wheel_names,
-            start_time=min(firsts) / _NANOSECONDS if firsts else None,
-            end_time=max(lasts) / _NANOSECONDS if lasts else None,
+            start_time=first / _NANOSECONDS if first is not None else None,
+            end_time=last / _NANOSECONDS if last is not None else None,
             notes=tuple(notes),
         )
 
@@ -439,9 +481,9 @@ class McapReaderBase(ReaderFiles):
         count = 0
         decoders: dict[tuple[int, int], Callable[[bytes], Sequence[str]]] = {}
         problems = Problems(self.path, [], strict=False)
-        for file_index, mcap in enumerate(self._files):
-            scan = FileScan(mcap, problems)
-            for channel, schema, _, data, _ in scan.messages(frozenset({self.state_topic})):
+        streams = self._message_streams(frozenset({self.state_topic}), problems, validate_crc=False)
+        for file_index, messages in streams:
+            for channel, schema, _, data, _ in messages:
                 key = (file_index, channel.id)
                 decoder = decoders.get(key)
                 if decoder is None:

@@ -53,7 +53,9 @@ MAX_ABS_STEER = 1e3
 #: Largest |t|, s, of a CSV row (MCAP log times are at most 1.8e10 s by their format).
 MAX_ABS_TIME = 1e11
 
-LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+#: Which reader a log needs: ``rosbag2`` is a rosbag2 folder in MCAP storage,
+#: ``rosbag2-sqlite3`` one in sqlite3 storage or a ``.db3`` file, ``ros1`` a ROS 1 ``.bag``.
+LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1"]
 
 _Reader = TypeVar("_Reader", bound="LogReader")
 

@@ -1,13 +1,20 @@
 """Pick the reader for a log by its content, not its name.
 
-* a folder with ``metadata.yaml``: a rosbag2 bag (:class:`~wmr_limit.io.mcap_ros2.McapRos2Reader`);
+* a folder with ``metadata.yaml``: a rosbag2 bag, in MCAP storage
+  (:class:`~wmr_limit.io.mcap_ros2.McapRos2Reader`) or in sqlite3 storage or compressed by
+  rosbag2 (:class:`~wmr_limit.io.rosbag.RosbagReader`);
 * a file starting with the MCAP magic bytes ``\\x89MCAP0\\r\\n``: MCAP, read as JSON
   (:class:`~wmr_limit.io.mcap_json.McapJsonReader`) when its channels are the ``wmr_limit``
   JSON types (or the command topic is JSON-encoded), else as ROS 2 CDR;
+* a SQLite database (``SQLite format 3``): a rosbag2 ``.db3`` file
+  (:class:`~wmr_limit.io.rosbag.RosbagReader`);
+* a file starting with ``#ROSBAG V2.0``: a ROS 1 bag (:class:`~wmr_limit.io.rosbag.Ros1BagReader`);
 * UTF-8 text whose header row has a ``t`` column: CSV (:class:`~wmr_limit.io.csv_log.CsvLogReader`).
 
 A name that disagrees with the content (a CSV called ``.mcap``) is read by its content, with
-a note in :meth:`~wmr_limit.io.base.LogReader.info`.
+a note in :meth:`~wmr_limit.io.base.LogReader.info`.  Formats that are recognised but not read
+(a ROS 1 bag of another version, a rosbag2 storage plugin other than mcap and sqlite3, files
+compressed as a whole: zstd, gzip, bzip2, xz, lz4, zip) are named in the error, with the fix.
 """
 
 from __future__ import annotations
@@ -26,19 +33,30 @@ from wmr_limit.io._msgdefs import CHASSIS_COMMAND, WHEEL_STATES
 from wmr_limit.io.base import LogReader, printable
 from wmr_limit.io.csv_log import CsvLogReader
 from wmr_limit.io.mcap_json import McapJsonReader
-from wmr_limit.io.mcap_ros2 import McapRos2Reader, rosbag2_files
+from wmr_limit.io.mcap_ros2 import McapRos2Reader, rosbag2_files, rosbag2_storage
 from wmr_limit.robot import Robot
 
 __all__ = ["detect_format", "open_log"]
 
 _SNIFF_BYTES = 64 * 1024
 _SQLITE_MAGIC = b"SQLite format 3\x00"
-_ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+_ROS1_MAGIC = b"#ROSBAG V"
+_ROS1_V2 = b"#ROSBAG V2.0\n"
+#: Files compressed as a whole: magic bytes, name, how to decompress.
+_COMPRESSED = (
+    (b"\x28\xb5\x2f\xfd", "zstd", "zstd -d"),
+    (b"\x1f\x8b", "gzip", "gunzip"),
+    (b"BZh", "bzip2", "bunzip2"),
+    (b"\xfd7zXZ\x00", "xz", "unxz"),
+    (b"\x04\x22\x4d\x18", "lz4", "lz4 -d"),
+    (b"PK\x03\x04", "zip", "unzip"),
+)
 _WHAT_TO_PASS = (
-    "pass an .mcap file, a rosbag2 folder or a CSV log with a header row t, vx, vy, omega"
+    "pass an .mcap file, a .db3 or .bag file, a rosbag2 folder or a CSV log with a header row"
+    " t, vx, vy, omega"
 )
 
-Kind = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2"]
+Kind = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1"]
 
 
 def open_log(
@@ -75,7 +93,12 @@ def open_log(
     path = Path(path)
     topics = {"cmd_topic": cmd_topic, "state_topic": state_topic}
     if path.is_dir():
-        return McapRos2Reader(
+        folder_type: type[McapRos2Reader] = McapRos2Reader
+        if _folder_needs_rosbags(path):
+            from wmr_limit.io.rosbag import RosbagReader  # rosbags: imported when needed
+
+            folder_type = RosbagReader
+        return folder_type(
             path,
             robot,
             cmd_topic=cmd_topic,
@@ -86,6 +109,20 @@ def open_log(
     file = _open(path)
     try:
         kind, notes = _detect_file(file, cmd_topic=cmd_topic, validate_crc=validate_crc)
+        if kind in ("rosbag2-sqlite3", "ros1"):
+            file.close()  # rosbags opens the bag by its path
+            from wmr_limit.io.rosbag import Ros1BagReader, RosbagReader
+
+            bag_type = RosbagReader if kind == "rosbag2-sqlite3" else Ros1BagReader
+            return bag_type(
+                path,
+                robot,
+                cmd_topic=cmd_topic,
+                state_topic=state_topic,
+                strict=strict,
+                validate_crc=validate_crc,
+                notes=notes,
+            )
         if kind == "csv":
             ignored = [name for name, value in topics.items() if value]
             if ignored:
@@ -117,6 +154,9 @@ def detect_format(
     """
     path = Path(path)
     if path.is_dir():
+        if _folder_needs_rosbags(path):
+            storage, _ = rosbag2_storage(path)
+            return ("rosbag2-sqlite3" if storage == "sqlite3" else "rosbag2"), []
         rosbag2_files(path)  # raises with what to do when it is not a usable bag
         return "rosbag2", []
     with contextlib.closing(_open(path)) as file:
@@ -150,6 +190,9 @@ def _detect_file(
     if head.startswith(MAGIC) or (len(head) < len(MAGIC) and MAGIC.startswith(head)):
         notes = [] if suffix == ".mcap" else [f"named '{path.name}' but holds MCAP; read as MCAP"]
         return _mcap_kind(file, cmd_topic, validate_crc), notes
+    bag = _bag_kind(head, path)
+    if bag is not None:
+        return bag
     _refuse_known_binaries(head, path)
     text = _as_text(head)
     if text is None:
@@ -160,19 +203,55 @@ def _detect_file(
     return "csv", notes
 
 
-def _refuse_known_binaries(head: bytes, path: Path) -> None:
-    """A SQLite bag or a zstd file: an error saying how to convert it."""
+def _folder_needs_rosbags(folder: Path) -> bool:
+    """Whether a rosbag2 folder is read by rosbags (sqlite3 storage, or compressed by
+    rosbag2) rather than by our MCAP reader; an unknown storage plugin is an error."""
+    storage, compression = rosbag2_storage(folder)
+    if storage not in ("", "mcap", "sqlite3"):
+        raise LogReadError(
+            f"a rosbag2 bag in storage '{printable(storage)}', which wmr-limit does not read"
+            " (mcap and sqlite3 are read); convert it with 'ros2 bag convert' to storage mcap",
+            path=folder / "metadata.yaml",
+            where="storage_identifier",
+        )
+    return storage == "sqlite3" or bool(compression)
+
+
+def _bag_kind(head: bytes, path: Path) -> tuple[Kind, list[str]] | None:
+    """A rosbag2 database or a ROS 1 bag, by their first bytes (None: neither)."""
+    suffix = path.suffix.lower()
     if head.startswith(_SQLITE_MAGIC):
-        raise LogReadError(
-            "a SQLite file (rosbag2 .db3 storage?), which is not supported; convert the bag to"
-            " MCAP with 'ros2 bag convert' (storage_id: mcap)",
-            path=path,
-        )
-    if head.startswith(_ZSTD_MAGIC):
-        raise LogReadError(
-            "a zstd-compressed file; decompress it first (zstd -d) and pass the result",
-            path=path,
-        )
+        notes = [] if suffix == ".db3" else [f"named '{path.name}' but holds SQLite; read as .db3"]
+        return "rosbag2-sqlite3", notes
+    if head.startswith(_ROS1_MAGIC):
+        if not head.startswith(_ROS1_V2):
+            version = printable(head[len(_ROS1_MAGIC) : len(_ROS1_MAGIC) + 8].split(b"\n")[0])
+            raise LogReadError(
+                f"a ROS 1 bag of format version {version}; only 2.0 is read: convert it with"
+                " ROS 1's rosbag tools, or re-record it",
+                path=path,
+            )
+        notes = [] if suffix == ".bag" else [f"named '{path.name}' but holds a ROS 1 bag"]
+        return "ros1", notes
+    return None
+
+
+def _refuse_known_binaries(head: bytes, path: Path) -> None:
+    """A file compressed as a whole: an error naming the compression and how to undo it."""
+    for magic, name, command in _COMPRESSED:
+        if head.startswith(magic):
+            bag = path.parent / "metadata.yaml"
+            hint = (
+                f" (part of the compressed rosbag2 bag {path.parent}? then pass the folder,"
+                " which is read decompressed)"
+                if bag.is_file()
+                else ""
+            )
+            raise LogReadError(
+                f"a {name}-compressed file{hint}; decompress it first ({command}) and pass the"
+                " result",
+                path=path,
+            )
 
 
 def _refuse_binary(head: bytes, path: Path) -> NoReturn:

@@ -11,11 +11,13 @@ Commands
 Wheel states
     ``sensor_msgs/msg/JointState`` on the state topic (default ``/joint_states``): the
     steering angle of each wheel is the ``position`` (rad) of its ``steer_joint``, its drive
-    speed the ``velocity`` (rad/s) of its ``drive_joint``.  Other joints are ignored.  A
+    speed the ``velocity`` (rad/s) of its ``drive_joint``, both after the robot's
+    ``joint_prefix`` (:attr:`~wmr_limit.robot.Robot.steer_joints`).  Other joints are ignored.  A
     message that lacks some configured joints gives NaN for them (publishers may split the
     joints over several messages); a configured joint that none of the first
     :data:`~wmr_limit.io._mcap_reader.NAME_CHECK_MESSAGES` messages (or none at all) names
-    is an error that lists the joint names the log has.  An empty ``position`` or
+    is an error that lists the joint names the log has (and the ``joint_prefix`` that would
+    fit them, when one does).  An empty ``position`` or
     ``velocity`` array (allowed by the message definition) gives NaN; a message whose
     non-empty arrays differ in length from ``name`` is skipped and counted in the warnings.
 Timestamps
@@ -26,7 +28,9 @@ Timestamps
 rosbag2 folders
     A folder with ``metadata.yaml`` (storage ``mcap``); its ``relative_file_paths`` are read in
     order (when the list is absent, the folder's ``*.mcap`` files in natural name order).
-    metadata.yaml is read line by line for those few keys, without a YAML library.
+    metadata.yaml is read line by line for those few keys, without a YAML library.  Bags in
+    sqlite3 storage or compressed by rosbag2 are read by :mod:`wmr_limit.io.rosbag`, which
+    shares this module's decoding (:func:`~wmr_limit.io.detect.open_log` picks the reader).
 Recovery
     See :mod:`wmr_limit.io._mcap_scan`: a truncated file yields what is complete and adds a
     warning ("truncated at byte N; read K messages; the rest is lost"); a chunk whose CRC
@@ -38,10 +42,12 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import math
 import re
 import struct
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -58,12 +64,48 @@ from wmr_limit.io._mcap_reader import (
     StateDecoder,
 )
 from wmr_limit.io._msgdefs import JOINT_STATE, TWIST, TWIST_STAMPED, normalize_ros_type
-from wmr_limit.io.base import printable
-from wmr_limit.robot import Robot
+from wmr_limit.io.base import LogFormat, printable
+from wmr_limit.robot import Robot, find_joint_prefix
 
-__all__ = ["McapRos2Reader", "rosbag2_files"]
+__all__ = [
+    "CDR_FAST",
+    "FastDecoders",
+    "JointArrays",
+    "McapRos2Reader",
+    "rosbag2_files",
+    "rosbag2_storage",
+]
 
 _NAME_CACHE = 64
+
+#: payload -> (joint names, positions, velocities), each array possibly empty
+JointArrays = Callable[[bytes], tuple[tuple[str, ...], Sequence[float], Sequence[float]]]
+
+
+@dataclass(frozen=True, slots=True)
+class FastDecoders:
+    """Struct decoders of one wire format for the three standard messages.
+
+    Attributes:
+        twist: payload -> (linear.x, linear.y, angular.z) of a Twist.
+        twist_stamped: the same of a TwistStamped.
+        joint_state: payload -> (name, position, velocity) of a JointState.
+        applies: whether a payload is in the form they read (e.g. little-endian CDR); others
+            go to the generic decoder.
+    """
+
+    twist: CommandDecoder
+    twist_stamped: CommandDecoder
+    joint_state: JointArrays
+    applies: Callable[[bytes], bool]
+
+
+def _little_endian_cdr(data: bytes) -> bool:
+    return data[:2] == _cdr.LITTLE_ENDIAN_CDR
+
+
+#: The decoders of :mod:`wmr_limit.io._cdr`, for plain little-endian CDR.
+CDR_FAST = FastDecoders(_cdr.twist, _cdr.twist_stamped, _cdr.joint_state, _little_endian_cdr)
 
 
 class McapRos2Reader(McapReaderBase):
@@ -107,13 +149,14 @@ class McapRos2Reader(McapReaderBase):
     ) -> None:
         path = Path(path)
         self._factories: dict[int, DecoderFactory] = {}
-        self._steer_joints = tuple(w.steer_joint for w in robot.wheels)
-        self._drive_joints = tuple(w.drive_joint for w in robot.wheels)
-        files = rosbag2_files(path) if path.is_dir() else None  # None: the file itself
+        self._steer_joints = robot.steer_joints
+        self._drive_joints = robot.drive_joints
+        self._joint_prefix = robot.joint_prefix
+        files, log_format = self._container(path)
         super().__init__(
             path,
             robot,
-            format="rosbag2" if files is not None else "mcap-ros2",
+            format=log_format,
             files=files,
             cmd_topic=cmd_topic,
             state_topic=state_topic,
@@ -122,6 +165,12 @@ class McapRos2Reader(McapReaderBase):
             notes=notes,
             file=file,
         )
+
+    def _container(self, path: Path) -> tuple[list[Path] | None, LogFormat]:
+        """The files to open (None: ``path`` itself) and the format they make."""
+        if path.is_dir():
+            return rosbag2_files(path), "rosbag2"
+        return None, "mcap-ros2"
 
     # -- types ------------------------------------------------------------------------------
 
@@ -182,22 +231,23 @@ class McapRos2Reader(McapReaderBase):
             )
         return decoder
 
-    def _fast_layout(self, schema: Schema | None) -> bool:
-        """Whether the struct decoders of :mod:`wmr_limit.io._cdr` fit this schema."""
+    def _fast_decoders(self, channel: Channel, schema: Schema | None) -> FastDecoders | None:
+        """The struct decoders that fit this channel's schema, or None (the generic decoder
+        then)."""
         if schema is None or schema.encoding != "ros2msg":
-            return False
+            return None
         try:
             text = schema.data.decode("utf-8")
         except UnicodeDecodeError:
-            return False
-        return _cdr.standard_layout(normalize_ros_type(schema.name), text)
+            return None
+        return CDR_FAST if _cdr.standard_layout(normalize_ros_type(schema.name), text) else None
 
-    def _command_decoder(
+    def _generic_command(
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> CommandDecoder:
+        """(linear.x, linear.y, angular.z) of a Twist or TwistStamped, by the generic decoder."""
         decode = self._decoder(file_index, channel, schema)
-        stamped = schema is not None and normalize_ros_type(schema.name) == TWIST_STAMPED
-        if stamped:
+        if schema is not None and normalize_ros_type(schema.name) == TWIST_STAMPED:
 
             def generic(data: bytes) -> tuple[float, float, float]:
                 twist = decode(data).twist
@@ -209,20 +259,36 @@ class McapRos2Reader(McapReaderBase):
                 twist = decode(data)
                 return twist.linear.x, twist.linear.y, twist.angular.z
 
-        if not self._fast_layout(schema):
-            return generic
-        return _checked(_cdr.twist_stamped if stamped else _cdr.twist, generic)
+        return generic
 
-    def _state_decoder(
+    def _generic_joint_arrays(
         self, file_index: int, channel: Channel, schema: Schema | None
-    ) -> StateDecoder:
+    ) -> JointArrays:
+        """(name, position, velocity) of a JointState, by the generic decoder."""
         decode = self._decoder(file_index, channel, schema)
 
         def generic(data: bytes) -> tuple[tuple[str, ...], Sequence[float], Sequence[float]]:
             message = decode(data)
             return tuple(message.name), message.position, message.velocity
 
-        arrays = _checked(_cdr.joint_state, generic) if self._fast_layout(schema) else generic
+        return generic
+
+    def _command_decoder(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> CommandDecoder:
+        generic = self._generic_command(file_index, channel, schema)
+        fast = self._fast_decoders(channel, schema)
+        if fast is None:
+            return generic
+        stamped = schema is not None and normalize_ros_type(schema.name) == TWIST_STAMPED
+        return _checked(fast.twist_stamped if stamped else fast.twist, generic, fast.applies)
+
+    def _state_decoder(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> StateDecoder:
+        generic = self._generic_joint_arrays(file_index, channel, schema)
+        fast = self._fast_decoders(channel, schema)
+        arrays = generic if fast is None else _checked(fast.joint_state, generic, fast.applies)
         steer_joints = self._steer_joints
         drive_joints = self._drive_joints
         cache: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}
@@ -258,10 +324,10 @@ class McapRos2Reader(McapReaderBase):
     def _names_decoder(
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> Callable[[bytes], Sequence[str]]:
-        decode = self._decoder(file_index, channel, schema)
+        arrays = self._generic_joint_arrays(file_index, channel, schema)
 
         def names(data: bytes) -> Sequence[str]:
-            return tuple(decode(data).name)
+            return arrays(data)[0]
 
         return names
 
@@ -276,7 +342,25 @@ class McapRos2Reader(McapReaderBase):
     def _names_fix(self) -> str:
         return (
             "set steer_joint and drive_joint of each [[wheels]] in the robot file to joint"
-            " names of the log"
+            " names of the log (or joint_prefix, for a namespace before all of them)"
+        )
+
+    def _check_names(self, expected: Sequence[str], seen: dict[str, None], count: int) -> None:
+        """As the base class, but when the log's joints are the robot's under another prefix,
+        the error says which (`joint_prefix`)."""
+        if all(name in seen for name in expected):
+            return
+        prefix = find_joint_prefix(self.robot, seen)
+        if prefix is None or prefix == self._joint_prefix:
+            super()._check_names(expected, seen, count)
+            return
+        missing = [name for name in expected if name not in seen]
+        raise LogReadError(
+            f"no joints {', '.join(missing)} in the first {count} messages, but the log has"
+            f" them with the prefix {prefix!r}; pass `joint_prefix` {prefix!r} (or set"
+            f" joint_prefix = {json.dumps(prefix)} in the robot file)",
+            path=self.path,
+            where=f"topic {self.state_topic}",
         )
 
     def _split_names(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -286,13 +370,15 @@ class McapRos2Reader(McapReaderBase):
 _T = TypeVar("_T")
 
 
-def _checked(fast: Callable[[bytes], _T], generic: Callable[[bytes], _T]) -> Callable[[bytes], _T]:
-    """``fast`` for little-endian CDR payloads, once it has agreed with ``generic`` on the
+def _checked(
+    fast: Callable[[bytes], _T], generic: Callable[[bytes], _T], applies: Callable[[bytes], bool]
+) -> Callable[[bytes], _T]:
+    """``fast`` for the payloads it ``applies`` to, once it has agreed with ``generic`` on the
     channel's first message; ``generic`` for everything else (and for good if they differ)."""
     state = {"checked": False, "fast": True}
 
     def decode(data: bytes) -> _T:
-        if state["fast"] and data[:2] == _cdr.LITTLE_ENDIAN_CDR:
+        if state["fast"] and applies(data):
             if state["checked"]:
                 try:
                     return fast(data)
@@ -322,44 +408,81 @@ def _same(a: object, b: object) -> bool:
     return a == b
 
 
-def rosbag2_files(folder: Path | str) -> list[Path]:
-    """The MCAP files of a rosbag2 folder, in recording order.
+def rosbag2_storage(folder: Path | str) -> tuple[str, str]:
+    """(storage identifier, compression) of a rosbag2 folder from its metadata.yaml: the
+    storage as written ('' when the key is absent: mcap), the compression format ('' for an
+    uncompressed bag).
 
     Raises:
-        LogReadError: no metadata.yaml, a storage other than mcap, a compressed bag, or a
-            listed file that is missing.
+        LogReadError: no readable metadata.yaml (the message says what the folder holds).
     """
-    folder = Path(folder)
+    text = _metadata_text(Path(folder))
+    compression = _yaml_scalar(text, "compression_format")
+    mode = _yaml_scalar(text, "compression_mode")
+    if mode.lower() in ("", "none") and not compression:
+        return _yaml_scalar(text, "storage_identifier"), ""
+    return _yaml_scalar(text, "storage_identifier"), compression or mode
+
+
+def _metadata_text(folder: Path) -> str:
     meta = folder / "metadata.yaml"
     try:
-        text = meta.read_text(encoding="utf-8")
+        return meta.read_text(encoding="utf-8")
     except FileNotFoundError as err:
-        found = sorted((p.name for p in folder.glob("*.mcap")), key=_natural_key)
-        hint = (
-            f"; pass one of its MCAP files instead: {', '.join(found)}"
-            if found
-            else "; pass an .mcap file, a rosbag2 folder or a CSV log"
-        )
         raise LogReadError(
-            "a folder must be a rosbag2 bag with a metadata.yaml" + hint, path=folder
+            "a folder must be a rosbag2 bag with a metadata.yaml" + _folder_hint(folder),
+            path=folder,
         ) from err
     except (OSError, UnicodeDecodeError) as err:
         raise LogReadError(f"cannot read metadata.yaml: {err}", path=meta) from err
-    storage = _yaml_scalar(text, "storage_identifier")
+
+
+def _folder_hint(folder: Path) -> str:
+    """What to pass instead of a folder that is no rosbag2 bag, from what it holds."""
+    try:
+        entries = sorted(folder.iterdir(), key=lambda p: _natural_key(p.name))
+    except OSError:
+        entries = []
+    bags = [p.name for p in entries if p.is_dir() and (p / "metadata.yaml").is_file()]
+    if bags:
+        shown = ", ".join(printable(name) for name in bags[:5]) + (", ..." if len(bags) > 5 else "")
+        return (
+            f"; it holds {len(bags)} rosbag2 bag(s) ({shown}): pass one of them (replay and"
+            " stats also take the folder itself, as a set of logs)"
+        )
+    files = [p.name for p in entries if p.suffix.lower() in (".mcap", ".db3", ".bag")]
+    if files:
+        shown = ", ".join(printable(name) for name in files[:5]) + (
+            ", ..." if len(files) > 5 else ""
+        )
+        kind = "MCAP" if all(name.lower().endswith(".mcap") for name in files) else "log"
+        return f"; pass one of its {kind} files instead: {shown}"
+    return "; pass an .mcap file, a .db3 or .bag file, a rosbag2 folder or a CSV log"
+
+
+def rosbag2_files(folder: Path | str) -> list[Path]:
+    """The MCAP files of an uncompressed rosbag2 folder in storage mcap, in recording order.
+
+    Raises:
+        LogReadError: no metadata.yaml, a storage other than mcap or a compressed bag (both
+            read by :class:`wmr_limit.io.rosbag.RosbagReader`), or a listed file that is
+            missing.
+    """
+    folder = Path(folder)
+    meta = folder / "metadata.yaml"
+    text = _metadata_text(folder)
+    storage, compression = rosbag2_storage(folder)
     if storage and storage != "mcap":
         raise LogReadError(
-            f"rosbag2 storage '{storage}' is not supported, only 'mcap'; convert the bag with"
-            " 'ros2 bag convert' to storage mcap",
+            f"rosbag2 storage '{printable(storage)}' is not MCAP; open the bag with open_log"
+            " (or wmr_limit.io.rosbag.RosbagReader), which reads sqlite3 bags",
             path=meta,
             where="storage_identifier",
         )
-    compression = _yaml_scalar(text, "compression_format")
     if compression:
         raise LogReadError(
-            f"compressed rosbag2 ('{compression}', mode"
-            f" '{_yaml_scalar(text, 'compression_mode')}') is not supported; convert it to an"
-            " uncompressed mcap bag with 'ros2 bag convert' (MCAP's own chunk compression is"
-            " fine)",
+            f"rosbag2 bag compressed with '{printable(compression)}'; open it with open_log"
+            " (or wmr_limit.io.rosbag.RosbagReader), which decompresses it",
             path=meta,
             where="compression_format",
         )
@@ -367,7 +490,11 @@ def rosbag2_files(folder: Path | str) -> list[Path]:
     if not names:
         names = sorted((p.name for p in folder.glob("*.mcap")), key=_natural_key)
     if not names:
-        raise LogReadError("the rosbag2 folder holds no .mcap files", path=folder)
+        raise LogReadError(
+            "the rosbag2 folder holds no .mcap files; copy the bag's files back in, or pass"
+            " another bag",
+            path=folder,
+        )
     files = [folder / name for name in names]
     for file in files:
         if not file.is_file():
