@@ -200,13 +200,15 @@ def _skip_kind(entry: Path, *, keep_runs: bool) -> _Skip | None:
         return (
             "folder",
             "folders",
-            "no rosbag2 bag (no metadata.yaml); pass one itself to read the logs in it",
+            "not rosbag2 bags: no metadata.yaml; pass one itself to read the logs in it",
         )
     suffix = entry.suffix.lower()
     if suffix in LOG_SUFFIXES and entry.is_file():
         return None
     if not entry.is_file():
         return ("entry", "entries", "neither a file nor a folder")
+    if suffix == ".active":
+        return ("*.active file", "*.active files", "unfinished ROS 1 bags: 'rosbag reindex' them")
     if suffix in _COMPRESSED_SUFFIXES:
         return (f"*{suffix} file", f"*{suffix} files", "compressed; decompress them to read them")
     if not suffix:

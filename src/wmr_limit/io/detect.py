@@ -225,9 +225,10 @@ def _bag_kind(head: bytes, path: Path) -> tuple[Kind, list[str]] | None:
         return "rosbag2-sqlite3", notes
     if head.startswith(_ROS1_MAGIC):
         if not head.startswith(_ROS1_V2):
-            version = printable(head[len(_ROS1_MAGIC) : len(_ROS1_MAGIC) + 8].split(b"\n")[0])
+            version = head[len(_ROS1_MAGIC) : len(_ROS1_MAGIC) + 8].split(b"\n")[0]
+            shown = printable(version.decode("ascii", "replace"))
             raise LogReadError(
-                f"a ROS 1 bag of format version {version}; only 2.0 is read: convert it with"
+                f"a ROS 1 bag of format version {shown}; only 2.0 is read: convert it with"
                 " ROS 1's rosbag tools, or re-record it",
                 path=path,
             )
