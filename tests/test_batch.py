@@ -71,7 +71,7 @@ def test_run_folders_are_told_apart_from_folders_of_logs(tmp_path: Path) -> None
     assert not batch.is_run_folder(tmp_path / "nowhere")
     found = batch.find_runs_or_logs([complete, str(tmp_path / "*.wmr"), logs])
     assert found == [complete, complete, incomplete, log]
-    with pytest.raises(LogReadError, match="a run folder .*, not a log; pass the log"):
+    with pytest.raises(LogReadError, match=r"a run folder .*, not a log; pass the log"):
         batch.find_logs([complete])  # a run folder is no folder of logs
 
 

@@ -7,7 +7,7 @@ import shlex
 from pathlib import Path
 
 from wmr_limit.io.base import LogInfo
-from wmr_limit.robot import Robot, find_joint_prefix
+from wmr_limit.robot import Robot
 
 __all__ = ["describe_log"]
 
@@ -70,6 +70,8 @@ def _joint_lines(summary: LogInfo, robot: Robot) -> list[str]:
             mark = "ok" if joint in seen else "MISSING"
             lines.append(f"    {wheel.name} {role}: {joint} [{mark}]")
     if not all(j in seen for j in robot.steer_joints + robot.drive_joints):
+        from wmr_limit.io.mcap_ros2 import find_joint_prefix
+
         prefix = find_joint_prefix(robot, seen)
         if prefix is not None:
             lines.append(

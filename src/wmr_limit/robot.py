@@ -15,34 +15,17 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from wmr_limit.errors import ConfigError
 
-__all__ = [
-    "Limits",
-    "Robot",
-    "Wheel",
-    "find_joint_prefix",
-    "load_robot",
-    "paper_robot",
-    "parse_robot",
-    "robot_to_toml",
-]
+__all__ = ["Limits", "Robot", "Wheel", "load_robot", "paper_robot", "parse_robot", "robot_to_toml"]
 
 _LIMIT_KEYS = ("steer_rate", "steer_accel", "wheel_speed", "wheel_accel")
-_ROBOT_KEYS = (
-    "name",
-    "period",
-    "reference_point",
-    "length_scale",
-    "joint_prefix",
-    "limits",
-    "wheels",
-)
+_ROBOT_KEYS = ("name", "period", "reference_point", "length_scale", "limits", "wheels")
 _WHEEL_KEYS = ("name", "position", "radius", "steer_joint", "drive_joint", *_LIMIT_KEYS)
 
 #: Plausible control periods, s: beyond them a value is a unit mix-up (ms for s) or a typo.
@@ -334,7 +317,7 @@ def load_robot(path: Path | str) -> Robot:
 
 def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     """Build a :class:`Robot` from the parsed TOML mapping (see :func:`load_robot`)."""
-    _reject_unknown(data, _ROBOT_KEYS, "", path)
+    _reject_unknown(data, (*_ROBOT_KEYS, "joint_prefix"), "", path)
     name = data.get("name", "robot")
     if not isinstance(name, str):
         raise ConfigError(f"must be a string, got {name!r}", path=path, key="name")
@@ -486,24 +469,6 @@ def robot_to_toml(robot: Robot) -> str:
             if value is not None and common[key] is None:
                 lines.append(f"{key} = {value!r}   # {_unit(key)}, this wheel only")
     return "\n".join(lines) + "\n"
-
-
-def find_joint_prefix(robot: Robot, names: Iterable[str]) -> str | None:
-    """The joint prefix under which every joint of ``robot`` is among ``names`` (a log's
-    joint names), or None when no one prefix fits them all.
-
-    The robot's own :attr:`~Robot.joint_prefix` is not used: the answer is what it should
-    be ('' when the log has the bare ``steer_joint`` and ``drive_joint`` names).  When several
-    fit, the shortest.
-    """
-    present = set(names)
-    bare = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
-    first = bare[0]
-    candidates = sorted({n[: len(n) - len(first)] for n in present if n.endswith(first)}, key=len)
-    for prefix in candidates:
-        if all(prefix + joint in present for joint in bare):
-            return prefix
-    return None
 
 
 def _is_positive_finite(value: object) -> bool:

@@ -113,7 +113,7 @@ def empty_and_not_a_log() -> list[Case]:
             "not-a-log",
             "sqlite.db3",
             bytes_file("bag.db3", b"SQLite format 3\x00" + garbage),
-            "SQLite.*ros2 bag convert",
+            "rosbag2 database that SQLite cannot open.*re-copy it",
         ),
         same_error(
             "not-a-log",

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 
 from wmr_limit.errors import ConfigError, LogReadError
 from wmr_limit.io import writers
-from wmr_limit.robot import Robot, find_joint_prefix, load_robot, parse_robot, robot_to_toml
+from wmr_limit.io.mcap_ros2 import find_joint_prefix
+from wmr_limit.robot import Robot, load_robot, parse_robot, robot_to_toml
 from wmr_limit_cli.app import app
 
 PREFIXED = dataclasses.replace(

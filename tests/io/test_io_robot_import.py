@@ -304,3 +304,18 @@ def test_robot_from_errors() -> None:
     missing = runner.invoke(app, ["robot", "--from", "nope.urdf"])
     assert missing.exit_code == 2
     assert missing.stderr.startswith("wmr-limit: error: nope.urdf: no such file; pass a URDF")
+
+
+def test_the_readme_example_is_real() -> None:
+    """The README shows part of this command's output (a text block: the README's console
+    examples run in a copy of sample_logs only)."""
+    readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
+    command = "$ wmr-limit robot --from tests/io/data/settings.json\n"
+    block = readme[readme.index(command) + len(command) :].split("```", 1)[0]
+    result = CliRunner().invoke(app, ["robot", "--from", str(SETTINGS)])
+    assert result.exit_code == 0
+    shown = [line for line in block.splitlines() if line.strip()]
+    assert len(shown) >= 5
+    printed = result.stdout.splitlines()
+    for line in shown:
+        assert line in printed, line

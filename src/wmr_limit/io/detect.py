@@ -77,9 +77,11 @@ def open_log(
             result = replay(log.samples(), robot, options)
 
     Args:
-        path: an MCAP file, a rosbag2 folder or a CSV file.
+        path: an MCAP file, a rosbag2 folder, a ``.db3`` file, a ROS 1 ``.bag`` or a CSV
+            file.  A ``.db3`` or ROS 1 bag is opened a second time, by rosbags, after it has
+            been sniffed here.
         robot: the robot description (wheel names and joint names).
-        cmd_topic: command topic for MCAP logs (default ``/cmd_vel`` for ROS 2,
+        cmd_topic: command topic for MCAP logs and bags (default ``/cmd_vel`` for ROS,
             ``/wmr/cmd`` for JSON); ignored, with a note, for CSV.
         state_topic: wheel-state topic for MCAP logs (default ``/joint_states`` or
             ``/wmr/wheels``); ignored, with a note, for CSV.

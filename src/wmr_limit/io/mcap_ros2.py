@@ -46,7 +46,7 @@ import json
 import math
 import re
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -65,13 +65,14 @@ from wmr_limit.io._mcap_reader import (
 )
 from wmr_limit.io._msgdefs import JOINT_STATE, TWIST, TWIST_STAMPED, normalize_ros_type
 from wmr_limit.io.base import LogFormat, printable
-from wmr_limit.robot import Robot, find_joint_prefix
+from wmr_limit.robot import Robot
 
 __all__ = [
     "CDR_FAST",
     "FastDecoders",
     "JointArrays",
     "McapRos2Reader",
+    "find_joint_prefix",
     "rosbag2_files",
     "rosbag2_storage",
 ]
@@ -365,6 +366,24 @@ class McapRos2Reader(McapReaderBase):
 
     def _split_names(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return names, ()
+
+
+def find_joint_prefix(robot: Robot, names: Iterable[str]) -> str | None:
+    """The joint prefix under which every joint of ``robot`` is among ``names`` (a log's
+    joint names), or None when no one prefix fits them all.
+
+    The robot's own :attr:`~wmr_limit.robot.Robot.joint_prefix` is not used: the answer is
+    what it should be ('' when the log has the bare ``steer_joint`` and ``drive_joint``
+    names).  When several fit, the shortest.
+    """
+    present = set(names)
+    bare = [w.steer_joint for w in robot.wheels] + [w.drive_joint for w in robot.wheels]
+    first = bare[0]
+    candidates = sorted({n[: len(n) - len(first)] for n in present if n.endswith(first)}, key=len)
+    for prefix in candidates:
+        if all(prefix + joint in present for joint in bare):
+            return prefix
+    return None
 
 
 _T = TypeVar("_T")
