@@ -372,3 +372,37 @@ def test_a_non_standard_definition_goes_through_the_generic_decoder(tmp_path: Pa
             bag.write(states, round(sample.t * 1e9), data)
     got = [s for s in read_samples(path) if isinstance(s, WheelSample)]
     assert_samples_equal(got, expected)
+
+
+@pytest.mark.parametrize(
+    ("container", "compression"), [("sqlite3", ""), ("sqlite3", "file"), ("ros1", "")]
+)
+def test_passes_interleave_and_close_releases_the_bag(
+    tmp_path: Path, container: Container, compression: str
+) -> None:
+    expected = recording(60)
+    path = write_bag(bag_path(tmp_path, container), container, expected, compression=compression)
+    with open_log(path, ROBOT) as reader:
+        first, second = reader.samples(), reader.samples()
+        interleaved = [(a, next(second)) for a in first]
+        assert_samples_equal([a for a, _ in interleaved], expected)
+        assert_samples_equal([b for _, b in interleaved], expected)
+        info = reader.info()
+    assert info.format == FORMATS[container]
+    assert reader.closed
+    with pytest.raises(ValueError, match="the log is closed"):
+        list(reader.samples())
+    with pytest.raises(ValueError, match="the log is closed"):
+        reader.info()
+    reader.close()  # again: nothing
+    if Path("/proc/self/fd").is_dir():
+        target = (
+            path / "bag.db3" if container == "sqlite3" and not compression else path
+        ).resolve()
+        held = []
+        for fd in Path("/proc/self/fd").iterdir():
+            try:
+                held.append(fd.readlink())
+            except OSError:
+                continue
+        assert not [h for h in held if str(h).startswith(str(target))]
