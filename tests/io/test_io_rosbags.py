@@ -406,3 +406,35 @@ def test_passes_interleave_and_close_releases_the_bag(
             except OSError:
                 continue
         assert not [h for h in held if str(h).startswith(str(target))]
+
+
+def test_a_db3_with_idl_definitions(tmp_path: Path) -> None:
+    """rosbag2 stores a type given in .idl as 'IDL: name' sections (ros2idl)."""
+    separator = "=" * 80 + "\n"
+    idl = (
+        f"{separator}IDL: geometry_msgs/msg/Twist\n"
+        '#include "geometry_msgs/msg/Vector3.idl"\n'
+        "module geometry_msgs { module msg { struct Twist {\n"
+        "  geometry_msgs::msg::Vector3 linear;\n  geometry_msgs::msg::Vector3 angular;\n"
+        "}; }; };\n"
+        f"{separator}IDL: geometry_msgs/msg/Vector3\n"
+        "module geometry_msgs { module msg { struct Vector3 {\n"
+        "  double x;\n  double y;\n  double z;\n}; }; };\n"
+    )
+    expected = [s for s in recording(20) if isinstance(s, CommandSample)]
+    folder = tmp_path / "bag"
+    with Ros2Writer(folder, version=9, storage_plugin=StoragePlugin.SQLITE3) as bag:
+        cmd = bag.add_connection(
+            "/cmd_vel", "geometry_msgs/msg/Twist", msgdef=idl, rihs01="RIHS01_" + "0" * 64
+        )
+        vector = ROS2.types["geometry_msgs/msg/Vector3"]
+        for sample in expected:
+            twist = ROS2.types["geometry_msgs/msg/Twist"](
+                linear=vector(x=sample.vx, y=sample.vy, z=0.0),
+                angular=vector(x=0.0, y=0.0, z=sample.omega),
+            )
+            data = ROS2.serialize_cdr(twist, "geometry_msgs/msg/Twist")
+            bag.write(cmd, round(sample.t * 1e9), data)
+    with open_log(folder, ROBOT) as reader:
+        assert_samples_equal(reader.samples(), expected)
+        assert not reader.has_wheel_states

@@ -76,6 +76,8 @@ class _RosbagsReader(McapRos2Reader):
     wire: ClassVar[Literal["cdr", "ros1"]]
     #: what the error messages call the container
     container: ClassVar[str]
+    #: why ``validate_crc`` does nothing here
+    no_crc: ClassVar[str]
 
     def __init__(
         self,
@@ -95,7 +97,7 @@ class _RosbagsReader(McapRos2Reader):
         self._log_format: LogFormat = format
         notes = list(notes)
         if validate_crc:
-            notes.append(f"validate_crc has no effect: a {self.container} carries no checksums")
+            notes.append(f"validate_crc has no effect: {self.no_crc}")
         super().__init__(
             path,
             robot,
@@ -274,7 +276,7 @@ class _RosbagsReader(McapRos2Reader):
                 store = get_typestore(Stores.EMPTY)
                 text = schema.data.decode("utf-8")
                 if schema.encoding == "ros2idl":
-                    store.register(get_types_from_idl(text))
+                    store.register(_idl_types(text))
                 else:
                     store.register(get_types_from_msg(text, schema.name))
                 store.get_msgdef(schema.name)
@@ -345,6 +347,7 @@ class RosbagReader(_RosbagsReader):
 
     wire: ClassVar[Literal["cdr", "ros1"]] = "cdr"
     container = "rosbag2 bag"
+    no_crc = "a .db3 carries no checksums, and rosbags checks none in MCAP storage"
 
     def __init__(
         self,
@@ -397,6 +400,7 @@ class Ros1BagReader(_RosbagsReader):
 
     wire: ClassVar[Literal["cdr", "ros1"]] = "ros1"
     container = "ROS 1 bag"
+    no_crc = "a ROS 1 bag carries no checksums"
     command_what = f"{TWIST} or {TWIST_STAMPED} (ros1)"
     state_what = f"{JOINT_STATE} (ros1)"
 
@@ -505,6 +509,24 @@ def _explain_rosbag2(err: Exception, path: Path) -> str:
         f"a rosbag2 bag that cannot be read ({printable(type(err).__name__)}: {shown}); it is"
         " damaged or cut short: re-copy it"
     )
+
+
+def _idl_types(text: str) -> dict[str, Any]:
+    """The types of a ros2idl definition: one IDL text, or several after ``IDL: name`` lines
+    between separators (as rosbag2 stores a type and its dependencies).  Preprocessor lines
+    (``#include``, which rosidl writes and rosbags' IDL parser does not take) are dropped: the
+    dependencies are in the text."""
+    separator = "=" * 80 + "\n"
+    sections = (
+        [part.split("\n", 1)[1] for part in text.split(separator)[1:]]
+        if text.startswith(f"{separator}IDL: ")
+        else [text]
+    )
+    types: dict[str, Any] = {}
+    for idl in sections:
+        kept = "\n".join(line for line in idl.splitlines() if not line.lstrip().startswith("#"))
+        types.update(get_types_from_idl(kept))
+    return types
 
 
 def _storage(folder: Path) -> str:
