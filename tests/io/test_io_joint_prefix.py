@@ -4,13 +4,13 @@ that read logs, the readers' matching and error, and info's suggestion."""
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from pathlib import Path
 
 import pytest
 from iohelpers import ROBOT, assert_samples_equal, make_log, merged, read_samples
 from typer.testing import CliRunner
 
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import ConfigError, LogReadError
 from wmr_limit.io import writers
 from wmr_limit.io.mcap_ros2 import find_joint_prefix

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import ConfigError
 from wmr_limit.io.robot_import import (
     PLACEHOLDER_STEER_ACCEL,
