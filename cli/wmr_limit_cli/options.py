@@ -97,7 +97,7 @@ JointPrefix = Annotated[
     str | None,
     typer.Option(
         "--joint-prefix",
-        help="Put before every steer_joint and drive_joint of the robot file to match the log's joint names (e.g. robot1/); overrides the file's joint_prefix.",
+        help="ROS logs: put before every steer_joint and drive_joint of the robot file to match the log's joint names (e.g. robot1/); overrides the file's joint_prefix.",
         show_default=False,
     ),
 ]
