@@ -111,7 +111,7 @@ def _bags(out: Path, commands: list[CommandSample], states: list[WheelSample]) -
     ros2, ros1 = get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS1_NOETIC)
     paths: dict[str, Path] = {}
     for label, plugin, mode in (
-        ("rosbag2 mcap (rosbags)", StoragePlugin.MCAP, None),
+        ("rosbag2 mcap folder", StoragePlugin.MCAP, None),
         ("rosbag2 sqlite3", StoragePlugin.SQLITE3, None),
         ("rosbag2 sqlite3 zstd/message", StoragePlugin.SQLITE3, CompressionMode.MESSAGE),
     ):
