@@ -22,6 +22,7 @@ import typer
 from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
@@ -121,6 +122,13 @@ def run_note(folder: Path) -> str | None:
     return text if isinstance(text, str) else None
 
 
+def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
+    """``--columns`` and ``--time-unit`` (ConfigError when malformed); None when neither."""
+    if columns is None and time_unit is None:
+        return None
+    return CsvOptions.parse(columns, time_unit)
+
+
 def replay_options(
     period: float | None,
     state: StateSource,
@@ -169,6 +177,8 @@ def replay(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     joint_prefix: opt.JointPrefix = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     timeout: opt.Timeout = 0.5,
@@ -180,8 +190,9 @@ def replay(
 ) -> None:
     """Replay logs through the limiter and write run folders.
 
-    Each run folder gets commands.csv and commands.mcap (the optimized commands), trace.csv
-    (one row per tick), stats.json and run.json. Prints a short summary per log.
+    Each run folder gets commands.csv and commands.mcap (the optimized commands; for a .wpilog
+    also commands.wpilog), trace.csv (one row per tick), stats.json and run.json. Prints a
+    short summary per log.
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
@@ -189,8 +200,9 @@ def replay(
         paths = find_logs(logs)
         model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo, timeout, method)
+        csv = csv_options(columns, time_unit)
         requests = [
-            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
+            LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
             for p in paths
         ]
         outs = batch.out_dirs(paths, out)
@@ -231,6 +243,8 @@ def stats(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     joint_prefix: opt.JointPrefix = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
     strict: opt.Strict = False,
@@ -249,10 +263,12 @@ def stats(
         paths = find_logs(items, runs=True)
         model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo, method=method)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
     requests = [
-        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc) for p in paths
+        LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
+        for p in paths
     ]
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
@@ -301,6 +317,8 @@ def plot(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     joint_prefix: opt.JointPrefix = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
@@ -319,8 +337,14 @@ def plot(
             default = item / name
         else:
             options = replay_options(period, state, servo)
-            model = resolve_robot(robot, joint_prefix)
-            request = LogRequest(item, model, options, cmd_topic, state_topic)
+            request = LogRequest(
+                item,
+                resolve_robot(robot, joint_prefix),
+                options,
+                cmd_topic,
+                state_topic,
+                csv_options=csv_options(columns, time_unit),
+            )
             _, result, _ = batch.replay_request(request)
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
@@ -359,6 +383,8 @@ def compare(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     joint_prefix: opt.JointPrefix = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     jobs: opt.Jobs = None,
 ) -> None:
@@ -376,9 +402,12 @@ def compare(
         paths = find_logs(logs)
         model = resolve_robot(robot, joint_prefix)
         options = replay_options(period, state, servo)
+        csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
-    requests = [LogRequest(p, model, options, cmd_topic, state_topic) for p in paths]
+    requests = [
+        LogRequest(p, model, options, cmd_topic, state_topic, csv_options=csv) for p in paths
+    ]
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
     outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
@@ -416,6 +445,8 @@ def info(
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
     joint_prefix: opt.JointPrefix = None,
+    columns: opt.Columns = None,
+    time_unit: opt.TimeUnit = None,
 ) -> None:
     """Show what a log holds: format, topics, message types and counts, rates, duration,
     joint names, and which of them the robot config would use.
@@ -425,8 +456,9 @@ def info(
     from wmr_limit.describe import describe_log
 
     try:
+        csv = csv_options(columns, time_unit)
         model = resolve_robot(robot, joint_prefix)
-        typer.echo(describe_log(log, model, cmd_topic, state_topic))
+        typer.echo(describe_log(log, model, cmd_topic, state_topic, csv))
     except WmrLimitError as err:
         raise fail(err) from err
 

@@ -28,6 +28,9 @@ FLAGS = {
     "jobs": "--jobs",
     "cmd_topic": "--cmd-topic",
     "state_topic": "--state-topic",
+    "columns": "--columns",
+    "time_unit": "--time-unit",
+    "robot": "--robot",
     "region": "--region",
     "joint_prefix": "--joint-prefix",
 }
@@ -51,7 +54,7 @@ Version = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .db3, .bag, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders).",
+        help="Logs: .mcap, .db3, .bag, .wpilog, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders).",
         show_default=False,
     ),
 ]
@@ -81,7 +84,7 @@ CmdTopic = Annotated[
     str | None,
     typer.Option(
         "--cmd-topic",
-        help="Command topic (default /cmd_vel for ROS 2, /wmr/cmd for JSON).",
+        help="Command topic or .wpilog entry (default /cmd_vel for ROS 2 and PlotJuggler CSV, /wmr/cmd for JSON, /RealOutputs/SwerveChassisSpeeds/Setpoints for .wpilog).",
         show_default=False,
     ),
 ]
@@ -89,7 +92,23 @@ StateTopic = Annotated[
     str | None,
     typer.Option(
         "--state-topic",
-        help="Wheel-state topic (default /joint_states, /wmr/wheels).",
+        help="Wheel-state topic or .wpilog entry (default /joint_states, /wmr/wheels, /RealOutputs/SwerveStates/Measured).",
+        show_default=False,
+    ),
+]
+Columns = Annotated[
+    str | None,
+    typer.Option(
+        "--columns",
+        help="CSV: which column is which, ROLE=COLUMN,... (roles t, vx, vy, omega, steer_<wheel>, drive_<wheel>), e.g. t=__time,vx=/cmd_vel/linear/x.",
+        show_default=False,
+    ),
+]
+TimeUnit = Annotated[
+    str | None,
+    typer.Option(
+        "--time-unit",
+        help="CSV: unit of the time column, s, ms, us or ns (default: t and __time in s; others from the name, else detected).",
         show_default=False,
     ),
 ]
@@ -247,7 +266,9 @@ CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markd
 
 Log = Annotated[
     Path,
-    typer.Argument(help="A log: .mcap, .db3, .bag, .csv or rosbag2 folder.", show_default=False),
+    typer.Argument(
+        help="A log: .mcap, .db3, .bag, .wpilog, .csv or rosbag2 folder.", show_default=False
+    ),
 ]
 RobotFrom = Annotated[
     Path | None,

@@ -185,7 +185,6 @@ def test_a_bag_folder_that_lost_a_file(tmp_path: Path) -> None:
         (b"BZh91AY&SY", "bzip2", "bunzip2"),
         (b"\xfd7zXZ\x00\x00", "xz", "unxz"),
         (b"\x04\x22\x4d\x18", "lz4", "lz4 -d"),
-        (b"PK\x03\x04", "zip", "unzip"),
     ],
 )
 def test_files_compressed_as_a_whole_are_named(

@@ -54,8 +54,9 @@ MAX_ABS_STEER = 1e3
 MAX_ABS_TIME = 1e11
 
 #: Which reader a log needs: ``rosbag2`` is a rosbag2 folder in MCAP storage,
-#: ``rosbag2-sqlite3`` one in sqlite3 storage or a ``.db3`` file, ``ros1`` a ROS 1 ``.bag``.
-LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1"]
+#: ``rosbag2-sqlite3`` one in sqlite3 storage or a ``.db3`` file, ``ros1`` a ROS 1 ``.bag``,
+#: ``wpilog`` a WPILib data log.
+LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1", "wpilog"]
 
 _Reader = TypeVar("_Reader", bound="LogReader")
 
