@@ -24,6 +24,7 @@ from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
     Gate,
@@ -89,13 +90,24 @@ def interruptible(note: str = "") -> Iterator[None]:
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
-def resolve_robot(path: Path | None, joint_prefix: str | None = None) -> Robot:
-    """The robot from ``--robot FILE``, or the paper's platform; ``--joint-prefix`` replaces
-    its joint_prefix."""
-    model = paper_robot() if path is None else load_robot(path)
+def resolve_robot(
+    path: Path | None,
+    kx: float | None = None,
+    ky: float | None = None,
+    kyaw: float | None = None,
+    *,
+    joint_prefix: str | None = None,
+) -> Robot:
+    """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
+    ``[pilot]`` gains and ``--joint-prefix`` its joint_prefix (validated: a ConfigError names
+    the option)."""
+    robot = paper_robot() if path is None else load_robot(path)
     if joint_prefix is not None:
-        model = dataclasses.replace(model, joint_prefix=joint_prefix)
-    return model
+        robot = dataclasses.replace(robot, joint_prefix=joint_prefix)
+    given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
+    if not given:
+        return robot
+    return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
 
 
 def note(text: str) -> None:
@@ -135,6 +147,7 @@ def replay_options(
     servo: ServoKind,
     timeout: float = 0.5,
     method: Method = Method.PAPER,
+    pilot: PilotMode = PilotMode.TRACK,
 ) -> ReplayOptions:
     options = ReplayOptions(
         period=period,
@@ -142,6 +155,7 @@ def replay_options(
         servo=ServoConfig(kind=servo),
         command_timeout=timeout,
         method=method,
+        pilot=pilot,
     )
     options.validate()
     return options
@@ -181,6 +195,10 @@ def replay(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     timeout: opt.Timeout = 0.5,
     force: opt.Force = False,
     strict: opt.Strict = False,
@@ -198,8 +216,8 @@ def replay(
     """
     try:
         paths = find_logs(logs)
-        model = resolve_robot(robot, joint_prefix)
-        options = replay_options(period, state, servo, timeout, method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
+        options = replay_options(period, state, servo, timeout, method, pilot)
         csv = csv_options(columns, time_unit)
         requests = [
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
@@ -247,6 +265,10 @@ def stats(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
@@ -261,8 +283,8 @@ def stats(
         raise fail("choose one of --json and --markdown")
     try:
         paths = find_logs(items, runs=True)
-        model = resolve_robot(robot, joint_prefix)
-        options = replay_options(period, state, servo, method=method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
+        options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -320,6 +342,10 @@ def plot(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
     (b) limiting, limits as lines, and (c) the driven paths.
@@ -336,10 +362,11 @@ def plot(
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
             default = item / name
         else:
-            options = replay_options(period, state, servo)
+            options = replay_options(period, state, servo, pilot=pilot)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
             request = LogRequest(
                 item,
-                resolve_robot(robot, joint_prefix),
+                model,
                 options,
                 cmd_topic,
                 state_topic,
@@ -386,6 +413,10 @@ def compare(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     jobs: opt.Jobs = None,
 ) -> None:
     """Run several limiting methods on the same logs and print one table: violations,
@@ -400,8 +431,8 @@ def compare(
     chosen = parse_methods(methods)
     try:
         paths = find_logs(logs)
-        model = resolve_robot(robot, joint_prefix)
-        options = replay_options(period, state, servo)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
+        options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -457,7 +488,7 @@ def info(
 
     try:
         csv = csv_options(columns, time_unit)
-        model = resolve_robot(robot, joint_prefix)
+        model = resolve_robot(robot, joint_prefix=joint_prefix)
         typer.echo(describe_log(log, model, cmd_topic, state_topic, csv))
     except WmrLimitError as err:
         raise fail(err) from err

@@ -50,6 +50,7 @@ __all__ = [
     "NAME_CHECK_MESSAGES",
     "BadMessageError",
     "CommandDecoder",
+    "DrivePositions",
     "McapReaderBase",
     "Message",
     "SkipMessageError",
@@ -70,6 +71,12 @@ CommandDecoder = Callable[[bytes], tuple[float, float, float]]
 Message = tuple[Channel, Schema | None, int, bytes, int]
 #: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
 StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
+
+
+class DrivePositions(tuple[float, ...]):
+    """What a state decoder returns as ``drive`` when the message has drive joint
+    *positions* (rad) but no velocities: the sample pass turns them into speeds (rad/s) by
+    differences over the log time, with a warning, instead of leaving no value."""
 
 
 class SkipMessageError(Exception):
@@ -260,12 +267,22 @@ class McapReaderBase(ReaderFiles):
         return collect_channels(self._files, validate_crc=self._validate_crc, wanted=wanted)
 
     def _message_streams(
-        self, topics: frozenset[str], problems: Problems, *, validate_crc: bool
+        self,
+        topics: frozenset[str],
+        problems: Problems,
+        *,
+        validate_crc: bool,
+        firsts: list[int] | None = None,
     ) -> Iterator[tuple[int, Iterable[Message]]]:
         """(file index, the messages on ``topics`` in that file's order) for each file;
-        recoverable damage goes to ``problems``."""
+        recoverable damage goes to ``problems``.  Once a file's messages have been read to
+        their end, the earliest log time (ns) of every record read in it, all topics, goes to
+        ``firsts`` (the log's start, :attr:`~wmr_limit.io.base.LogReader.start_ns`)."""
         for file_index, mcap in enumerate(self._files):
-            yield file_index, FileScan(mcap, problems, validate_crc=validate_crc).messages(topics)
+            scan = FileScan(mcap, problems, validate_crc=validate_crc)
+            yield file_index, scan.messages(topics)
+            if firsts is not None and scan.first_log_time is not None:
+                firsts.append(scan.first_log_time)
 
     def _topic_infos(
         self, notes: list[str]
@@ -426,7 +443,10 @@ class McapReaderBase(ReaderFiles):
         cmd_topic = self.command_topic
         topics = frozenset({cmd_topic, self.state_topic} if self.has_wheel_states else {cmd_topic})
         command, state = stream.command, stream.state
-        streams = self._message_streams(topics, problems, validate_crc=self._validate_crc)
+        firsts: list[int] = []
+        streams = self._message_streams(
+            topics, problems, validate_crc=self._validate_crc, firsts=firsts
+        )
         for file_index, messages in streams:
             for channel, schema, log_time, data, offset in messages:
                 if channel.topic == cmd_topic:
@@ -438,6 +458,7 @@ class McapReaderBase(ReaderFiles):
                 if sample is not None:
                     yield sample
         stream.finish()
+        self.start_ns = min(firsts) if firsts else None
 
     def _check_names(self, expected: Sequence[str], seen: dict[str, None], count: int) -> None:
         missing = [name for name in expected if name not in seen]
@@ -458,6 +479,8 @@ class McapReaderBase(ReaderFiles):
         self._check_open()
         notes = list(self._notes)
         topics, first, last = self._topic_infos(notes)
+        if first is not None:
+            self.start_ns = first
         names = self._names_in_first_states() if self.has_wheel_states else ()
         joint_names, wheel_names = self._split_names(names)
         return LogInfo(
@@ -469,6 +492,8 @@ class McapReaderBase(ReaderFiles):
             start_time=first / _NANOSECONDS if first is not None else None,
             end_time=last / _NANOSECONDS if last is not None else None,
             notes=tuple(notes),
+            start_ns=first,
+            end_ns=last,
         )
 
     def _split_names(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -547,6 +572,10 @@ class _SamplePass:
         self.state_count = 0
         self.last_command = -1  # log time, ns
         self.last_state = -1
+        count = len(reader.robot.wheels)
+        self.drive_positions: list[float] = [math.nan] * count  # rad, the last per wheel
+        self.drive_times: list[int] = [-1] * count  # ns
+        self.positions_only = 0  # state messages whose drive speeds came from positions
 
     def command(
         self,
@@ -614,6 +643,9 @@ class _SamplePass:
         problem = _state_problem(steer, drive)
         if problem is None and log_time < self.last_state:
             problem = _EARLIER
+        if problem is None and type(drive) is DrivePositions:
+            drive = self._speeds_from_positions(drive, log_time)
+            problem = _state_problem(steer, drive)
         if problem is not None:
             self.skips.add(topic, problem, log_time, offset)
             return None
@@ -621,6 +653,28 @@ class _SamplePass:
         if not self.names_checked:
             self._note_names(names)
         return WheelSample(log_time / _NANOSECONDS, steer, drive)
+
+    def _speeds_from_positions(
+        self, positions: Sequence[float], log_time: int
+    ) -> tuple[float, ...]:
+        """rad/s: each drive joint's position change since its previous message over the
+        log time between (a backward difference; NaN for a joint's first message)."""
+        self.positions_only += 1
+        speeds = []
+        for i, position in enumerate(positions):
+            if math.isnan(position):
+                speeds.append(math.nan)
+                continue
+            before, when = self.drive_positions[i], self.drive_times[i]
+            step = log_time - when
+            speeds.append(
+                (position - before) * _NANOSECONDS / step
+                if when >= 0 and step > 0 and math.isfinite(before)
+                else math.nan
+            )
+            self.drive_positions[i] = position
+            self.drive_times[i] = log_time
+        return tuple(speeds)
 
     def _note_names(self, names: Sequence[str]) -> None:
         """Collect names until NAME_CHECK_MESSAGES state messages, then check them."""
@@ -635,3 +689,9 @@ class _SamplePass:
         if not self.names_checked and self.state_count:
             self.reader._check_names(self.expected, self.seen_names, self.state_count)
         self.skips.flush()
+        if self.positions_only:
+            self.skips.problems.warnings.append(
+                f"{self.reader.path.name}: {self.positions_only} wheel-state messages on"
+                f" {self.reader.state_topic} have no drive velocities; the drive speeds were"
+                " taken from differences of the drive joints' positions over the log time"
+            )

@@ -174,9 +174,17 @@ class _RosbagsReader(McapRos2Reader):
         return topics, []
 
     def _message_streams(
-        self, topics: frozenset[str], problems: Problems, *, validate_crc: bool
+        self,
+        topics: frozenset[str],
+        problems: Problems,
+        *,
+        validate_crc: bool,
+        firsts: list[int] | None = None,
     ) -> Iterator[tuple[int, Iterable[Message]]]:
         yield 0, self._messages(topics, problems)
+        bag = self._bag
+        if firsts is not None and bag is not None and bag.message_count:
+            firsts.append(bag.start_time)  # the earliest message, any topic (the index's)
 
     def _messages(self, topics: frozenset[str], problems: Problems) -> Iterator[Message]:
         bag = self._bag
