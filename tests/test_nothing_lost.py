@@ -798,7 +798,7 @@ def test_an_internal_error_has_its_own_exit_code(monkeypatch: pytest.MonkeyPatch
     WMR_LIMIT_DEBUG=1 or --debug."""
     import wmr_limit.batch
 
-    def broken(items: object) -> list[Path]:
+    def broken(*args: object, **kwargs: object) -> list[Path]:
         raise ZeroDivisionError("division by zero")
 
     monkeypatch.setattr(wmr_limit.batch, "find_logs", broken)
@@ -823,7 +823,7 @@ def test_an_os_error_is_one_line_naming_the_path(monkeypatch: pytest.MonkeyPatch
 
     import wmr_limit.batch
 
-    def denied(items: object) -> list[Path]:
+    def denied(*args: object, **kwargs: object) -> list[Path]:
         raise PermissionError(errno.EACCES, "Permission denied", "/srv/bags/x.mcap")
 
     monkeypatch.setattr(wmr_limit.batch, "find_logs", denied)

@@ -217,14 +217,43 @@ def resolve_robot(
     kx: float | None = None,
     ky: float | None = None,
     kyaw: float | None = None,
+    *,
+    joint_prefix: str | None = None,
 ) -> Robot:
     """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
-    ``[pilot]`` gains (validated: a ConfigError names the gain)."""
+    ``[pilot]`` gains and ``--joint-prefix`` its joint_prefix (validated: a ConfigError names
+    the option)."""
     robot = paper_robot() if path is None else load_robot(path)
+    if joint_prefix is not None:
+        robot = dataclasses.replace(robot, joint_prefix=joint_prefix)
     given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
     if not given:
         return robot
     return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
+
+
+def note(text: str) -> None:
+    typer.echo(f"wmr-limit: note: {text}", err=True)
+
+
+def find_logs(items: list[str], *, runs: bool = False) -> list[Path]:
+    """:func:`wmr_limit.batch.find_logs` (or ``find_runs_or_logs``), saying on stderr what
+    folders of logs skip."""
+    skipped: list[str] = []
+    found = (batch.find_runs_or_logs if runs else batch.find_logs)(items, skipped=skipped)
+    for line in skipped:
+        note(line)
+    return found
+
+
+def run_note(folder: Path) -> str | None:
+    """The note run.json has on commands.mcap (an input format wmr-limit does not write)."""
+    try:
+        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        text = info["commands_mcap"]["note"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return text if isinstance(text, str) else None
 
 
 def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
@@ -290,6 +319,7 @@ def replay(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -316,8 +346,8 @@ def replay(
     if out is not None and str(out) == STDOUT:
         raise fail("--out -: a run folder cannot go to standard output; give a folder")
     try:
-        paths = batch.find_logs(logs)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        paths = find_logs(logs)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, timeout, method, pilot)
         csv = csv_options(columns, time_unit)
         requests = [
@@ -344,6 +374,9 @@ def replay(
                     errors += 1
                 elif not quiet:
                     say(summary(str(path), outcome, f"{folder}/"))
+                    written = run_note(folder)
+                    if written is not None:
+                        say(f"  note: {written}")
     if errors:
         raise typer.Exit(EXIT_INPUT)
 
@@ -362,6 +395,7 @@ def stats(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -386,10 +420,10 @@ def stats(
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     try:
-        paths = batch.find_runs_or_logs(items)
+        paths = find_logs(items, runs=True)
         if junit is not None and not junit_stdout:
             junit = check_output(junit, "junit", paths, robot)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
@@ -446,6 +480,7 @@ def plot(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -472,7 +507,7 @@ def plot(
             default = item / name
         else:
             options = replay_options(period, state, servo, pilot=pilot)
-            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
             request = LogRequest(
                 item,
                 model,
@@ -529,6 +564,7 @@ def compare(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -553,10 +589,10 @@ def compare(
             "-o -: compare prints its table on standard output; give an image file for the figure"
         )
     try:
-        paths = batch.find_logs(logs)
+        paths = find_logs(logs)
         if output is not None:
             check_output(output, "output", paths, robot)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
@@ -603,6 +639,7 @@ def info(
     robot: opt.Robot = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
 ) -> None:
@@ -615,23 +652,37 @@ def info(
 
     try:
         csv = csv_options(columns, time_unit)
-        text = describe_log(log, resolve_robot(robot), cmd_topic, state_topic, csv)
+        model = resolve_robot(robot, joint_prefix=joint_prefix)
+        text = describe_log(log, model, cmd_topic, state_topic, csv)
     except WmrLimitError as err:
         raise fail(err) from err
     say(text)
 
 
 @app.command(name="robot")
-def robot_command(robot: opt.Robot = None) -> None:
+def robot_command(robot: opt.Robot = None, source: opt.RobotFrom = None) -> None:
     """Print a robot description as TOML, to start a config from.
 
     Without --robot it prints the built-in default, the paper's platform. With --robot it
     validates FILE and prints it resolved (per-wheel overrides applied, defaults filled in).
+    With --from it writes one from a URDF or a PathPlanner settings.json: what the file does
+    not give (steering acceleration, the period, ...) gets a placeholder and a note, on
+    stderr and as a # note: line at the top of the TOML.
 
-    Example: wmr-limit robot > my_robot.toml
+    Example: wmr-limit robot > my_robot.toml ; wmr-limit robot --from robot.urdf > my_robot.toml
     """
+    if robot is not None and source is not None:
+        raise fail("choose one of --robot and --from")
     try:
-        text = robot_to_toml(resolve_robot(robot))
+        if source is None:
+            text = robot_to_toml(resolve_robot(robot))
+        else:
+            from wmr_limit.io.robot_import import import_robot, imported_robot_toml
+
+            imported = import_robot(source)
+            for line in imported.notes:
+                note(line)
+            text = imported_robot_toml(imported, source)
     except WmrLimitError as err:
         raise fail(err) from err
     say(text, nl=False)

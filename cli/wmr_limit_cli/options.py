@@ -39,6 +39,7 @@ FLAGS = {
     "region": "--region",
     "junit": "--junit",
     "output": "--output",
+    "joint_prefix": "--joint-prefix",
 }
 
 
@@ -68,7 +69,7 @@ Debug = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .wpilog, .csv, rosbag2 folders, globs or folders of logs.",
+        help="Logs: .mcap, .db3, .bag, .wpilog, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders).",
         show_default=False,
     ),
 ]
@@ -123,6 +124,14 @@ TimeUnit = Annotated[
     typer.Option(
         "--time-unit",
         help="CSV: unit of the time column, s, ms, us or ns (default: t and __time in s; others from the name, else detected).",
+        show_default=False,
+    ),
+]
+JointPrefix = Annotated[
+    str | None,
+    typer.Option(
+        "--joint-prefix",
+        help="ROS logs: put before every steer_joint and drive_joint of the robot file to match the log's joint names (e.g. robot1/); overrides the file's joint_prefix.",
         show_default=False,
     ),
 ]
@@ -313,7 +322,17 @@ CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markd
 
 Log = Annotated[
     Path,
-    typer.Argument(help="A log: .mcap, .wpilog, .csv or rosbag2 folder.", show_default=False),
+    typer.Argument(
+        help="A log: .mcap, .db3, .bag, .wpilog, .csv or rosbag2 folder.", show_default=False
+    ),
+]
+RobotFrom = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="Write the robot file from a URDF or a PathPlanner settings.json (notes on what the file does not give go to stderr and into the TOML as # note: lines).",
+        show_default=False,
+    ),
 ]
 SampleOut = Annotated[
     Path, typer.Option("--out", "-o", help="Folder to write the sample logs into.")

@@ -184,6 +184,9 @@ class Robot:
             distance of a wheel from the reference point.
         pilot: the gains of the path controller a replay puts in front of the limiter
             (the robot file's ``[pilot]`` table; :mod:`wmr_limit.pilot`).
+        joint_prefix: put before every ``steer_joint`` and ``drive_joint`` to give the joint
+            names logs carry (a namespace such as ``robot1/``); :attr:`steer_joints` and
+            :attr:`drive_joints` are the names with it.  Default: none.
     """
 
     name: str
@@ -192,6 +195,7 @@ class Robot:
     reference_point: tuple[float, float] = (0.0, 0.0)
     length_scale: float = field(default=0.0)
     pilot: PilotGains = field(default_factory=PilotGains)
+    joint_prefix: str = ""
 
     def __post_init__(self) -> None:
         if (
@@ -208,6 +212,16 @@ class Robot:
     @property
     def wheel_names(self) -> tuple[str, ...]:
         return tuple(w.name for w in self.wheels)
+
+    @property
+    def steer_joints(self) -> tuple[str, ...]:
+        """Each wheel's steering joint as logs name it: :attr:`joint_prefix` + ``steer_joint``."""
+        return tuple(self.joint_prefix + w.steer_joint for w in self.wheels)
+
+    @property
+    def drive_joints(self) -> tuple[str, ...]:
+        """Each wheel's drive joint as logs name it: :attr:`joint_prefix` + ``drive_joint``."""
+        return tuple(self.joint_prefix + w.drive_joint for w in self.wheels)
 
     def validate(self, path: Path | None = None) -> None:
         """Raise :class:`ConfigError` with the key and the fix when the description is unusable."""
@@ -249,6 +263,13 @@ class Robot:
             )
         _check_distinct_positions(self.wheels, path)
         self.pilot.validate(self.period, path=path)
+        if not isinstance(self.joint_prefix, str) or not self.joint_prefix.isprintable():
+            raise ConfigError(
+                f'must be a string of printable characters (such as "robot1/"), got'
+                f" {self.joint_prefix!r}",
+                path=path,
+                key="joint_prefix",
+            )
 
     def with_limits(self, **overrides: float | None) -> Robot:
         """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
@@ -454,13 +475,20 @@ def _toml_text(raw: bytes, path: Path) -> str:
 
 def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     """Build a :class:`Robot` from the parsed TOML mapping (see :func:`load_robot`)."""
-    _reject_unknown(data, _ROBOT_KEYS, "", path)
+    _reject_unknown(data, (*_ROBOT_KEYS, "joint_prefix"), "", path)
     name = data.get("name", "robot")
     if not isinstance(name, str):
         raise ConfigError(f"must be a string, got {name!r}", path=path, key="name")
     period = _number(data, "period", path, required=True)
     reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
     length_scale = _number(data, "length_scale", path, required=False)
+    joint_prefix = data.get("joint_prefix", "")
+    if not isinstance(joint_prefix, str):
+        raise ConfigError(
+            f'must be a string such as "robot1/", got {joint_prefix!r}',
+            path=path,
+            key="joint_prefix",
+        )
     limits_table = _limits_table(data, path)
     pilot = _pilot_table(data, path)
     wheels = tuple(
@@ -475,6 +503,7 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
             reference_point=reference,
             length_scale=length_scale or 0.0,
             pilot=pilot,
+            joint_prefix=joint_prefix,
         )
     except ConfigError as err:
         if path is None or err.path is not None:
@@ -587,6 +616,12 @@ def robot_to_toml(robot: Robot) -> str:
         f"period = {robot.period!r}                  # s, control period T",
         f"reference_point = [{robot.reference_point[0]!r}, {robot.reference_point[1]!r}]   # m",
         f"length_scale = {robot.length_scale!r}   # m, L: weighs omega against vx, vy",
+    ]
+    if robot.joint_prefix:
+        lines.append(
+            f"joint_prefix = {_toml_str(robot.joint_prefix)}   # before every joint name below"
+        )
+    lines += [
         "",
         "[limits]                       # for every wheel unless a wheel overrides a key",
     ]

@@ -459,7 +459,7 @@ def _write_files(
     mcap_offset = -min(0, log_times[0]) if log_times else 0
     commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
     writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
-    if reader.format in ("mcap-ros2", "rosbag2"):
+    if reader.format in _ROS2_OUTPUT:
         encoding, topic, message_type = (
             "ros2",
             f"{reader.command_topic}_limited",
@@ -495,10 +495,29 @@ def _write_files(
         "start_time_ns": result.start_ns,
         "first_tick": result.first_tick,
         "commands_mcap_time_offset_ns": mcap_offset,
+        "commands_mcap": _commands_mcap(reader.format, encoding, topic, message_type),
         **(extra or {}),
         "status": "complete",
     }
     atomic_write_text(stage / "run.json", json.dumps(json_value(run_info), indent=2) + "\n")
+
+
+#: Input formats whose limited commands go into commands.mcap as ROS 2 messages.
+_ROS2_OUTPUT = ("mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1")
+#: Of those, the ones wmr-limit does not write: the output is MCAP, and run.json says so.
+_NOT_WRITTEN = {"rosbag2-sqlite3": "a rosbag2 sqlite3 bag", "ros1": "a ROS 1 bag"}
+
+
+def _commands_mcap(format: str, encoding: str, topic: str, message_type: str) -> dict[str, str]:
+    """run.json's description of commands.mcap (with a note when the input's container is
+    not what it is written in)."""
+    described = {"encoding": encoding, "topic": topic, "message_type": message_type}
+    if format in _NOT_WRITTEN:
+        described["note"] = (
+            f"the input is {_NOT_WRITTEN[format]}; commands.mcap holds the limited commands as"
+            f" ROS 2 {message_type} on {topic}, in MCAP (ros2 bag, Foxglove and rosbags read it)"
+        )
+    return described
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
