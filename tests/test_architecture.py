@@ -33,7 +33,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "package": ("__init__",),
 }
 THIRD_PARTY: dict[str, set[str]] = {
-    "base": {"numpy", "tomli"},
+    "base": {"numpy", "tomli", "tomllib"},  # tomllib: not stdlib on 3.10 (see _compat)
     "core": {"numpy", "tomli"},
     "io": {"numpy", "mcap", "mcap_ros2", "rosbags", "tomli", "yaml"},
     "engine": {"numpy"},

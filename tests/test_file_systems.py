@@ -226,7 +226,18 @@ def test_a_folder_that_cannot_be_made(tmp_path: Path, monkeypatch: pytest.Monkey
             raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
         real_mkdir(path, mode, *args, **kwargs)  # type: ignore[arg-type]
 
+    real_path_mkdir = Path.mkdir
+
+    def path_read_only(
+        self: Path, mode: int = 0o777, parents: bool = False, exist_ok: bool = False
+    ) -> None:
+        if tmp_path in self.parents:
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(self))
+        real_path_mkdir(self, mode, parents, exist_ok)
+
     monkeypatch.setattr(os, "mkdir", read_only)
+    # Python 3.10's pathlib binds os.mkdir when it is imported: patch Path.mkdir too.
+    monkeypatch.setattr(Path, "mkdir", path_read_only)
     for args in (
         ["replay", LOG, "--out", tmp_path / "a" / "b", "-q"],
         ["sample", "--out", tmp_path / "samples"],

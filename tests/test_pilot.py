@@ -247,6 +247,15 @@ CASES = [
 LOG_MODE_REDEFINED = {"violations", "steer_rate_max", "steer_accel_max", "per_wheel"}
 
 
+# The digests are of 0.1's files as numpy 2.4 computed them.  Another numpy release rounds
+# the odometry's matrix products differently in the last bit (seen: numpy 2.5 changes y,
+# yaw and slip in the ninth digit), so bytes can only be compared on the same numpy; the
+# values themselves are compared at 1e-9 on every numpy by tests/test_golden.py.
+DIGEST_NUMPY = (2, 4)
+SAME_NUMPY = tuple(int(part) for part in np.__version__.split(".")[:2]) == DIGEST_NUMPY
+
+
+@pytest.mark.skipif(not SAME_NUMPY, reason=f"0.1's digests are of numpy {DIGEST_NUMPY} output")
 @pytest.mark.parametrize(("name", "state"), CASES, ids=[f"{n}-{s}" for n, s in CASES])
 def test_the_open_loop_replay_is_version_0_1_byte_for_byte(
     name: str, state: str, tmp_path: Path

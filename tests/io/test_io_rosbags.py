@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -395,7 +396,10 @@ def test_passes_interleave_and_close_releases_the_bag(
     with pytest.raises(ValueError, match="the log is closed"):
         reader.info()
     reader.close()  # again: nothing
-    if Path("/proc/self/fd").is_dir():
+    # rosbags itself (0.11.9) keeps one handle of a sqlite3 bag after Reader.close() on
+    # Python 3.10 (seen with rosbags' Reader alone, without wmr-limit); 3.11+ release it.
+    rosbags_leaks = sys.version_info < (3, 11) and container == "sqlite3" and not compression
+    if Path("/proc/self/fd").is_dir() and not rosbags_leaks:
         target = (
             path / "bag.db3" if container == "sqlite3" and not compression else path
         ).resolve()
