@@ -285,6 +285,9 @@ INTERRUPTED = """
                 workers = multiprocessing.active_children()
                 (marks / "ready").touch()
         except KeyboardInterrupt:
+            deadline = time.monotonic() + 5  # the pool's thread may be the one reaping a worker
+            while any(w.exitcode is None for w in workers) and time.monotonic() < deadline:
+                time.sleep(0.01)
             print("interrupted", sorted(w.exitcode for w in workers))
 """
 

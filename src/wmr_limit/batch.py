@@ -40,6 +40,7 @@ import dataclasses
 import errno
 import glob
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import stat
@@ -852,15 +853,25 @@ def _in_processes(
 
 def _end_workers(workers: Collection[BaseProcess]) -> None:
     """SIGTERM, which lets a worker unwind its work, then SIGKILL for any still alive after
-    :data:`_UNWIND_S`."""
+    :data:`_UNWIND_S`; returns when every one has ended.
+
+    Waits on the processes' sentinels, not by ``join``: the pool's own thread, once it sees a
+    worker gone, joins them too, and of two threads reaping one child the loser is told "no
+    such child" and would take a dead worker for a live one.
+    """
     for worker in workers:
         worker.terminate()
     deadline = time.monotonic() + _UNWIND_S
+    running = {worker.sentinel: worker for worker in workers}
+    while running and (left := deadline - time.monotonic()) > 0:
+        ended = set(multiprocessing.connection.wait(list(running), timeout=left))
+        running = {s: worker for s, worker in running.items() if s not in ended}
+    for worker in running.values():
+        worker.kill()
+    if running:  # (an empty list would be waited on for ever)
+        multiprocessing.connection.wait(list(running))
     for worker in workers:
-        worker.join(timeout=max(0.0, deadline - time.monotonic()))
-        if worker.is_alive():
-            worker.kill()
-            worker.join()
+        worker.join()
 
 
 class _WorkerEnded(BaseException):
@@ -882,6 +893,9 @@ def _exit_worker(signum: int, frame: FrameType | None) -> NoReturn:
 
 
 def _unwind_task(signum: int, frame: FrameType | None) -> NoReturn:
+    # A second SIGTERM must not cut the unwinding short: the pool's thread sends its own to
+    # every worker once it sees one of them gone.  (SIGKILL still ends a stuck unwind.)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise _WorkerEnded
 
 
@@ -896,6 +910,7 @@ def _worker_task(work: Callable[[A], T], item: A) -> T | WmrLimitError:
         try:
             return _attempt(work, item)
         finally:
-            signal.signal(signal.SIGTERM, _exit_worker)
+            if signal.getsignal(signal.SIGTERM) is _unwind_task:
+                signal.signal(signal.SIGTERM, _exit_worker)
     except _WorkerEnded:
         _exit_worker(signal.SIGTERM, None)
