@@ -292,12 +292,26 @@ INTERRUPTED = """
 """
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_an_interrupt_ends_every_worker_at_once(tmp_path: Path, signum: int) -> None:
-    """One worker is in a task, the other idle: the interrupt must end both by the SIGTERM
-    the runner sends (exit 130, not the SIGKILL that follows 2 s later), unwinding the task."""
+STUCK_UNWIND = INTERRUPTED.replace(
+    'finally:\n            (marks / f"unwound {i}").touch()',
+    'finally:\n            (marks / f"unwound {i}").touch()\n            time.sleep(60)',
+)
+
+
+def test_a_worker_stuck_unwinding_is_killed_after_the_grace_time(tmp_path: Path) -> None:
+    """A task whose clean-up hangs gets SIGKILL after the grace time, and the interrupt ends."""
+    assert STUCK_UNWIND != INTERRUPTED
+    out, err, took = interrupt_script(tmp_path, STUCK_UNWIND, signal.SIGTERM)
+    assert out.split("\n")[0] == "interrupted [-9, 130]", (out, err)
+    assert (tmp_path / "marks" / "unwound 1").exists()
+    assert batch._UNWIND_S <= took < 30, took
+
+
+def interrupt_script(tmp_path: Path, source: str, signum: int) -> tuple[str, str, float]:
+    """Run ``source`` until its two workers are up and one is in its task, send ``signum``;
+    its stdout, stderr and the seconds from the signal to its end."""
     script = tmp_path / "script.py"
-    script.write_text(textwrap.dedent(INTERRUPTED))
+    script.write_text(textwrap.dedent(source))
     marks = tmp_path / "marks"
     marks.mkdir()
     process = subprocess.Popen(
@@ -312,11 +326,20 @@ def test_an_interrupt_ends_every_worker_at_once(tmp_path: Path, signum: int) -> 
             assert process.poll() is None and time.monotonic() < deadline, process.stderr
             time.sleep(0.01)
         process.send_signal(signum)
+        sent = time.monotonic()
         out, err = process.communicate(timeout=60)
+        return out, err, time.monotonic() - sent
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_an_interrupt_ends_every_worker_at_once(tmp_path: Path, signum: int) -> None:
+    """One worker is in a task, the other idle: the interrupt must end both by the SIGTERM
+    the runner sends (exit 130, not the SIGKILL that follows 2 s later), unwinding the task."""
+    out, err, _ = interrupt_script(tmp_path, INTERRUPTED, signum)
     assert out.split("\n")[0] == "interrupted [130, 130]", (out, err)
-    assert (marks / "unwound 1").exists()
+    assert (tmp_path / "marks" / "unwound 1").exists()
     assert "Traceback" not in err, err
