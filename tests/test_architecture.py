@@ -29,7 +29,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "engine": ("replay", "stats"),
     "outputs": ("report", "describe", "run", "samples"),
     "plotting": ("plotting",),
-    "batch": ("batch",),
+    "batch": ("batch", "urls", "fleet", "fleet_report"),
     "package": ("__init__",),
 }
 THIRD_PARTY: dict[str, set[str]] = {

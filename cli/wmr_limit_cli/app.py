@@ -34,6 +34,8 @@ from wmr_limit.report import (
 )
 from wmr_limit.robot import Robot, load_robot, paper_robot, robot_to_toml
 from wmr_limit.servo import ServoConfig, ServoKind
+from wmr_limit.stats import LogStats
+from wmr_limit.urls import location
 from wmr_limit_cli import options as opt
 from wmr_limit_cli.options import FLAGS
 
@@ -115,6 +117,32 @@ def _root(version: opt.Version = False) -> None:
     """Feasible drive commands for wheeled mobile robots with steered wheels."""
 
 
+def interactive(quiet: bool = False) -> bool:
+    """Whether to draw progress: on a terminal, not in CI, not with --quiet."""
+    return not quiet and sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def require_scheduler(scheduler: str | None) -> None:
+    """With --scheduler, check that Dask is installed (a one-line error, exit 2, if not)."""
+    if scheduler is not None:
+        from wmr_limit.fleet import require_dask
+
+        try:
+            require_dask()
+        except WmrLimitError as err:
+            raise fail(err) from err
+
+
+@contextmanager
+def batch_errors() -> Iterator[None]:
+    """An error of the whole batch (the cluster cannot be reached), as opposed to one log's,
+    which is a result: one line, exit 2."""
+    try:
+        yield
+    except WmrLimitError as err:
+        raise fail(err) from err
+
+
 @contextmanager
 def progress_bar(label: str | None) -> Iterator[Callable[[int, int], None] | None]:
     """A progress bar on stderr, fed by the callback this yields; None without a label."""
@@ -146,6 +174,7 @@ def replay(
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
     quiet: opt.Quiet = False,
 ) -> None:
     """Replay logs through the limiter and write run folders.
@@ -155,6 +184,7 @@ def replay(
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
+    require_scheduler(scheduler)
     try:
         paths = batch.find_logs(logs)
         model = resolve_robot(robot)
@@ -163,15 +193,27 @@ def replay(
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc)
             for p in paths
         ]
-        outs = batch.out_dirs(paths, out)
+        outs = batch.out_dirs(paths, None if out is None else location(out))
     except WmrLimitError as err:
         raise fail(err) from err
-    show = len(paths) == 1 and not quiet and sys.stderr.isatty() and not os.environ.get("CI")
+    show = interactive(quiet) and (len(paths) == 1 or scheduler is not None)
     errors = 0
-    with interruptible("; a run that had not finished left no output"):
-        with progress_bar(f"replay {paths[0].name}" if show else None) as tick:
-            outcomes = batch.replay_all(requests, outs, force=force, jobs=jobs, progress=tick)
-            if tick is not None:  # one log: done with its bar before its summary
+    with interruptible("; a run that had not finished left no output"), batch_errors():
+        if scheduler is None:
+            label = f"replay {paths[0].name}"
+        else:
+            label = f"replay {len(paths)} logs on {scheduler}"
+        with progress_bar(label if show else None) as tick:
+            outcomes = batch.replay_all(
+                requests,
+                outs,
+                force=force,
+                jobs=jobs,
+                progress=tick if scheduler is None else None,
+                scheduler=scheduler,
+                task_progress=tick if scheduler is not None else None,
+            )
+            if tick is not None:  # done with the bar before the summaries
                 outcomes = iter(list(outcomes))
         for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
             if isinstance(outcome, WmrLimitError):
@@ -202,15 +244,20 @@ def stats(
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
+    table: opt.Table = None,
+    report: opt.Report = None,
 ) -> None:
     """Gate on limit-violation statistics: exit 0 when every threshold holds, 1 when one fails.
 
-    Prints one row per log and a total. Exit 2 for a usage or input error.
+    Prints one row per log and a total. Exit 2 for a usage or input error. With --table and
+    --report, also the fleet report: one row per log, and a summary with the worst logs first.
 
     Example: wmr-limit stats fig9.wmr --max-limited-violations 0 --max-path-deviation 1.0 --junit stats.xml
     """
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
+    require_scheduler(scheduler)
     try:
         paths = batch.find_runs_or_logs(items)
         model = resolve_robot(robot)
@@ -223,13 +270,21 @@ def stats(
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
     errors: list[tuple[str, str]] = []
-    with interruptible():
-        for path, outcome in zip(paths, batch.stats_all(requests, jobs=jobs), strict=True):
+    in_order: list[tuple[str, LogStats | str]] = []  # for the fleet report
+    show = interactive() and scheduler is not None
+    with interruptible(), batch_errors():
+        with progress_bar(f"stats of {len(paths)} logs on {scheduler}" if show else None) as tick:
+            outcomes = batch.stats_all(requests, jobs=jobs, scheduler=scheduler, task_progress=tick)
+            if tick is not None:  # done with the bar before the table
+                outcomes = iter(list(outcomes))
+        for path, outcome in zip(paths, outcomes, strict=True):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
                 errors.append((str(path), message(outcome)))
+                in_order.append((str(path), message(outcome)))
             else:
                 rows.append((str(path), outcome, check_gates(outcome, gate)))
+                in_order.append((str(path), outcome))
     if as_json:
         typer.echo(json.dumps({label: s for label, s, _ in rows}, indent=2))
     elif as_markdown:
@@ -250,6 +305,8 @@ def stats(
             atomic_write_text(junit, junit_xml(rows, errors))
         except WmrLimitError as err:
             raise fail(err) from err
+    if table is not None or report is not None:
+        write_fleet_report(in_order, gate, table, report, quiet=as_json)
     if errors:
         raise typer.Exit(EXIT_INPUT)
     if failures:
@@ -299,6 +356,32 @@ def plot(
     typer.echo(f"wrote {target}")
 
 
+def write_fleet_report(
+    outcomes: list[tuple[str, LogStats | str]],
+    gate: Gate,
+    table: Path | None,
+    report: Path | None,
+    *,
+    quiet: bool,
+) -> None:
+    """--table and --report: write them, and say so on stderr (stdout holds the table)."""
+    from wmr_limit import fleet_report
+
+    try:
+        frame = fleet_report.stats_table(outcomes, gate)
+        written: list[Path] = []
+        if table is not None:
+            fleet_report.write_table(frame, table)
+            written.append(table)
+        if report is not None:
+            written += fleet_report.write_report(frame, report, gate=gate)
+    except WmrLimitError as err:
+        raise fail(err) from err
+    if not quiet:
+        for path in written:
+            typer.echo(f"wrote {path}", err=True)
+
+
 def parse_methods(text: str) -> list[Method]:
     """``paper,setpoint`` to methods; a usage error names any unknown one."""
     names = [name.strip() for name in text.split(",") if name.strip()]
@@ -324,6 +407,7 @@ def compare(
     state_topic: opt.StateTopic = None,
     servo: opt.Servo = ServoKind.LIMITED,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
 ) -> None:
     """Run several limiting methods on the same logs and print one table: violations,
     modified ticks, command deviation, slip, path deviation, time per tick.
@@ -335,6 +419,7 @@ def compare(
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     chosen = parse_methods(methods)
+    require_scheduler(scheduler)
     try:
         paths = batch.find_logs(logs)
         model = resolve_robot(robot)
@@ -344,8 +429,19 @@ def compare(
     requests = [LogRequest(p, model, options, cmd_topic, state_topic) for p in paths]
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
-    outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
-    with interruptible():
+    show = interactive() and scheduler is not None
+    with interruptible(), batch_errors():
+        with progress_bar(f"compare {len(paths)} logs on {scheduler}" if show else None) as tick:
+            outcomes = batch.compare_all(
+                requests,
+                chosen,
+                keep_traces=output is not None,
+                jobs=jobs,
+                scheduler=scheduler,
+                task_progress=tick,
+            )
+            if tick is not None:  # done with the bar before the table
+                outcomes = iter(list(outcomes))
         for i, (path, outcome) in enumerate(zip(paths, outcomes, strict=True)):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)

@@ -26,6 +26,9 @@ FLAGS = {
     "force": "--force",
     "strict": "--strict",
     "jobs": "--jobs",
+    "scheduler": "--scheduler",
+    "table": "--table",
+    "report": "--report",
 }
 
 
@@ -47,7 +50,8 @@ Version = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs.", show_default=False
+        help="Logs: .mcap, .csv, rosbag2 folders, globs or folders of logs; paths or URLs (s3://, gs://, https://, file://).",
+        show_default=False,
     ),
 ]
 Robot = Annotated[
@@ -116,14 +120,25 @@ Jobs = Annotated[
     ),
 ]
 
+Scheduler = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Run one task per log on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:8786), or 'local' for a cluster of this machine's cores (--jobs workers). Needs pip install 'wmr-limit[fleet]'.",
+        show_default=False,
+    ),
+]
+
 # -- replay ---------------------------------------------------------------------------------
 
 RunOut = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--out",
         "-o",
-        help="Run folder (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr).",
+        metavar="DIR",
+        help="Run folder, a path or a URL such as s3://bucket/runs (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr).",
         show_default=False,
     ),
 ]
@@ -141,7 +156,7 @@ RunsOrLogs = Annotated[
     list[str],
     typer.Argument(
         metavar="RUN_OR_LOG...",
-        help="Run folders (from replay) or logs (replayed in memory).",
+        help="Run folders (from replay) or logs (replayed in memory); paths or URLs.",
         show_default=False,
     ),
 ]
@@ -153,6 +168,24 @@ Junit = Annotated[
     Path | None,
     typer.Option(
         "--junit", help="Also write JUnit XML to FILE (one test case per log).", show_default=False
+    ),
+]
+Table = Annotated[
+    Path | None,
+    typer.Option(
+        "--table",
+        metavar="FILE",
+        help="Also write one row per log with every stats.json figure as a column: Parquet (.parquet) or CSV (.csv).",
+        show_default=False,
+    ),
+]
+Report = Annotated[
+    Path | None,
+    typer.Option(
+        "--report",
+        metavar="FILE",
+        help="Also write the fleet report: counts, worst logs first, the distribution of each figure (histograms); Markdown (.md, picture beside it) or HTML (.html).",
+        show_default=False,
     ),
 ]
 MaxInfeasibleFraction = Annotated[

@@ -21,6 +21,9 @@ What ``wmr-limit replay``, ``stats`` and ``compare`` do, as functions::
   :func:`replay_request` and :func:`replay_log`.
 * Many logs: :func:`run_parallel` runs such work over a list, in processes, results in input
   order; :func:`replay_all`, :func:`stats_all` and :func:`compare_all` are its three uses.
+  With ``scheduler`` the same work runs as one task per log on a Dask cluster instead
+  (:mod:`wmr_limit.fleet`).
+* Logs and run folders may be URLs (:class:`~wmr_limit.urls.Url`, :mod:`wmr_limit.urls`).
 
 A :class:`~wmr_limit.errors.WmrLimitError` of one log is that log's result, so one bad log
 does not stop the others.  Interrupts: while :func:`run_parallel` runs, SIGTERM raises
@@ -55,6 +58,7 @@ from typing import NoReturn, TypeVar
 
 import pandas as pd
 
+import wmr_limit.urls as urls  # (not "from wmr_limit import": that is the package)
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.base import LogReader
 from wmr_limit.methods import Method
@@ -69,6 +73,7 @@ from wmr_limit.run import (
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
+from wmr_limit.urls import Url, find_urls, location
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -96,6 +101,8 @@ A = TypeVar("A")
 T = TypeVar("T")
 Progress = Callable[[int, int], None]
 """Called with (ticks done, ticks in all) while a log is replayed."""
+TaskProgress = Callable[[int, int], None]
+"""Called with (logs done, logs in all) while a batch runs on a cluster."""
 
 LOG_SUFFIXES = (".mcap", ".csv")
 """The files :func:`find_logs` takes from a folder of logs."""
@@ -110,12 +117,14 @@ _WORKER_INTERRUPTED = 130
 # -- finding logs -----------------------------------------------------------------------------
 
 
-def find_logs(items: Iterable[str | Path]) -> list[Path]:
+def find_logs(items: Iterable[str | Path]) -> list[Path | Url]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
     one log; any other folder stands for the ``.mcap`` and ``.csv`` files in it, in name order
-    (not recursive).  A path that does not exist is passed on: opening it says so.
+    (not recursive).  A path that does not exist is passed on: opening it says so.  A URL
+    (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
+    (:func:`wmr_limit.urls.find_urls`); a ``file://`` URL is the local path it names.
 
     Raises:
         LogReadError: a pattern matches nothing, or a folder holds no log.
@@ -123,15 +132,20 @@ def find_logs(items: Iterable[str | Path]) -> list[Path]:
     return _expand(items, keep_runs=False)
 
 
-def find_runs_or_logs(items: Iterable[str | Path]) -> list[Path]:
+def find_runs_or_logs(items: Iterable[str | Path]) -> list[Path | Url]:
     """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given or matched by a
     pattern, stays as it is: what ``wmr-limit stats`` reads."""
     return _expand(items, keep_runs=True)
 
 
-def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path]:
-    paths: list[Path] = []
-    for item in map(str, items):
+def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path | Url]:
+    paths: list[Path | Url] = []
+    for given in items:
+        place = location(given)
+        if isinstance(place, Url):
+            paths += find_urls(place, keep_runs=keep_runs)
+            continue
+        item = str(place)
         matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]
         if not matches:
             raise LogReadError("no file matches this pattern", path=item)
@@ -155,33 +169,33 @@ def _logs_in(folder: Path) -> list[Path]:
 # -- naming and preparing run folders ---------------------------------------------------------
 
 
-def default_out_dir(log: Path) -> Path:
+def default_out_dir(log: Path | Url) -> Path:
     """``<log stem>.wmr`` in the current folder (a rosbag2 folder: ``<folder name>.wmr``)."""
-    stem = log.name if log.is_dir() else log.stem
+    stem = log.stem if isinstance(log, Url) else log.name if log.is_dir() else log.stem
     return Path(f"{stem}.wmr")
 
 
-def out_dirs(logs: Sequence[Path], out: Path | None = None) -> list[Path]:
+def out_dirs(logs: Sequence[Path | Url], out: Path | Url | None = None) -> list[Path | Url]:
     """The run folder of each log.
 
     Each log gets :func:`default_out_dir`, or ``<name>.wmr`` when another log of ``logs``
     shares its stem (``fig9.mcap`` and ``fig9.csv``: ``fig9.mcap.wmr`` and ``fig9.csv.wmr``).
     They are in the current folder without ``out``, and in ``out`` with several logs; one log
-    with ``out`` goes into ``out`` itself.
+    with ``out`` goes into ``out`` itself.  ``out`` may be a URL (:class:`~wmr_limit.urls.Url`).
 
     Raises:
         OutputError: two logs would get the same folder (the same name in two folders, or one
             log given twice).
     """
-    names = [default_out_dir(log) for log in logs]
-    stems = Counter(names)
-    names = [
+    defaults = [default_out_dir(log) for log in logs]
+    stems = Counter(defaults)
+    names: list[Path | Url] = [
         Path(f"{log.name}.wmr") if stems[name] > 1 else name
-        for log, name in zip(logs, names, strict=True)
+        for log, name in zip(logs, defaults, strict=True)
     ]
     if out is not None:
         names = [out] if len(logs) == 1 else [out / name for name in names]
-    first: dict[Path, Path] = {}
+    first: dict[Path | Url, Path | Url] = {}
     for log, folder in zip(logs, names, strict=True):
         if folder in first and first[folder] == log:
             raise OutputError(f"{log}: given twice; give each log once")
@@ -240,7 +254,8 @@ class LogRequest:
     """One log to replay, with everything needed to open it (picklable, for worker processes).
 
     Attributes:
-        log: the log file or rosbag2 folder (or, for :func:`load_or_replay_stats`, a run folder).
+        log: the log file or rosbag2 folder (or, for :func:`load_or_replay_stats`, a run
+            folder), a path or a URL (fetched by the process that works on it).
         robot: the robot.
         options: how to replay it.
         cmd_topic: the command topic (None: the format's default).
@@ -249,7 +264,7 @@ class LogRequest:
         validate_crc: check MCAP chunk CRCs; a mismatch is an error.
     """
 
-    log: Path
+    log: Path | Url
     robot: Robot
     options: ReplayOptions
     cmd_topic: str | None = None
@@ -303,10 +318,17 @@ def replay_request(
 
 
 def replay_to_folder(
-    request: LogRequest, out: Path, *, force: bool = False, progress: Progress | None = None
+    request: LogRequest,
+    out: Path | Url,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
 ) -> LogStats:
     """Replay one log and write its run folder ``out`` (:func:`prepare_out_dir`,
-    :func:`~wmr_limit.run.write_run`); the statistics."""
+    :func:`~wmr_limit.run.write_run`); the statistics.  A log or ``out`` by URL:
+    :func:`wmr_limit.urls.replay_to_folder`."""
+    if isinstance(request.log, Url) or isinstance(out, Url):
+        return urls.replay_to_folder(request, out, force=force, progress=progress)
     prepare_out_dir(out, [request.log], force=force)
     reader, result, stats = replay_request(request, progress=progress)
     write_run(out, request.log, reader, result, stats)
@@ -320,6 +342,8 @@ def load_or_replay_stats(request: LogRequest) -> LogStats:
     Raises:
         LogReadError: an incomplete run folder, or a log that cannot be read.
     """
+    if isinstance(request.log, Url):
+        return urls.load_or_replay_stats(request)
     if is_run_folder(request.log):
         return load_run(request.log).stats
     return replay_request(request)[2]
@@ -344,6 +368,8 @@ def compare_methods(
     request: LogRequest, methods: Sequence[Method], *, keep_traces: bool = False
 ) -> list[MethodRun]:
     """Replay one log with each method in turn (``request.options`` otherwise)."""
+    if isinstance(request.log, Url):
+        return urls.compare_methods(request, methods, keep_traces=keep_traces)
     runs = []
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
@@ -357,35 +383,56 @@ def compare_methods(
 
 def replay_all(
     requests: Sequence[LogRequest],
-    outs: Sequence[Path],
+    outs: Sequence[Path | Url],
     *,
     force: bool = False,
     jobs: int | None = None,
     progress: Progress | None = None,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`replay_to_folder` of each request into the folder of ``outs`` at its index
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
-    ``progress`` is for a single request only (several run in other processes).
+    ``progress`` is for a single request only, without ``scheduler`` (several run in other
+    processes); ``scheduler`` and ``task_progress`` are :func:`run_parallel`'s.
     """
-    if progress is not None and len(requests) > 1:
-        raise ValueError("progress is reported for a single request only")
+    if progress is not None and (len(requests) > 1 or scheduler is not None):
+        raise ValueError("progress is reported for a single request only, in this process")
     work = partial(_replay_pair, force=force, progress=progress)
     pairs = list(zip(requests, outs, strict=True))
-    return run_parallel(work, pairs, jobs=jobs, label=lambda pair: pair[0].log)
+    return run_parallel(
+        work,
+        pairs,
+        jobs=jobs,
+        label=lambda pair: pair[0].log,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
 def _replay_pair(
-    pair: tuple[LogRequest, Path], *, force: bool, progress: Progress | None
+    pair: tuple[LogRequest, Path | Url], *, force: bool, progress: Progress | None
 ) -> LogStats:
     return replay_to_folder(*pair, force=force, progress=progress)
 
 
 def stats_all(
-    requests: Sequence[LogRequest], *, jobs: int | None = None
+    requests: Sequence[LogRequest],
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`load_or_replay_stats` of each request, through :func:`run_parallel`."""
-    return run_parallel(load_or_replay_stats, requests, jobs=jobs, label=_log_of)
+    return run_parallel(
+        load_or_replay_stats,
+        requests,
+        jobs=jobs,
+        label=_log_of,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
 def compare_all(
@@ -394,13 +441,22 @@ def compare_all(
     *,
     keep_traces: bool = False,
     jobs: int | None = None,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[list[MethodRun] | WmrLimitError]:
     """:func:`compare_methods` of each request, through :func:`run_parallel`."""
     work = partial(compare_methods, methods=tuple(methods), keep_traces=keep_traces)
-    return run_parallel(work, requests, jobs=jobs, label=_log_of)
+    return run_parallel(
+        work,
+        requests,
+        jobs=jobs,
+        label=_log_of,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
-def _log_of(request: LogRequest) -> Path:
+def _log_of(request: LogRequest) -> Path | Url:
     return request.log
 
 
@@ -410,6 +466,8 @@ def run_parallel(
     *,
     jobs: int | None = None,
     label: Callable[[A], object] = str,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[T | WmrLimitError]:
     """``work(item)`` for every item in ``jobs`` processes (default: one per CPU); each
     result, or the :class:`~wmr_limit.errors.WmrLimitError` it raised, in input order as soon
@@ -426,8 +484,20 @@ def run_parallel(
     and for the items not finished with it.  Limit: one that dies while it passes a large
     result back can leave the pool waiting for ever (ProcessPoolExecutor, Python 3.11); an
     interrupt still ends the wait.
+
+    With ``scheduler`` (a Dask scheduler's address, or ``"local"``) the work runs as one task
+    per item on that cluster instead, with the same guarantees
+    (:func:`wmr_limit.fleet.run_on_cluster`: ``jobs`` is then the size of a local cluster),
+    and ``task_progress`` is called with (items done, items in all) as tasks finish.
     """
     with _sigterm_as_interrupt():
+        if scheduler is not None:
+            from wmr_limit.fleet import run_on_cluster  # imports Dask: only when asked for
+
+            yield from run_on_cluster(
+                work, items, scheduler=scheduler, jobs=jobs, label=label, progress=task_progress
+            )
+            return
         workers = min(len(items), (os.cpu_count() or 1) if jobs is None else jobs)
         if workers <= 1:
             for item in items:

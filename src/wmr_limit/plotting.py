@@ -780,3 +780,59 @@ def save_figure(fig: Figure, path: Path) -> None:
             )
     except OSError as err:
         raise OutputError(f"{path}: cannot write figure: {err}") from err
+
+
+def fleet_histograms(
+    figures: Sequence[tuple[str, Sequence[float], float | None]],
+    *,
+    title: str | None = None,
+    bins: int = 30,
+) -> Figure:
+    """The distribution over a fleet's logs of each figure, one histogram each.
+
+    Args:
+        figures: (label with unit, one value per log, threshold or None) for each figure;
+            non-finite values are left out (and counted in the axes title).
+        title: the figure's title.
+        bins: bins per histogram (fewer when a figure has fewer distinct values).
+
+    Returns:
+        A figure with one axes per figure (gid ``hist:<label>``, x the figure, y the number
+        of logs) and, where a threshold is given, a dashed vertical line at it (gid
+        ``threshold``), red when some log is beyond it.
+    """
+    if not figures:
+        raise ValueError("fleet_histograms needs at least one figure")
+    columns = 3 if len(figures) > 4 else len(figures)
+    rows = math.ceil(len(figures) / columns)
+    fig = Figure(figsize=(4.2 * columns, 2.7 * rows + 0.6), layout="constrained")
+    grid = fig.subplots(rows, columns, squeeze=False)
+    for ax, (label, values, threshold) in zip(grid.flat, figures, strict=False):
+        data = np.asarray(values, dtype=np.float64)
+        finite = data[np.isfinite(data)]
+        ax.set_gid(f"hist:{label}")
+        left_out = data.size - finite.size
+        ax.set_title(label + (f"  ({left_out} without a value)" if left_out else ""), fontsize=9)
+        if finite.size:
+            distinct = np.unique(finite).size
+            ax.hist(finite, bins=max(1, min(bins, distinct)), color="tab:blue", alpha=0.8)
+        if threshold is not None:
+            beyond = bool(finite.size) and bool(np.any(finite > threshold))
+            ax.axvline(
+                threshold,
+                color="tab:red" if beyond else "black",
+                linestyle="--",
+                linewidth=1.2,
+                gid="threshold",
+            )
+        ax.set_ylabel("logs", fontsize=8)
+        ax.tick_params(labelsize=8)
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    for ax in list(grid.flat)[len(figures) :]:
+        ax.set_visible(False)
+    count = max(len(values) for _, values, _ in figures)
+    fig.suptitle(title or f"{count} logs")
+    return fig
+
+
+__all__ += ["fleet_histograms"]
