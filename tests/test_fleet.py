@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -201,6 +202,39 @@ def test_a_worker_that_dies_is_an_error_for_its_log_only(tmp_path: Path) -> None
     assert str(outcomes[2]).startswith("log2: every worker that ran this log died")
 
 
+def test_the_workers_fetch_logs_by_url_themselves() -> None:
+    """On a cluster of threads in this process (the in-memory store is per process), the
+    statistics of logs by URL are those of the local files."""
+    fsspec = pytest.importorskip("fsspec")
+    from wmr_limit.batch import LogRequest
+    from wmr_limit.replay import ReplayOptions
+    from wmr_limit.robot import paper_robot
+    from wmr_limit.urls import Url
+
+    memory = fsspec.filesystem("memory")
+    for log in LOGS:
+        memory.put_file(str(log), f"/fleet-test/bags/{log.name}")
+    try:
+        urls = [Url(f"memory://fleet-test/bags/{log.name}") for log in LOGS]
+        with LocalCluster(
+            n_workers=1,
+            threads_per_worker=2,
+            processes=False,
+            dashboard_address=":0",
+            silence_logs=logging.CRITICAL,
+        ) as cluster:
+            remote = list(
+                batch.stats_all(
+                    [LogRequest(u, paper_robot(), ReplayOptions()) for u in urls],
+                    scheduler=cluster.scheduler_address,
+                )
+            )
+        local = list(batch.stats_all([LogRequest(p, paper_robot(), ReplayOptions()) for p in LOGS]))
+        assert [timeless(dict(s)) for s in remote] == [timeless(dict(s)) for s in local]
+    finally:
+        memory.rm("/fleet-test", recursive=True)
+
+
 def test_the_cluster_must_run_the_same_wmr_limit(
     scheduler: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -246,6 +280,20 @@ def test_a_cluster_run_writes_the_stats_json_of_a_local_run(tmp_path: Path) -> N
     for path in LOGS:  # the summaries, in input order
         assert f"{path}: 580 ticks" in result.stdout
     assert result.stdout.index(str(LOGS[0])) < result.stdout.index(str(LOGS[2]))
+
+
+def test_relative_paths_mean_this_folder_not_the_workers_folder(
+    scheduler: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The workers started in another folder; the log and its run folder are found here."""
+    (tmp_path / "bags").mkdir()
+    shutil.copy(LOGS[2], tmp_path / "bags" / "drive.csv")
+    monkeypatch.chdir(tmp_path)
+    result = invoke("replay", "bags/drive.csv", "--scheduler", scheduler)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("bags/drive.csv: 580 ticks")  # labelled as given
+    assert sorted(p.name for p in (tmp_path / "drive.wmr").iterdir()) == sorted(OUTPUT_FILES)
+    assert not (ROOT / "drive.wmr").exists()
 
 
 def test_each_failing_log_is_its_own_error_line_and_test_case(

@@ -395,11 +395,15 @@ def replay_all(
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
     ``progress`` is for a single request only, without ``scheduler`` (several run in other
-    processes); ``scheduler`` and ``task_progress`` are :func:`run_parallel`'s.
+    processes); ``scheduler`` and ``task_progress`` are :func:`run_parallel`'s.  With a
+    scheduler, paths are made absolute (a worker's current folder is not this one): they must
+    name the same files on every worker.
     """
     if progress is not None and (len(requests) > 1 or scheduler is not None):
         raise ValueError("progress is reported for a single request only, in this process")
     work = partial(_replay_pair, force=force, progress=progress)
+    if scheduler is not None:
+        requests, outs = _on_a_cluster(requests), [_absolute(out) for out in outs]
     pairs = list(zip(requests, outs, strict=True))
     return run_parallel(
         work,
@@ -427,7 +431,7 @@ def stats_all(
     """:func:`load_or_replay_stats` of each request, through :func:`run_parallel`."""
     return run_parallel(
         load_or_replay_stats,
-        requests,
+        requests if scheduler is None else _on_a_cluster(requests),
         jobs=jobs,
         label=_log_of,
         scheduler=scheduler,
@@ -448,12 +452,21 @@ def compare_all(
     work = partial(compare_methods, methods=tuple(methods), keep_traces=keep_traces)
     return run_parallel(
         work,
-        requests,
+        requests if scheduler is None else _on_a_cluster(requests),
         jobs=jobs,
         label=_log_of,
         scheduler=scheduler,
         task_progress=task_progress,
     )
+
+
+def _on_a_cluster(requests: Sequence[LogRequest]) -> list[LogRequest]:
+    """The requests with absolute paths: a worker's current folder is not this one."""
+    return [dataclasses.replace(r, log=_absolute(r.log)) for r in requests]
+
+
+def _absolute(place: Path | Url) -> Path | Url:
+    return place if isinstance(place, Url) else place.absolute()
 
 
 def _log_of(request: LogRequest) -> Path | Url:

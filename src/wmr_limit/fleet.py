@@ -126,7 +126,7 @@ def run_on_cluster(
         )
         done = _Done(len(items), progress)
         try:
-            for future in futures:
+            for future in futures if progress is not None else ():
                 assert future is not None
                 future.add_done_callback(done.one)
             for i, item in enumerate(items):

@@ -801,6 +801,8 @@ def fleet_histograms(
         of logs) and, where a threshold is given, a dashed vertical line at it (gid
         ``threshold``), red when some log is beyond it.
     """
+    from matplotlib.ticker import MaxNLocator
+
     if not figures:
         raise ValueError("fleet_histograms needs at least one figure")
     columns = 3 if len(figures) > 4 else len(figures)
@@ -814,8 +816,13 @@ def fleet_histograms(
         left_out = data.size - finite.size
         ax.set_title(label + (f"  ({left_out} without a value)" if left_out else ""), fontsize=9)
         if finite.size:
-            distinct = np.unique(finite).size
-            ax.hist(finite, bins=max(1, min(bins, distinct)), color="tab:blue", alpha=0.8)
+            low, high = float(finite.min()), float(finite.max())
+            if high - low <= 1e-9 * max(abs(low), abs(high)):  # one value, up to rounding
+                half = 0.05 * abs(low) if low else 0.5
+                ax.hist(finite, bins=1, range=(low - half, low + half), color="tab:blue", alpha=0.8)
+            else:
+                distinct = np.unique(finite).size
+                ax.hist(finite, bins=min(bins, distinct), color="tab:blue", alpha=0.8)
         if threshold is not None:
             beyond = bool(finite.size) and bool(np.any(finite > threshold))
             ax.axvline(
@@ -826,6 +833,8 @@ def fleet_histograms(
                 gid="threshold",
             )
         ax.set_ylabel("logs", fontsize=8)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.ticklabel_format(axis="x", useOffset=False)
         ax.tick_params(labelsize=8)
         ax.grid(True, linewidth=0.4, alpha=0.5)
     for ax in list(grid.flat)[len(figures) :]:
