@@ -43,6 +43,7 @@ THIRD_PARTY: dict[str, set[str]] = {
     "package": {"numpy"},
 }
 RANK = {layer: i for i, layer in enumerate(LAYERS)}
+TYPING_ONLY = {"_typeshed"}  # type checkers' stubs, imported under TYPE_CHECKING
 
 
 def _modules() -> dict[str, Path]:
@@ -92,7 +93,8 @@ def _violations(module: str, path: Path) -> list[str]:
         if top == "wmr_limit_cli":
             problems.append(f"{where}: the library never imports the CLI")
         elif top != "wmr_limit":
-            if top not in sys.stdlib_module_names and top not in THIRD_PARTY[layer]:
+            known = top in sys.stdlib_module_names or top in TYPING_ONLY
+            if not known and top not in THIRD_PARTY[layer]:
                 problems.append(f"{where} (not for {layer})")
         elif imported == "wmr_limit" and names == ("__version__",):
             continue  # the version string, set in the package's __init__

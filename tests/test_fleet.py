@@ -106,6 +106,7 @@ def _die_on_two(number: int) -> int:
 # -- the back end ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_results_come_in_input_order_as_values_and_errors(scheduler: str) -> None:
     items = [(0, 0.6), (1, 0.0), (2, 0.3), (3, 0.0)]
     assert list(batch.run_parallel(_echo, items, scheduler=scheduler)) == [0, 1, 2, 3]
@@ -120,11 +121,13 @@ def test_results_come_in_input_order_as_values_and_errors(scheduler: str) -> Non
     assert isinstance(outcomes[1], LogReadError)  # the library's error, as it was raised
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_a_bug_in_the_work_propagates_as_it_does_locally(scheduler: str) -> None:
     with pytest.raises(ZeroDivisionError, match="a bug"):
         list(batch.run_parallel(_bug, range(3), scheduler=scheduler))
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_progress_counts_tasks_done_up_to_all_of_them(scheduler: str) -> None:
     calls: list[tuple[int, int]] = []
     items = [(i, 0.3) for i in range(6)]
@@ -140,6 +143,7 @@ def test_progress_counts_tasks_done_up_to_all_of_them(scheduler: str) -> None:
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_an_interrupt_stops_running_tasks_and_starts_no_more(
     scheduler: str, tmp_path: Path
 ) -> None:
@@ -171,6 +175,7 @@ def test_an_interrupt_stops_running_tasks_and_starts_no_more(
     assert list(batch.run_parallel(_echo, [(5, 0.0)], scheduler=scheduler)) == [5]
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_a_worker_that_dies_is_an_error_for_its_log_only(tmp_path: Path) -> None:
     import dask
 
@@ -235,6 +240,7 @@ def test_the_workers_fetch_logs_by_url_themselves() -> None:
         memory.rm("/fleet-test", recursive=True)
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_the_cluster_must_run_the_same_wmr_limit(
     scheduler: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -253,8 +259,8 @@ def test_an_unreachable_scheduler_is_one_line(monkeypatch: pytest.MonkeyPatch) -
     )
 
 
-def test_jobs_with_a_remote_scheduler_is_a_usage_error(scheduler: str) -> None:
-    result = invoke("stats", LOGS[0], "--scheduler", scheduler, "--jobs", "2")
+def test_jobs_with_a_remote_scheduler_is_a_usage_error() -> None:
+    result = invoke("stats", LOGS[0], "--scheduler", "tcp://127.0.0.1:9", "--jobs", "2")
     assert result.exit_code == 2
     assert "--jobs sets the processes of this machine" in result.stderr
 
@@ -262,6 +268,7 @@ def test_jobs_with_a_remote_scheduler_is_a_usage_error(scheduler: str) -> None:
 # -- the command line ------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_a_cluster_run_writes_the_stats_json_of_a_local_run(tmp_path: Path) -> None:
     """--scheduler local: every run folder's stats.json is the local run's, timings aside."""
     on_cluster, local = tmp_path / "cluster", tmp_path / "local"
@@ -282,6 +289,7 @@ def test_a_cluster_run_writes_the_stats_json_of_a_local_run(tmp_path: Path) -> N
     assert result.stdout.index(str(LOGS[0])) < result.stdout.index(str(LOGS[2]))
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_relative_paths_mean_this_folder_not_the_workers_folder(
     scheduler: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -296,6 +304,7 @@ def test_relative_paths_mean_this_folder_not_the_workers_folder(
     assert not (ROOT / "drive.wmr").exists()
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_each_failing_log_is_its_own_error_line_and_test_case(
     scheduler: str, tmp_path: Path
 ) -> None:
@@ -315,6 +324,7 @@ def test_each_failing_log_is_its_own_error_line_and_test_case(
     assert report.count("<error message=") == 2
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_compare_on_a_cluster_is_compare_here(scheduler: str) -> None:
     args = ("compare", LOGS[0], "--methods", "paper,none", "--json")
     on_cluster = json.loads(invoke(*args, "--scheduler", scheduler).stdout)
@@ -324,6 +334,7 @@ def test_compare_on_a_cluster_is_compare_here(scheduler: str) -> None:
     }
 
 
+@pytest.mark.slow  # starts a cluster of worker processes
 def test_progress_is_drawn_on_a_terminal_only(
     scheduler: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:

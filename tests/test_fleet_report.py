@@ -110,6 +110,8 @@ def test_rows_keep_the_order_and_say_ok_fail_or_error(sample_stats: LogStats) ->
 def test_the_table_reads_back_as_written(
     sample_stats: LogStats, tmp_path: Path, suffix: str
 ) -> None:
+    if suffix == ".parquet":
+        pytest.importorskip("pyarrow", reason="the fleet extra (pip install 'wmr-limit[fleet]')")
     table = stats_table([("a", sample_stats), ("b", "b: broken")])
     path = tmp_path / f"fleet{suffix}"
     write_table(table, path)

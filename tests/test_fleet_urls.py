@@ -137,7 +137,9 @@ def test_find_urls_says_what_matched_nothing(bucket: str) -> None:
     with pytest.raises(WmrLimitError, match=r"/nothing\*\.mcap: no file matches this pattern"):
         batch.find_logs([f"{bucket}/nothing*.mcap"])
     memory().pipe(f"/{bucket.removeprefix('memory://')}/empty/readme.txt", b"")
-    with pytest.raises(WmrLimitError, match=r"/empty: folder has no \.mcap or \.csv logs"):
+    with pytest.raises(
+        WmrLimitError, match=r"/empty: folder has no logs \(\.mcap, \.csv, \.wpilog\)"
+    ):
         batch.find_logs([f"{bucket}/empty"])
 
 
@@ -182,6 +184,24 @@ def test_a_run_written_to_a_url_is_the_run_written_locally(bucket: str, tmp_path
         assert [drop(line, timing) for line in trace] == [
             drop(line, timing) for line in local_trace
         ]
+
+
+def test_a_wpilog_run_by_url_publishes_its_commands_wpilog_too(bucket: str, tmp_path: Path) -> None:
+    from wmr_limit.io.wpilog_writer import write_log_wpilog
+    from wmr_limit.samples import fig9_log
+
+    log = tmp_path / "drive.wpilog"
+    write_log_wpilog(log, paper_robot(), *fig9_log())
+    root = bucket.removeprefix("memory://")
+    memory().put_file(str(log), f"/{root}/bags/drive.wpilog")
+    out = Url(f"{bucket}/runs/drive.wmr")
+    batch.replay_to_folder(request(Url(f"{bucket}/bags/drive.wpilog")), out)
+    names = sorted(Path(p).name for p in memory().ls(f"/{root}/runs/drive.wmr", detail=False))
+    assert names == sorted([*OUTPUT_FILES, "commands.wpilog"])
+    batch.replay_to_folder(request(Url(f"{bucket}/bags/drive.wpilog")), out, force=True)
+    assert (
+        sorted(Path(p).name for p in memory().ls(f"/{root}/runs/drive.wmr", detail=False)) == names
+    )
 
 
 def test_a_log_by_url_can_go_to_a_local_run_folder(bucket: str, tmp_path: Path) -> None:
@@ -269,7 +289,7 @@ def test_errors_about_a_fetched_log_name_its_url(bucket: str) -> None:
     messages = [str(o) for o in outcomes]
     assert all(isinstance(o, WmrLimitError) for o in outcomes), messages
     assert messages[0].startswith(f"{urls[0]}: the file is empty")
-    assert messages[1].startswith(f"{urls[1]}: line 1: text, but not a CSV log")
+    assert messages[1].startswith(f"{urls[1]}: line 1: ")  # what the CSV reader says
     assert messages[2] == f"{urls[2]}: no such file or folder; check the URL"
     assert not any("wmr-limit-fetch" in m for m in messages)
 

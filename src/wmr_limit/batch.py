@@ -56,23 +56,23 @@ from pathlib import Path
 from types import FrameType
 from typing import NoReturn, TypeVar
 
-import pandas as pd
-
 import wmr_limit.urls as urls  # (not "from wmr_limit import": that is the package)
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.base import LogReader
+from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
+    OPTIONAL_OUTPUT_FILES,
     OUTPUT_FILES,
     STAGING_PREFIX,
     is_run_folder,
     load_run,
-    trace_frame,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
+from wmr_limit.trace import Trace
 from wmr_limit.urls import Url, find_urls, location
 
 __all__ = [
@@ -104,7 +104,7 @@ Progress = Callable[[int, int], None]
 TaskProgress = Callable[[int, int], None]
 """Called with (logs done, logs in all) while a batch runs on a cluster."""
 
-LOG_SUFFIXES = (".mcap", ".csv")
+LOG_SUFFIXES = (".mcap", ".csv", ".wpilog")
 """The files :func:`find_logs` takes from a folder of logs."""
 
 _UNWIND_S = 2.0
@@ -121,9 +121,9 @@ def find_logs(items: Iterable[str | Path]) -> list[Path | Url]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
-    one log; any other folder stands for the ``.mcap`` and ``.csv`` files in it, in name order
-    (not recursive).  A path that does not exist is passed on: opening it says so.  A URL
-    (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
+    one log; any other folder stands for the ``.mcap``, ``.csv`` and ``.wpilog`` files in it, in
+    name order (not recursive).  A path that does not exist is passed on: opening it says so.
+    A URL (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
     (:func:`wmr_limit.urls.find_urls`); a ``file://`` URL is the local path it names.
 
     Raises:
@@ -143,7 +143,7 @@ def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path | Url]
     for given in items:
         place = location(given)
         if isinstance(place, Url):
-            paths += find_urls(place, keep_runs=keep_runs)
+            paths += find_urls(place, keep_runs=keep_runs, suffixes=LOG_SUFFIXES)
             continue
         item = str(place)
         matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]
@@ -222,7 +222,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
             raise OutputError(
                 f"{out}: the output folder is the input or inside it; choose another `out`"
             )
-        for name in OUTPUT_FILES:
+        for name in (*OPTIONAL_OUTPUT_FILES, *OUTPUT_FILES):
             if (target / name) == source:
                 raise OutputError(
                     f"{out}: writing {name} would overwrite the input {log}; choose another `out`"
@@ -236,7 +236,7 @@ def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
                 " or choose another `out`"
             )
         # run.json first: stopped half-way, the folder is plainly an incomplete run.
-        for name in reversed(OUTPUT_FILES):
+        for name in (*reversed(OUTPUT_FILES), *OPTIONAL_OUTPUT_FILES):
             (out / name).unlink(missing_ok=True)
         for stale in out.glob(f"{STAGING_PREFIX}*"):
             shutil.rmtree(stale, ignore_errors=True)
@@ -262,6 +262,7 @@ class LogRequest:
         state_topic: the wheel-state topic (None: the format's default).
         strict: a log that needed recovery (truncated, mended) is an error.
         validate_crc: check MCAP chunk CRCs; a mismatch is an error.
+        csv_options: a CSV log's column map and time unit (None: wmr-limit's own columns).
     """
 
     log: Path | Url
@@ -271,10 +272,12 @@ class LogRequest:
     state_topic: str | None = None
     strict: bool = False
     validate_crc: bool = False
+    csv_options: CsvOptions | None = None
 
 
 def open_request(request: LogRequest) -> LogReader:
-    """Open the request's log (:func:`wmr_limit.io.detect.open_log`)."""
+    """Open the request's log (:func:`wmr_limit.io.detect.open_log`); close the reader
+    (``with open_request(request) as log:``)."""
     from wmr_limit.io.detect import open_log
 
     return open_log(
@@ -284,6 +287,7 @@ def open_request(request: LogRequest) -> LogReader:
         state_topic=request.state_topic,
         strict=request.strict,
         validate_crc=request.validate_crc,
+        csv_options=request.csv_options,
     )
 
 
@@ -302,13 +306,14 @@ def replay_log(
 def replay_request(
     request: LogRequest, *, progress: Progress | None = None
 ) -> tuple[LogReader, ReplayResult, LogStats]:
-    """Open and replay one log in memory; the reader, the trace and the statistics.
+    """Open and replay one log in memory; the reader (closed: its attributes describe the
+    input), the trace and the statistics.
 
     Raises:
         LogReadError: also when ``request.strict`` is set and the log needed recovery.
     """
-    reader = open_request(request)
-    result, stats = replay_log(reader, request.robot, request.options, progress=progress)
+    with open_request(request) as reader:
+        result, stats = replay_log(reader, request.robot, request.options, progress=progress)
     if request.strict and reader.warnings:
         raise LogReadError(
             f"{reader.warnings[0]} (and `strict` is set; drop it to accept the recovery)",
@@ -356,12 +361,12 @@ class MethodRun:
     Attributes:
         method: the method.
         stats: its statistics (:func:`wmr_limit.stats.compute_stats`).
-        trace: its trace, columns as in ``trace.csv``; None unless asked for.
+        trace: its trace; None unless asked for.
     """
 
     method: Method
     stats: LogStats
-    trace: pd.DataFrame | None = None
+    trace: Trace | None = None
 
 
 def compare_methods(
@@ -374,7 +379,7 @@ def compare_methods(
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
         _, result, stats = replay_request(dataclasses.replace(request, options=options))
-        runs.append(MethodRun(method, stats, trace_frame(result.trace) if keep_traces else None))
+        runs.append(MethodRun(method, stats, result.trace if keep_traces else None))
     return runs
 
 

@@ -133,7 +133,8 @@ def stats_table(outcomes: Sequence[Outcome], gate: Gate | None = None) -> pd.Dat
         if str(name).startswith(_COUNTED):
             table.loc[with_stats, name] = table.loc[with_stats, name].fillna(0)
     figures = [c for c in table.columns if c not in _LEADING]
-    return table[[*_LEADING, *figures]]
+    ordered: pd.DataFrame = table[[*_LEADING, *figures]]
+    return ordered
 
 
 def write_table(table: pd.DataFrame, path: Path) -> None:
@@ -171,7 +172,8 @@ def worst_first(table: pd.DataFrame) -> pd.DataFrame:
         column = table[name] if name in table else pd.Series(np.nan, index=table.index)
         keys[f"k{i}"] = -pd.to_numeric(column, errors="coerce").fillna(-math.inf)
     order = keys.sort_values(list(keys.columns), kind="stable").index
-    return table.loc[order]
+    worst: pd.DataFrame = table.loc[order]
+    return worst
 
 
 def _number(value: Any, digits: int = 3) -> str:

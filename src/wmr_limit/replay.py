@@ -64,7 +64,7 @@ FloatArray = NDArray[np.float64]
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.
-class StateSource(str, Enum):  # noqa: UP042
+class StateSource(str, Enum):
     """The wheel state the limiter sees: ``sim`` (closed loop, the servo model's) or ``log``
     (the measured states, open loop)."""
 
@@ -325,7 +325,7 @@ def _hold(times: FloatArray, ticks: FloatArray) -> NDArray[np.intp]:
 
 def _forward_fill(values: FloatArray) -> FloatArray:
     """Fill NaN with the last finite value above it, per column; leading NaN with the first."""
-    out = values.copy()
+    out: FloatArray = values.copy()
     for column in range(out.shape[1]):
         col = out[:, column]
         valid = np.isfinite(col)
@@ -407,14 +407,15 @@ def replay(
 def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str) -> None:
     if data.command_times.size == 0:
         raise LogReadError(
-            "no desired commands found; check the command topic (--cmd-topic) or the vx, vy,"
+            "no desired commands found; check the command topic (`cmd_topic`) or the vx, vy,"
             " omega columns",
             path=source,
         )
     if options.state_source == "log" and data.state_times.size == 0:
         raise LogReadError(
-            "--state log needs measured wheel states, and this log has none; use --state sim"
-            " or check the state topic (--state-topic)",
+            "`state_source` log needs measured wheel states, and this log has none; use"
+            " `state_source` sim"
+            " or check the state topic (`state_topic`)",
             path=source,
         )
 

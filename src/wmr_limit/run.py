@@ -3,7 +3,9 @@
 A run folder holds
 
 * ``commands.csv`` and ``commands.mcap``: the optimized commands (MCAP in the input's
-  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics);
+  encoding, plus the ``/wmr/limiter`` JSON channel of per-tick diagnostics); for a
+  ``.wpilog`` input also ``commands.wpilog``
+  (:func:`~wmr_limit.io.wpilog_writer.write_commands_wpilog`);
 * ``trace.csv``: one row per tick, the columns of :class:`~wmr_limit.trace.Trace`;
 * ``stats.json``: :func:`wmr_limit.stats.compute_stats`;
 * ``run.json``: tool version, input path and SHA-256, the resolved robot, the options, and
@@ -26,7 +28,6 @@ import shutil
 import signal
 import tempfile
 import threading
-import tomllib
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -37,8 +38,9 @@ import numpy as np
 import pandas as pd
 
 from wmr_limit import __version__
+from wmr_limit._compat import tomllib
 from wmr_limit.errors import LogReadError, OutputError
-from wmr_limit.io.atomic import atomic_path, atomic_write_text
+from wmr_limit.io.atomic import atomic_path, atomic_write_text, json_value
 from wmr_limit.io.base import LogReader
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
@@ -49,9 +51,9 @@ from wmr_limit.stats import LogStats
 from wmr_limit.trace import FloatArray, Trace, trace_columns
 
 __all__ = [
+    "OPTIONAL_OUTPUT_FILES",
     "OUTPUT_FILES",
     "RunFolder",
-    "describe_log",
     "is_run_folder",
     "load_run",
     "region_at",
@@ -61,6 +63,10 @@ __all__ = [
 
 OUTPUT_FILES = ("commands.csv", "commands.mcap", "trace.csv", "stats.json", "run.json")
 """The files of a run folder, in the order they are put in place (``run.json`` last)."""
+
+OPTIONAL_OUTPUT_FILES = ("commands.wpilog",)
+"""Files a run folder holds for some inputs only (``commands.wpilog``: a .wpilog input's
+limited commands and module setpoints, for AdvantageScope); put in place first."""
 
 STAGING_PREFIX = ".wmr-partial-"
 
@@ -167,8 +173,9 @@ def write_run(
 def _publish(stage: Path, out: Path) -> None:
     """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
     moved: list[Path] = []
+    optional = [name for name in OPTIONAL_OUTPUT_FILES if (stage / name).exists()]
     try:
-        for name in OUTPUT_FILES:  # run.json is last in OUTPUT_FILES
+        for name in (*optional, *OUTPUT_FILES):  # run.json is last in OUTPUT_FILES
             (stage / name).replace(out / name)
             moved.append(out / name)
     except BaseException:
@@ -263,8 +270,10 @@ def _write_files(
         commands=commands,
         diagnostics=_diagnostics(result),
     )
+    if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
+        writers.write_commands_wpilog(stage / "commands.wpilog", times, trace, result.robot)
     write_trace_csv(stage / "trace.csv", trace)
-    atomic_write_text(stage / "stats.json", json.dumps(_jsonable(stats), indent=2) + "\n")
+    atomic_write_text(stage / "stats.json", json.dumps(json_value(stats), indent=2) + "\n")
     run_info = {
         "tool": "wmr-limit",
         "version": __version__,
@@ -278,20 +287,7 @@ def _write_files(
         **(extra or {}),
         "status": "complete",
     }
-    atomic_write_text(stage / "run.json", json.dumps(_jsonable(run_info), indent=2) + "\n")
-
-
-def _jsonable(value: Any) -> Any:
-    """Replace non-finite floats by None (JSON has no NaN) and numpy scalars by Python ones."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    atomic_write_text(stage / "run.json", json.dumps(json_value(run_info), indent=2) + "\n")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -362,7 +358,8 @@ def load_run(path: Path) -> RunFolder:
 
 def trace_frame(trace: Trace) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
-    return pd.DataFrame(dict(trace.columns()))
+    frame: pd.DataFrame = pd.DataFrame(dict(trace.columns()))
+    return frame
 
 
 def region_at(
@@ -378,7 +375,7 @@ def region_at(
     times = trace.t
     if not (times[0] - robot.period <= time_s <= times[-1] + robot.period):
         raise OutputError(
-            f"--region {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
+            f"`region` {time_s:g} s is outside the run (0 to {times[-1]:.3f} s); pick a time inside"
         )
     k = int(np.argmin(np.abs(times - time_s)))
     n = len(robot.wheels)
@@ -407,50 +404,3 @@ def region_at(
     desired = Twist(float(trace.vx_des[k]), float(trace.vy_des[k]), float(trace.omega_des[k]))
     step = limit_command(limiter, desired, state, previous=previous)
     return limiter.region(state), step
-
-
-def describe_log(
-    log: Path, robot: Robot, cmd_topic: str | None = None, state_topic: str | None = None
-) -> str:
-    """What ``wmr-limit info`` prints: topics, types, counts, rates, joints, and their use."""
-    from wmr_limit.io.detect import open_log
-
-    reader = open_log(log, robot, cmd_topic=cmd_topic, state_topic=state_topic)
-    summary = reader.info()
-    lines = [
-        f"{log}",
-        f"  format     {summary.format}",
-        f"  duration   {summary.duration:.3f} s",
-    ]
-    if summary.start_time is not None:
-        lines.append(f"  start      {summary.start_time:.9f} s (log clock)")
-    lines.append("  topics")
-    width = max((len(t.name) for t in summary.topics), default=5)
-    for topic in summary.topics:
-        rate = f"{topic.rate_hz:.1f} Hz" if topic.rate_hz is not None else "-"
-        lines.append(
-            f"    {topic.name.ljust(width)}  {topic.message_type}  ({topic.encoding})"
-            f"  {topic.count} messages  {rate}"
-        )
-    lines.append(f"  commands   from {reader.command_topic} ({reader.command_type})")
-    if reader.has_wheel_states:
-        lines.append("  wheel states: yes")
-    else:
-        lines.append("  wheel states: none (only --state sim is possible)")
-    if summary.joint_names:
-        lines.append(f"  joints     {', '.join(summary.joint_names)}")
-        used = []
-        seen = set(summary.joint_names)
-        for wheel in robot.wheels:
-            for role, joint in (("steer", wheel.steer_joint), ("drive", wheel.drive_joint)):
-                mark = "ok" if joint in seen else "MISSING"
-                used.append(f"    {wheel.name} {role}: {joint} [{mark}]")
-        lines.append(f"  robot '{robot.name}' uses")
-        lines += used
-    if summary.wheel_names:
-        lines.append(f"  wheels     {', '.join(summary.wheel_names)}")
-    for note in summary.notes:
-        lines.append(f"  note: {note}")
-    for warning in reader.warnings:
-        lines.append(f"  warning: {warning}")
-    return "\n".join(lines)

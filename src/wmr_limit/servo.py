@@ -31,7 +31,7 @@ __all__ = ["Servo", "ServoConfig", "ServoKind"]
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.
-class ServoKind(str, Enum):  # noqa: UP042
+class ServoKind(str, Enum):
     """The servo model: ``limited`` (rate and acceleration saturation) or ``ideal``."""
 
     LIMITED = "limited"

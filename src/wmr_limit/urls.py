@@ -44,7 +44,14 @@ from urllib.parse import unquote, urlsplit
 
 from wmr_limit.errors import OutputError, WmrLimitError
 from wmr_limit.methods import Method
-from wmr_limit.run import OUTPUT_FILES, STAGING_PREFIX, file_sha256, load_run, write_run
+from wmr_limit.run import (
+    OPTIONAL_OUTPUT_FILES,
+    OUTPUT_FILES,
+    STAGING_PREFIX,
+    file_sha256,
+    load_run,
+    write_run,
+)
 from wmr_limit.stats import LogStats
 
 if TYPE_CHECKING:
@@ -66,7 +73,6 @@ FLEET_EXTRA = "pip install 'wmr-limit[fleet]'"
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 _GLOB_MAGIC = re.compile(r"[*?\[]")
-_LOG_SUFFIXES = (".mcap", ".csv")  # as wmr_limit.batch.LOG_SUFFIXES (batch imports this module)
 
 
 class Url(str):
@@ -189,13 +195,16 @@ def _failure(url: Url, doing: str, err: Exception) -> WmrLimitError:
 # -- finding logs ---------------------------------------------------------------------------
 
 
-def find_urls(url: Url, *, keep_runs: bool = False) -> list[Url]:
+def find_urls(
+    url: Url, *, keep_runs: bool = False, suffixes: Sequence[str] = (".mcap", ".csv", ".wpilog")
+) -> list[Url]:
     """The logs ``url`` stands for, as :func:`wmr_limit.batch.find_logs` finds them for a path.
 
     A glob (``s3://bucket/2026-12-*/*.mcap``) gives its matches in name order; a folder with
     ``metadata.yaml`` is one rosbag2 log; with ``keep_runs`` a run folder (one with
-    ``run.json`` or ``stats.json``) stays as it is; any other folder stands for its ``.mcap``
-    and ``.csv`` files.  A URL that names nothing is passed on: reading it says so.
+    ``run.json`` or ``stats.json``) stays as it is; any other folder stands for its files
+    with one of ``suffixes`` (:data:`wmr_limit.batch.LOG_SUFFIXES`), not recursively.  A URL
+    that names nothing is passed on: reading it says so.
 
     Raises:
         WmrLimitError: a pattern matches nothing, a folder holds no log, the store refused
@@ -229,11 +238,11 @@ def find_urls(url: Url, *, keep_runs: bool = False) -> list[Url]:
             logs = sorted(
                 n
                 for n, i in listing.items()
-                if i.get("type") == "file" and PurePosixPath(n).suffix in _LOG_SUFFIXES
+                if i.get("type") == "file" and PurePosixPath(n).suffix in suffixes
             )
             if not logs:
                 raise WmrLimitError(
-                    f"{here}: folder has no .mcap or .csv logs and is no rosbag2 folder"
+                    f"{here}: folder has no logs ({', '.join(suffixes)}) and is no rosbag2 folder"
                 )
             found += [here / n for n in logs]
         return found
@@ -408,11 +417,16 @@ def _staging(out: Path | Url) -> Iterator[Path]:
         shutil.rmtree(stage, ignore_errors=True)
 
 
+def _staged(stage: Path) -> list[str]:
+    """The files of the run in ``stage``, in the order they are put in place (run.json last)."""
+    return [n for n in OPTIONAL_OUTPUT_FILES if (stage / n).exists()] + list(OUTPUT_FILES)
+
+
 def _publish_local(stage: Path, out: Path) -> None:
     """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
     moved: list[Path] = []
     try:
-        for name in OUTPUT_FILES:
+        for name in _staged(stage):
             (stage / name).replace(out / name)
             moved.append(out / name)
     except BaseException:
@@ -444,7 +458,8 @@ def _prepare_url_out(out: Url, log: Path | Url, *, force: bool) -> None:
                 f"{out}: folder exists and is not empty; pass `force` to replace its run,"
                 " or choose another `out`"
             )
-        for name in reversed(OUTPUT_FILES):  # run.json first: the earlier run is incomplete
+        # run.json first: the earlier run is plainly incomplete from then on
+        for name in (*reversed(OUTPUT_FILES), *OPTIONAL_OUTPUT_FILES):
             if name in names:
                 fs.rm(f"{path.rstrip('/')}/{name}")
         for name in names:
@@ -463,10 +478,11 @@ def _publish_url(stage: Path, out: Url) -> None:
     root = path.rstrip("/")
     remote_stage = f"{root}/{STAGING_PREFIX}{uuid.uuid4().hex}"
     moved: list[str] = []
+    names = _staged(stage)
     try:
-        for name in OUTPUT_FILES:
+        for name in names:
             fs.put_file(str(stage / name), f"{remote_stage}/{name}")
-        for name in OUTPUT_FILES:
+        for name in names:
             fs.mv(f"{remote_stage}/{name}", f"{root}/{name}")
             moved.append(f"{root}/{name}")
     except BaseException as err:
