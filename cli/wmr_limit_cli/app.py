@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -23,6 +24,7 @@ from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
+from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, StateSource
 from wmr_limit.report import (
     Gate,
@@ -90,9 +92,19 @@ def interruptible(note: str = "") -> Iterator[None]:
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
-def resolve_robot(path: Path | None) -> Robot:
-    """The robot from ``--robot FILE``, or the paper's platform."""
-    return paper_robot() if path is None else load_robot(path)
+def resolve_robot(
+    path: Path | None,
+    kx: float | None = None,
+    ky: float | None = None,
+    kyaw: float | None = None,
+) -> Robot:
+    """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
+    ``[pilot]`` gains (validated: a ConfigError names the gain)."""
+    robot = paper_robot() if path is None else load_robot(path)
+    given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
+    if not given:
+        return robot
+    return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
 
 
 def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
@@ -108,6 +120,7 @@ def replay_options(
     servo: ServoKind,
     timeout: float = 0.5,
     method: Method = Method.PAPER,
+    pilot: PilotMode = PilotMode.TRACK,
 ) -> ReplayOptions:
     options = ReplayOptions(
         period=period,
@@ -115,6 +128,7 @@ def replay_options(
         servo=ServoConfig(kind=servo),
         command_timeout=timeout,
         method=method,
+        pilot=pilot,
     )
     options.validate()
     return options
@@ -179,6 +193,10 @@ def replay(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     timeout: opt.Timeout = 0.5,
     force: opt.Force = False,
     strict: opt.Strict = False,
@@ -198,8 +216,8 @@ def replay(
     require_scheduler(scheduler)
     try:
         paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, timeout, method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, timeout, method, pilot)
         csv = csv_options(columns, time_unit)
         requests = [
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
@@ -255,6 +273,10 @@ def stats(
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
     method: opt.MethodChoice = Method.PAPER,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
@@ -274,8 +296,8 @@ def stats(
     require_scheduler(scheduler)
     try:
         paths = batch.find_runs_or_logs(items)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo, method=method)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err
@@ -342,6 +364,10 @@ def plot(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
 ) -> None:
     """Draw the paper's Fig. 9: steering angle, rate and acceleration without (a) and with
     (b) limiting, limits as lines, and (c) the driven paths.
@@ -358,10 +384,11 @@ def plot(
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
             default = item / name
         else:
-            options = replay_options(period, state, servo)
+            options = replay_options(period, state, servo, pilot=pilot)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
             request = LogRequest(
                 item,
-                resolve_robot(robot),
+                model,
                 options,
                 cmd_topic,
                 state_topic,
@@ -433,6 +460,10 @@ def compare(
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
+    pilot: opt.Pilot = PilotMode.TRACK,
+    pilot_kx: opt.PilotKx = None,
+    pilot_ky: opt.PilotKy = None,
+    pilot_kyaw: opt.PilotKyaw = None,
     jobs: opt.Jobs = None,
     scheduler: opt.Scheduler = None,
 ) -> None:
@@ -449,8 +480,8 @@ def compare(
     require_scheduler(scheduler)
     try:
         paths = batch.find_logs(logs)
-        model = resolve_robot(robot)
-        options = replay_options(period, state, servo)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
         raise fail(err) from err

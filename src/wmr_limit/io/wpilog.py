@@ -359,9 +359,12 @@ class WpilogReader(ReaderFiles):
         states = _States(self) if self.has_wheel_states else None
         decode_command = self._command_decode
         micro = _MICROSECONDS
+        first: int | None = None  # us, the earliest record read (for start_ns)
         with self._file.stream() as handle:
             scan = RecordScan(handle, self._file.size(), self._start, problems)
             for entry, timestamp, payload, offset in scan.records(roles):
+                if first is None or timestamp < first:
+                    first = timestamp
                 if entry == 0:
                     self._control(payload, roles, skips, states)
                     continue
@@ -379,6 +382,7 @@ class WpilogReader(ReaderFiles):
                     topic = command_topic if is_command else state_topic
                     skips.add(topic, str(skip), timestamp, offset)
         skips.flush()
+        self.start_ns = None if first is None else first * (1_000_000_000 // micro)
 
     def _control(
         self,
@@ -478,6 +482,8 @@ class WpilogReader(ReaderFiles):
             start_time=min(firsts) / _MICROSECONDS if firsts else None,
             end_time=max(lasts) / _MICROSECONDS if lasts else None,
             notes=tuple(notes),
+            start_ns=min(firsts) * (1_000_000_000 // _MICROSECONDS) if firsts else None,
+            end_ns=max(lasts) * (1_000_000_000 // _MICROSECONDS) if lasts else None,
         )
 
 
