@@ -52,7 +52,9 @@ def test_find_logs_says_what_matched_nothing(tmp_path: Path) -> None:
     with pytest.raises(LogReadError, match=r"nothing\*\.mcap: no file matches this pattern"):
         batch.find_logs([str(tmp_path / "nothing*.mcap")])
     (tmp_path / "empty").mkdir()
-    with pytest.raises(LogReadError, match=r"empty: folder has no \.mcap or \.csv logs"):
+    with pytest.raises(
+        LogReadError, match=r"empty: folder has no logs \(\.mcap, .*it holds nothing"
+    ):
         batch.find_logs([tmp_path / "empty"])
 
 
@@ -69,8 +71,8 @@ def test_run_folders_are_told_apart_from_folders_of_logs(tmp_path: Path) -> None
     assert not batch.is_run_folder(tmp_path / "nowhere")
     found = batch.find_runs_or_logs([complete, str(tmp_path / "*.wmr"), logs])
     assert found == [complete, complete, incomplete, log]
-    with pytest.raises(LogReadError, match="folder has no"):
-        batch.find_logs([complete])  # as a log folder, a run folder holds no logs
+    with pytest.raises(LogReadError, match=r"a run folder .*, not a log; pass the log"):
+        batch.find_logs([complete])  # a run folder is no folder of logs
 
 
 # -- naming run folders -----------------------------------------------------------------------
@@ -92,10 +94,21 @@ def test_run_folders_are_named_after_the_logs(tmp_path: Path) -> None:
 
 
 def test_two_logs_never_share_a_run_folder() -> None:
-    with pytest.raises(OutputError, match=r"fig9\.mcap\.wmr: both a/fig9\.mcap and b/fig9\.mcap"):
-        batch.out_dirs([Path("a/fig9.mcap"), Path("b/fig9.mcap")])
+    """Same-named logs in different folders get distinct folders, named by their folders
+    (issue 11: they used to be refused, and before that one run was lost)."""
+    assert batch.out_dirs([Path("a/fig9.mcap"), Path("b/fig9.mcap"), Path("c/fig9.csv")]) == [
+        Path("a_fig9.mcap.wmr"),
+        Path("b_fig9.mcap.wmr"),
+        Path("fig9.csv.wmr"),
+    ]
+    assert batch.out_dirs([Path("x/a/fig9.mcap"), Path("y/a/fig9.mcap")], Path("runs")) == [
+        Path("runs/x_a_fig9.mcap.wmr"),
+        Path("runs/y_a_fig9.mcap.wmr"),
+    ]
     with pytest.raises(OutputError, match=r"a/fig9\.mcap: given twice"):
         batch.out_dirs([Path("a/fig9.mcap"), Path("a/fig9.mcap")], Path("runs"))
+    with pytest.raises(OutputError, match=r"\./a/fig9\.mcap: given twice"):
+        batch.out_dirs([Path("a/fig9.mcap"), Path("./a/../a/fig9.mcap")])
 
 
 def test_library_errors_name_options_not_flags(tmp_path: Path) -> None:

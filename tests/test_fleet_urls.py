@@ -138,7 +138,7 @@ def test_find_urls_says_what_matched_nothing(bucket: str) -> None:
         batch.find_logs([f"{bucket}/nothing*.mcap"])
     memory().pipe(f"/{bucket.removeprefix('memory://')}/empty/readme.txt", b"")
     with pytest.raises(
-        WmrLimitError, match=r"/empty: folder has no logs \(\.mcap, \.csv, \.wpilog\)"
+        WmrLimitError, match=r"/empty: folder has no logs \(\.mcap, .*\) and is no rosbag2 folder"
     ):
         batch.find_logs([f"{bucket}/empty"])
 

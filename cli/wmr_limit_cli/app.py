@@ -1,27 +1,41 @@
 """``wmr-limit``: parse, call the library, map its errors to messages and exit codes.
 
-Exit codes: 0 success; 1 a ``stats`` threshold failed; 2 usage or input error (a
-:class:`~wmr_limit.errors.WmrLimitError`, printed as one line without a traceback);
-130 interrupted (Ctrl-C, SIGTERM).
+Exit codes:
+
+* 0 success;
+* 1 a ``stats`` threshold failed;
+* 2 a usage, input or file-system error: a :class:`~wmr_limit.errors.WmrLimitError` or an
+  :class:`OSError` (full or read-only disk, permissions, standard output on a full device),
+  printed as one line ``wmr-limit: error: <path>: <what>; <what to do>``, no traceback;
+* 70 an internal error, a bug (``EX_SOFTWARE``): one line ``wmr-limit: internal error: ...``
+  saying where to report it; ``--debug`` or ``WMR_LIMIT_DEBUG=1`` prints the traceback too;
+* 130 interrupted (Ctrl-C, SIGTERM);
+* 141 standard output closed early (``wmr-limit replay DIR | head -1``): the work stops as
+  if interrupted, quietly, with the status of a process ended by SIGPIPE.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import os
 import re
 import sys
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
+import wmr_limit
 from wmr_limit import batch
 from wmr_limit.batch import LogRequest
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.atomic import os_error_message, output_file
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import METHODS, Method
 from wmr_limit.pilot import PilotMode
@@ -38,16 +52,124 @@ from wmr_limit.report import (
 from wmr_limit.robot import Robot, load_robot, paper_robot, robot_to_toml
 from wmr_limit.servo import ServoConfig, ServoKind
 from wmr_limit.stats import LogStats
-from wmr_limit.urls import location
+from wmr_limit.urls import Url, location
 from wmr_limit_cli import options as opt
 from wmr_limit_cli.options import FLAGS
 
 EXIT_OK = 0
 EXIT_THRESHOLD = 1
 EXIT_INPUT = 2
+EXIT_INTERNAL = 70  # EX_SOFTWARE (sysexits.h)
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 128 + 13  # as a process ended by SIGPIPE
+
+DEBUG_VARIABLE = "WMR_LIMIT_DEBUG"
+STDOUT = "-"
+"""The name that means standard output for ``--junit`` and ``plot -o``."""
+
+# Exceptions of the command-line framework itself (usage errors, exits): never ours to map.
+_FRAMEWORK_ERRORS: tuple[type[BaseException], ...] = (
+    typer.Exit,
+    typer.Abort,
+    next((c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"), typer.Exit),
+)
+
+
+T = TypeVar("T")
+
+
+@contextmanager
+def ending(outcomes: Iterator[T]) -> Iterator[Iterator[T]]:
+    """The block's iterator of outcomes, closed when the block ends: leaving early (a broken
+    pipe, an interrupt) ends the work still going (:func:`wmr_limit.batch.run_parallel`)."""
+    try:
+        yield outcomes
+    finally:
+        close = getattr(outcomes, "close", None)
+        if close is not None:
+            close()
+
+
+class StreamError(Exception):
+    """Writing to standard output failed (``err``: the OSError)."""
+
+    def __init__(self, err: OSError) -> None:
+        super().__init__(str(err))
+        self.err = err
+
+
+def say(text: str = "", *, nl: bool = True) -> None:
+    """Print ``text`` on standard output (a failed write is a :class:`StreamError`)."""
+    try:
+        typer.echo(text, nl=nl)
+    except OSError as err:
+        raise StreamError(err) from err
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device, so that nothing written or flushed later
+    (at exit) fails again and prints a second message."""
+    with suppress(OSError, ValueError, AttributeError):
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, sys.stdout.fileno())
+        finally:
+            os.close(null)
+
+
+def _report_to() -> str:
+    """Where to report a bug: the package's issue tracker, if its metadata names one."""
+    from importlib import metadata
+
+    with suppress(metadata.PackageNotFoundError):
+        urls = metadata.metadata("wmr-limit").get_all("Project-URL") or []
+        for entry in sorted(urls, key=lambda u: not re.search(r"issue|bug|tracker", u, re.I)):
+            return f"at {entry.split(',', 1)[-1].strip()}"
+    return "to the wmr-limit developers (the project's issue tracker)"
+
+
+class _Cli(TyperGroup):
+    """The command group, mapping what escapes a command to a message and an exit code."""
+
+    def invoke(self, ctx: Any) -> Any:  # the framework's Context (typer's or click's)
+        try:
+            return super().invoke(ctx)
+        except _FRAMEWORK_ERRORS:
+            raise
+        except StreamError as caught:
+            _silence_stdout()
+            if caught.err.errno == errno.EPIPE:
+                raise typer.Exit(EXIT_BROKEN_PIPE) from None
+            raise fail(os_error_message(caught.err, "standard output")) from None
+        except WmrLimitError as err:
+            raise fail(err) from err
+        except OSError as err:
+            if err.errno == errno.EPIPE:
+                _silence_stdout()
+                raise typer.Exit(EXIT_BROKEN_PIPE) from None
+            raise fail(os_error_message(err)) from err
+        except MemoryError as err:
+            raise fail(
+                "out of memory; replay fewer ticks at once (a longer --period, a shorter log)"
+                " or run fewer --jobs"
+            ) from err
+        except Exception as err:
+            debug = bool(ctx.params.get("debug")) or bool(os.environ.get(DEBUG_VARIABLE))
+            if debug:
+                traceback.print_exc(file=sys.stderr)
+            first = str(err).splitlines()[0] if str(err) else ""
+            typer.echo(
+                f"wmr-limit: internal error: {type(err).__name__}: {first} (a bug in"
+                f" wmr-limit {wmr_limit.__version__}, not in the input); please report it"
+                f" {_report_to()} with the command line"
+                + ("" if debug else f" and what {DEBUG_VARIABLE}=1 (or --debug) prints"),
+                err=True,
+            )
+            raise typer.Exit(EXIT_INTERNAL) from err
+
 
 app = typer.Typer(
+    cls=_Cli,
     name="wmr-limit",
     help=(
         "Feasible drive commands for wheeled mobile robots with steered wheels.\n\n"
@@ -97,14 +219,43 @@ def resolve_robot(
     kx: float | None = None,
     ky: float | None = None,
     kyaw: float | None = None,
+    *,
+    joint_prefix: str | None = None,
 ) -> Robot:
     """The robot from ``--robot FILE``, or the paper's platform; ``--pilot-k*`` replace its
-    ``[pilot]`` gains (validated: a ConfigError names the gain)."""
+    ``[pilot]`` gains and ``--joint-prefix`` its joint_prefix (validated: a ConfigError names
+    the option)."""
     robot = paper_robot() if path is None else load_robot(path)
+    if joint_prefix is not None:
+        robot = dataclasses.replace(robot, joint_prefix=joint_prefix)
     given = {k: v for k, v in (("kx", kx), ("ky", ky), ("kyaw", kyaw)) if v is not None}
     if not given:
         return robot
     return dataclasses.replace(robot, pilot=dataclasses.replace(robot.pilot, **given))
+
+
+def note(text: str) -> None:
+    typer.echo(f"wmr-limit: note: {text}", err=True)
+
+
+def find_logs(items: list[str], *, runs: bool = False) -> list[Path | Url]:
+    """:func:`wmr_limit.batch.find_logs` (or ``find_runs_or_logs``), saying on stderr what
+    folders of logs skip."""
+    skipped: list[str] = []
+    found = (batch.find_runs_or_logs if runs else batch.find_logs)(items, skipped=skipped)
+    for line in skipped:
+        note(line)
+    return found
+
+
+def run_note(folder: Path) -> str | None:
+    """The note run.json has on commands.mcap (an input format wmr-limit does not write)."""
+    try:
+        info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        text = info["commands_mcap"]["note"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return text if isinstance(text, str) else None
 
 
 def csv_options(columns: str | None, time_unit: str | None) -> CsvOptions | None:
@@ -135,7 +286,7 @@ def replay_options(
 
 
 @app.callback()
-def _root(version: opt.Version = False) -> None:
+def _root(version: opt.Version = False, debug: opt.Debug = False) -> None:
     """Feasible drive commands for wheeled mobile robots with steered wheels."""
 
 
@@ -165,6 +316,13 @@ def batch_errors() -> Iterator[None]:
         raise fail(err) from err
 
 
+def check_output(target: Path, option: str, inputs: list[Path], robot: Path | None = None) -> Path:
+    """The path to write an output file to (symbolic links resolved), after refusing one
+    that is an input or not a regular file (:func:`~wmr_limit.io.atomic.output_file`)."""
+    protected = batch.input_paths(inputs) + ([robot] if robot is not None else [])
+    return output_file(target, inputs=protected, option=option)
+
+
 @contextmanager
 def progress_bar(label: str | None) -> Iterator[Callable[[int, int], None] | None]:
     """A progress bar on stderr, fed by the callback this yields; None without a label."""
@@ -189,6 +347,7 @@ def replay(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -213,10 +372,12 @@ def replay(
 
     Example: wmr-limit replay sample_logs/fig9.mcap --out fig9.wmr
     """
+    if out is not None and str(out) == STDOUT:
+        raise fail("--out -: a run folder cannot go to standard output; give a folder")
     require_scheduler(scheduler)
     try:
-        paths = batch.find_logs(logs)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        paths = find_logs(logs)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, timeout, method, pilot)
         csv = csv_options(columns, time_unit)
         requests = [
@@ -228,7 +389,11 @@ def replay(
         raise fail(err) from err
     show = interactive(quiet) and (len(paths) == 1 or scheduler is not None)
     errors = 0
-    with interruptible("; a run that had not finished left no output"), batch_errors():
+    inputs = [robot] if robot is not None else []
+    with (
+        interruptible("; a run that had not finished left no output, an earlier run as it was"),
+        batch_errors(),
+    ):
         if scheduler is None:
             label = f"replay {paths[0].name}"
         else:
@@ -240,17 +405,22 @@ def replay(
                 force=force,
                 jobs=jobs,
                 progress=tick if scheduler is None else None,
+                inputs=inputs,
                 scheduler=scheduler,
                 task_progress=tick if scheduler is not None else None,
             )
             if tick is not None:  # done with the bar before the summaries
                 outcomes = iter(list(outcomes))
-        for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
-            if isinstance(outcome, WmrLimitError):
-                error(outcome)
-                errors += 1
-            elif not quiet:
-                typer.echo(summary(str(path), outcome, f"{folder}/"))
+        with ending(outcomes):
+            for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
+                if isinstance(outcome, WmrLimitError):
+                    error(outcome)
+                    errors += 1
+                elif not quiet:
+                    say(summary(str(path), outcome, f"{folder}/"))
+                    written = run_note(folder) if isinstance(folder, Path) else None
+                    if written is not None:
+                        say(f"  note: {written}")
     if errors:
         raise typer.Exit(EXIT_INPUT)
 
@@ -269,6 +439,7 @@ def stats(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -291,12 +462,22 @@ def stats(
 
     Example: wmr-limit stats fig9.wmr --max-limited-violations 0 --max-path-deviation 1.0 --junit stats.xml
     """
+    junit_stdout = junit is not None and str(junit) == STDOUT
+    if sum([as_json, as_markdown, junit_stdout]) > 1:
+        raise fail("choose one of --json, --markdown and --junit - (each uses standard output)")
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     require_scheduler(scheduler)
     try:
-        paths = batch.find_runs_or_logs(items)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        paths = find_logs(items, runs=True)
+        local = [p for p in paths if isinstance(p, Path)]  # (what a URL names is not here)
+        if junit is not None and not junit_stdout:
+            junit = check_output(junit, "junit", local, robot)
+        if table is not None:
+            table = check_output(table, "table", local, robot)
+        if report is not None:
+            report = check_output(report, "report", local, robot)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
@@ -310,11 +491,12 @@ def stats(
     errors: list[tuple[str, str]] = []
     in_order: list[tuple[str, LogStats | str]] = []  # for the fleet report
     show = interactive() and scheduler is not None
-    with interruptible(), batch_errors():
-        with progress_bar(f"stats of {len(paths)} logs on {scheduler}" if show else None) as tick:
-            outcomes = batch.stats_all(requests, jobs=jobs, scheduler=scheduler, task_progress=tick)
-            if tick is not None:  # done with the bar before the table
+    with progress_bar(f"stats of {len(paths)} logs on {scheduler}" if show else None) as tick:
+        outcomes = batch.stats_all(requests, jobs=jobs, scheduler=scheduler, task_progress=tick)
+        if tick is not None:  # done with the bar before the table
+            with interruptible(), batch_errors():
                 outcomes = iter(list(outcomes))
+    with interruptible(), batch_errors(), ending(outcomes) as outcomes:
         for path, outcome in zip(paths, outcomes, strict=True):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
@@ -324,11 +506,13 @@ def stats(
                 rows.append((str(path), outcome, check_gates(outcome, gate)))
                 in_order.append((str(path), outcome))
     if as_json:
-        typer.echo(json.dumps({label: s for label, s, _ in rows}, indent=2))
+        say(json.dumps({label: s for label, s, _ in rows}, indent=2))
     elif as_markdown:
-        typer.echo(markdown_table(rows))
+        say(markdown_table(rows))
+    elif junit_stdout:
+        say(junit_xml(rows, errors), nl=False)
     elif rows:
-        typer.echo(text_table(rows))
+        say(text_table(rows))
     if not as_json:  # with --json the warnings are in each log's statistics
         for label, log_stats, _ in rows:
             for warning in log_stats.get("warnings", []):
@@ -336,7 +520,7 @@ def stats(
     failures = [f.message(label) for label, _, fs in rows for f in fs]
     for failure in failures:
         typer.echo(f"wmr-limit: threshold failed: {failure}", err=True)
-    if junit is not None:
+    if junit is not None and not junit_stdout:
         from wmr_limit.io.atomic import atomic_write_text
 
         try:
@@ -361,6 +545,7 @@ def plot(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -379,13 +564,15 @@ def plot(
 
     name = "fig9.png" if region is None else f"region_{region:g}.png"
     try:
+        if output is not None and str(output) != STDOUT:
+            check_output(output, "output", [item], robot)  # before the work
         if batch.is_run_folder(item):
             run = load_run(item)
             trace, model, source = run.trace(), run.robot, run.info["options"]["state_source"]
             default = item / name
         else:
             options = replay_options(period, state, servo, pilot=pilot)
-            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+            model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
             request = LogRequest(
                 item,
                 model,
@@ -398,14 +585,25 @@ def plot(
             trace, model, source = result.trace, result.robot, options.state_source
             default = Path(f"{item.name if item.is_dir() else item.stem}_{name}")
         target = output if output is not None else default
+        to_stdout = str(target) == STDOUT
+        if not to_stdout:
+            check_output(target, "output", [item], robot)
         if region is None:
             figure = plotting.fig9(trace, model, title=str(item))
         else:
             figure = plotting.region_figure(model, *region_at(trace, model, region, source))
+        if to_stdout:
+            stream = typer.get_binary_stream("stdout")
+            try:
+                plotting.save_figure(figure, stream)
+                stream.flush()
+            except OSError as err:
+                raise StreamError(err) from err
+            return
         plotting.save_figure(figure, target)
     except WmrLimitError as err:
         raise fail(err) from err
-    typer.echo(f"wrote {target}")
+    say(f"wrote {target}")
 
 
 def write_fleet_report(
@@ -457,6 +655,7 @@ def compare(
     period: opt.Period = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
     servo: opt.Servo = ServoKind.LIMITED,
@@ -477,10 +676,16 @@ def compare(
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
     chosen = parse_methods(methods)
+    if output is not None and str(output) == STDOUT:
+        raise fail(
+            "-o -: compare prints its table on standard output; give an image file for the figure"
+        )
     require_scheduler(scheduler)
     try:
-        paths = batch.find_logs(logs)
-        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw)
+        paths = find_logs(logs)
+        if output is not None:
+            check_output(output, "output", [p for p in paths if isinstance(p, Path)], robot)
+        model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
     except WmrLimitError as err:
@@ -491,18 +696,19 @@ def compare(
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
     show = interactive() and scheduler is not None
-    with interruptible(), batch_errors():
-        with progress_bar(f"compare {len(paths)} logs on {scheduler}" if show else None) as tick:
-            outcomes = batch.compare_all(
-                requests,
-                chosen,
-                keep_traces=output is not None,
-                jobs=jobs,
-                scheduler=scheduler,
-                task_progress=tick,
-            )
-            if tick is not None:  # done with the bar before the table
+    with progress_bar(f"compare {len(paths)} logs on {scheduler}" if show else None) as tick:
+        outcomes = batch.compare_all(
+            requests,
+            chosen,
+            keep_traces=output is not None,
+            jobs=jobs,
+            scheduler=scheduler,
+            task_progress=tick,
+        )
+        if tick is not None:  # done with the bar before the table
+            with interruptible(), batch_errors():
                 outcomes = iter(list(outcomes))
+    with interruptible(), batch_errors(), ending(outcomes):
         for i, (path, outcome) in enumerate(zip(paths, outcomes, strict=True)):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
@@ -512,10 +718,10 @@ def compare(
                 traces = {str(r.method): r.trace for r in outcome if r.trace is not None}
     if as_json:
         document = {log: {str(r.method): r.stats for r in runs} for log, runs in done}
-        typer.echo(json.dumps(document, indent=2))
+        say(json.dumps(document, indent=2))
     elif done:
         rows = compare_rows([(log, str(r.method), r.stats) for log, runs in done for r in runs])
-        typer.echo(format_table(COMPARE_COLUMNS, rows, markdown=as_markdown, left=2))
+        say(format_table(COMPARE_COLUMNS, rows, markdown=as_markdown, left=2))
     if output is not None and traces:
         from wmr_limit import plotting
 
@@ -524,7 +730,10 @@ def compare(
             plotting.save_figure(figure, output)
         except WmrLimitError as err:
             raise fail(err) from err
-        typer.echo(f"wrote {output}", err=as_json)
+        if as_json:
+            typer.echo(f"wrote {output}", err=True)
+        else:
+            say(f"wrote {output}")
     if len(done) < len(paths):
         raise typer.Exit(EXIT_INPUT)
 
@@ -535,6 +744,7 @@ def info(
     robot: opt.Robot = None,
     cmd_topic: opt.CmdTopic = None,
     state_topic: opt.StateTopic = None,
+    joint_prefix: opt.JointPrefix = None,
     columns: opt.Columns = None,
     time_unit: opt.TimeUnit = None,
 ) -> None:
@@ -547,24 +757,40 @@ def info(
 
     try:
         csv = csv_options(columns, time_unit)
-        typer.echo(describe_log(log, resolve_robot(robot), cmd_topic, state_topic, csv))
+        model = resolve_robot(robot, joint_prefix=joint_prefix)
+        text = describe_log(log, model, cmd_topic, state_topic, csv)
     except WmrLimitError as err:
         raise fail(err) from err
+    say(text)
 
 
 @app.command(name="robot")
-def robot_command(robot: opt.Robot = None) -> None:
+def robot_command(robot: opt.Robot = None, source: opt.RobotFrom = None) -> None:
     """Print a robot description as TOML, to start a config from.
 
     Without --robot it prints the built-in default, the paper's platform. With --robot it
     validates FILE and prints it resolved (per-wheel overrides applied, defaults filled in).
+    With --from it writes one from a URDF or a PathPlanner settings.json: what the file does
+    not give (steering acceleration, the period, ...) gets a placeholder and a note, on
+    stderr and as a # note: line at the top of the TOML.
 
-    Example: wmr-limit robot > my_robot.toml
+    Example: wmr-limit robot > my_robot.toml ; wmr-limit robot --from robot.urdf > my_robot.toml
     """
+    if robot is not None and source is not None:
+        raise fail("choose one of --robot and --from")
     try:
-        typer.echo(robot_to_toml(resolve_robot(robot)), nl=False)
+        if source is None:
+            text = robot_to_toml(resolve_robot(robot))
+        else:
+            from wmr_limit.io.robot_import import import_robot, imported_robot_toml
+
+            imported = import_robot(source)
+            for line in imported.notes:
+                note(line)
+            text = imported_robot_toml(imported, source)
     except WmrLimitError as err:
         raise fail(err) from err
+    say(text, nl=False)
 
 
 @app.command()
@@ -577,7 +803,7 @@ def sample(out: opt.SampleOut = Path("sample_logs")) -> None:
 
     try:
         for path in write_samples(out):
-            typer.echo(f"wrote {path}")
+            say(f"wrote {path}")
     except WmrLimitError as err:
         raise fail(err) from err
 
@@ -587,17 +813,18 @@ def main() -> None:
     try:
         app()
     except SystemExit as done:
-        if done.code != EXIT_INTERRUPTED:
+        if done.code not in (EXIT_INTERRUPTED, EXIT_BROKEN_PIPE):
             raise
-        # Interrupted and handled (outputs cleaned up, workers ended); exit with 130 at once.
-        # os._exit, because a normal exit may turn into death by SIGINT: in CPython an
-        # interrupt that landed inside an exec() of a string (dataclasses does that while a
-        # module is imported) marks itself unhandled even once caught, and the interpreter
-        # obeys that mark at exit; nothing resets it.
+        # Interrupted (or cut off by a closed pipe) and handled (outputs cleaned up, workers
+        # ended); exit at once.  os._exit, because a normal exit may turn into death by
+        # SIGINT: in CPython an interrupt that landed inside an exec() of a string
+        # (dataclasses does that while a module is imported) marks itself unhandled even
+        # once caught, and the interpreter obeys that mark at exit; nothing resets it.  And
+        # the exit handlers of a process pool whose workers were ended fail noisily.
         for stream in (sys.stdout, sys.stderr):
             with suppress(OSError, ValueError):
                 stream.flush()
-        os._exit(EXIT_INTERRUPTED)
+        os._exit(done.code)
 
 
 if __name__ == "__main__":

@@ -37,6 +37,9 @@ FLAGS = {
     "time_unit": "--time-unit",
     "robot": "--robot",
     "region": "--region",
+    "junit": "--junit",
+    "output": "--output",
+    "joint_prefix": "--joint-prefix",
     "scheduler": "--scheduler",
     "table": "--table",
     "report": "--report",
@@ -56,12 +59,20 @@ Version = Annotated[
     ),
 ]
 
+Debug = Annotated[
+    bool,
+    typer.Option(
+        "--debug",
+        help="On an internal error (exit 70), print the traceback too (as WMR_LIMIT_DEBUG=1 does).",
+    ),
+]
+
 # -- shared by several commands -------------------------------------------------------------
 
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .wpilog, .csv, rosbag2 folders, globs or folders of logs; paths or URLs (s3://, gs://, https://, file://).",
+        help="Logs: .mcap, .db3, .bag, .wpilog, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders); paths or URLs (s3://, gs://, https://, file://).",
         show_default=False,
     ),
 ]
@@ -116,6 +127,14 @@ TimeUnit = Annotated[
     typer.Option(
         "--time-unit",
         help="CSV: unit of the time column, s, ms, us or ns (default: t and __time in s; others from the name, else detected).",
+        show_default=False,
+    ),
+]
+JointPrefix = Annotated[
+    str | None,
+    typer.Option(
+        "--joint-prefix",
+        help="ROS logs: put before every steer_joint and drive_joint of the robot file to match the log's joint names (e.g. robot1/); overrides the file's joint_prefix.",
         show_default=False,
     ),
 ]
@@ -199,7 +218,7 @@ RunOut = Annotated[
         "--out",
         "-o",
         metavar="DIR",
-        help="Run folder, a path or a URL such as s3://bucket/runs (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr).",
+        help="Run folder, a path or a URL such as s3://bucket/runs (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr, same-named logs told apart by their folders). Locked while the run is written.",
         show_default=False,
     ),
 ]
@@ -207,7 +226,12 @@ Timeout = Annotated[
     float, typer.Option("--timeout", help="A command older than this many s counts as zero.")
 ]
 Force = Annotated[
-    bool, typer.Option("--force", "-f", help="Replace the run in an existing, non-empty folder.")
+    bool,
+    typer.Option(
+        "--force",
+        "-f",
+        help="Replace the run in an existing, non-empty folder, once the new run is complete (a failed run leaves the old one); other files in it are kept.",
+    ),
 ]
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no summary.")]
 
@@ -228,7 +252,9 @@ StatsMarkdown = Annotated[
 Junit = Annotated[
     Path | None,
     typer.Option(
-        "--junit", help="Also write JUnit XML to FILE (one test case per log).", show_default=False
+        "--junit",
+        help="Also write JUnit XML to FILE (one test case per log); - for standard output (then in place of the table).",
+        show_default=False,
     ),
 ]
 Table = Annotated[
@@ -288,7 +314,7 @@ Image = Annotated[
     typer.Option(
         "--output",
         "-o",
-        help="Image file; PNG, SVG or PDF by suffix (default: <run>/fig9.png, or <stem>_fig9.png).",
+        help="Image file; PNG, SVG or PDF by suffix (default: <run>/fig9.png, or <stem>_fig9.png); - for standard output (PNG).",
         show_default=False,
     ),
 ]
@@ -315,7 +341,7 @@ CompareImage = Annotated[
     typer.Option(
         "--output",
         "-o",
-        help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log.",
+        help="Also draw them side by side (steering rate per method, paths): PNG, SVG or PDF; with several logs, the first log (a file: standard output holds the table).",
         show_default=False,
     ),
 ]
@@ -328,7 +354,17 @@ CompareMarkdown = Annotated[bool, typer.Option("--markdown", help="Print a Markd
 
 Log = Annotated[
     Path,
-    typer.Argument(help="A log: .mcap, .wpilog, .csv or rosbag2 folder.", show_default=False),
+    typer.Argument(
+        help="A log: .mcap, .db3, .bag, .wpilog, .csv or rosbag2 folder.", show_default=False
+    ),
+]
+RobotFrom = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        help="Write the robot file from a URDF or a PathPlanner settings.json (notes on what the file does not give go to stderr and into the TOML as # note: lines).",
+        show_default=False,
+    ),
 ]
 SampleOut = Annotated[
     Path, typer.Option("--out", "-o", help="Folder to write the sample logs into.")

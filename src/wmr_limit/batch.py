@@ -15,7 +15,9 @@ What ``wmr-limit replay``, ``stats`` and ``compare`` do, as functions::
 * Finding logs: :func:`find_logs` (files, globs, rosbag2 folders, folders of logs);
   :func:`find_runs_or_logs` also keeps run folders (:func:`is_run_folder`) as they are.
 * Naming run folders: :func:`out_dirs`, :func:`default_out_dir`; :func:`prepare_out_dir`
-  checks that a folder may receive a run.
+  checks that a folder may receive a run, :func:`claim_out_dir` holds it for one (created,
+  locked against other processes, removed again if the run fails); :func:`input_paths` is
+  what an output may not replace.
 * One log: :class:`LogRequest` says how to open and replay it; :func:`replay_to_folder`,
   :func:`load_or_replay_stats` and :func:`compare_methods` are the work on it, built on
   :func:`replay_request` and :func:`replay_log`.
@@ -38,11 +40,13 @@ front end may show its own spelling (the CLI: ``--force``, ``--out``).
 from __future__ import annotations
 
 import dataclasses
+import errno
 import glob
 import multiprocessing
 import os
-import shutil
 import signal
+import stat
+import sys
 import threading
 import time
 from collections import Counter
@@ -58,17 +62,21 @@ from typing import NoReturn, TypeVar
 
 import wmr_limit.urls as urls  # (not "from wmr_limit import": that is the package)
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
+from wmr_limit.io.atomic import file_kind, is_inside, os_error_message, real_path
 from wmr_limit.io.base import LogReader
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, collect_samples, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
-    OPTIONAL_OUTPUT_FILES,
-    OUTPUT_FILES,
-    STAGING_PREFIX,
+    RUN_FILES,
+    file_sha256,
+    input_state,
     is_run_folder,
+    is_staging_folder,
+    is_tool_run,
     load_run,
+    remove_staging_folder,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
@@ -79,11 +87,13 @@ __all__ = [
     "LOG_SUFFIXES",
     "LogRequest",
     "MethodRun",
+    "claim_out_dir",
     "compare_all",
     "compare_methods",
     "default_out_dir",
     "find_logs",
     "find_runs_or_logs",
+    "input_paths",
     "is_run_folder",
     "load_or_replay_stats",
     "open_request",
@@ -104,8 +114,10 @@ Progress = Callable[[int, int], None]
 TaskProgress = Callable[[int, int], None]
 """Called with (logs done, logs in all) while a batch runs on a cluster."""
 
-LOG_SUFFIXES = (".mcap", ".csv", ".wpilog")
-"""The files :func:`find_logs` takes from a folder of logs."""
+LOG_SUFFIXES = (".mcap", ".db3", ".bag", ".wpilog", ".csv")
+"""The files :func:`find_logs` takes from a folder of logs (besides rosbag2 bag folders)."""
+
+_COMPRESSED_SUFFIXES = (".zst", ".zstd", ".gz", ".bz2", ".xz", ".lz4", ".zip")
 
 _UNWIND_S = 2.0
 """s a worker has after SIGTERM to unwind its work and exit before it is killed."""
@@ -117,28 +129,37 @@ _WORKER_INTERRUPTED = 130
 # -- finding logs -----------------------------------------------------------------------------
 
 
-def find_logs(items: Iterable[str | Path]) -> list[Path | Url]:
+def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) -> list[Path | Url]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
-    one log; any other folder stands for the ``.mcap``, ``.csv`` and ``.wpilog`` files in it, in
-    name order (not recursive).  A path that does not exist is passed on: opening it says so.
-    A URL (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
+    one log, however many files it is split into.  Any other folder stands for the logs in it,
+    in name order: its files named as logs (:data:`LOG_SUFFIXES`) and its rosbag2 bag folders
+    (what ``ros2 bag record`` leaves over days); not deeper.  What else such a folder holds
+    is skipped, and ``skipped`` (when given) gets one line per kind, counted, saying why
+    (hidden files and folders, names starting with '.', are passed over without a word).  A
+    path that does not exist is passed on: opening it says so.  A URL
+    (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
     (:func:`wmr_limit.urls.find_urls`); a ``file://`` URL is the local path it names.
 
     Raises:
-        LogReadError: a pattern matches nothing, or a folder holds no log.
+        LogReadError: a pattern matches nothing, a folder holds no log, or a run folder is
+            given as a log.
     """
-    return _expand(items, keep_runs=False)
+    return _expand(items, keep_runs=False, skipped=skipped)
 
 
-def find_runs_or_logs(items: Iterable[str | Path]) -> list[Path | Url]:
-    """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given or matched by a
-    pattern, stays as it is: what ``wmr-limit stats`` reads."""
-    return _expand(items, keep_runs=True)
+def find_runs_or_logs(
+    items: Iterable[str | Path], *, skipped: list[str] | None = None
+) -> list[Path | Url]:
+    """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given, matched by a
+    pattern or inside a given folder, stays as it is: what ``wmr-limit stats`` reads."""
+    return _expand(items, keep_runs=True, skipped=skipped)
 
 
-def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path | Url]:
+def _expand(
+    items: Iterable[str | Path], *, keep_runs: bool, skipped: list[str] | None
+) -> list[Path | Url]:
     paths: list[Path | Url] = []
     for given in items:
         place = location(given)
@@ -150,20 +171,78 @@ def _expand(items: Iterable[str | Path], *, keep_runs: bool) -> list[Path | Url]
         if not matches:
             raise LogReadError("no file matches this pattern", path=item)
         for path in map(Path, matches):
-            if keep_runs and is_run_folder(path):
+            if is_run_folder(path):
+                if not keep_runs:
+                    raise LogReadError(
+                        "a run folder (what `replay` writes), not a log; pass the log it was"
+                        " made from (its run.json names it), or read the run with `stats`",
+                        path=path,
+                    )
                 paths.append(path)
             elif path.is_dir() and not (path / "metadata.yaml").is_file():
-                paths.extend(_logs_in(path))
+                paths.extend(_logs_in(path, keep_runs=keep_runs, skipped=skipped))
             else:
                 paths.append(path)
     return paths
 
 
-def _logs_in(folder: Path) -> list[Path]:
-    logs = sorted(p for p in folder.iterdir() if p.suffix in LOG_SUFFIXES and p.is_file())
+#: What a folder of logs skips: (one, several, why).
+_Skip = tuple[str, str, str]
+
+
+def _logs_in(folder: Path, *, keep_runs: bool, skipped: list[str] | None) -> list[Path]:
+    """The logs in a folder of logs (see :func:`find_logs`), and what it skips."""
+    logs: list[Path] = []
+    kinds: Counter[_Skip] = Counter()
+    for entry in sorted(folder.iterdir()):
+        if entry.name.startswith("."):
+            continue
+        kind = _skip_kind(entry, keep_runs=keep_runs)
+        if kind is None:
+            logs.append(entry)
+        else:
+            kinds[kind] += 1
+    lines = [_counted(n, kind) for kind, n in kinds.items()]
+    if skipped is not None:
+        skipped += [f"{folder}: skipped {line}" for line in lines]
     if not logs:
-        raise LogReadError("folder has no .mcap or .csv logs and is no rosbag2 folder", path=folder)
+        raise LogReadError(
+            f"folder has no logs ({', '.join(LOG_SUFFIXES)} files or rosbag2 bag folders) and"
+            f" is no rosbag2 bag; it holds {'; '.join(lines) or 'nothing'}",
+            path=folder,
+        )
     return logs
+
+
+def _skip_kind(entry: Path, *, keep_runs: bool) -> _Skip | None:
+    """None for a log of a folder of logs, else what it is and why it is skipped."""
+    if entry.is_dir():
+        if (entry / "metadata.yaml").is_file() or (keep_runs and is_run_folder(entry)):
+            return None
+        if is_run_folder(entry):
+            return ("run folder", "run folders", "what `replay` writes, not logs")
+        return (
+            "folder",
+            "folders",
+            "not rosbag2 bags: no metadata.yaml; pass one itself to read the logs in it",
+        )
+    suffix = entry.suffix.lower()
+    if suffix in LOG_SUFFIXES and entry.is_file():
+        return None
+    if not entry.is_file():
+        return ("entry", "entries", "neither a file nor a folder")
+    if suffix == ".active":
+        return ("*.active file", "*.active files", "unfinished ROS 1 bags: 'rosbag reindex' them")
+    if suffix in _COMPRESSED_SUFFIXES:
+        return (f"*{suffix} file", f"*{suffix} files", "compressed; decompress them to read them")
+    if not suffix:
+        return ("file without a suffix", "files without a suffix", "not named as a log")
+    return (f"*{suffix} file", f"*{suffix} files", "not a log format")
+
+
+def _counted(count: int, kind: _Skip) -> str:
+    one, several, why = kind
+    return f"{count} {one if count == 1 else several} ({why})"
 
 
 # -- naming and preparing run folders ---------------------------------------------------------
@@ -176,74 +255,316 @@ def default_out_dir(log: Path | Url) -> Path:
 
 
 def out_dirs(logs: Sequence[Path | Url], out: Path | Url | None = None) -> list[Path | Url]:
-    """The run folder of each log.
+    """The run folder of each log, a distinct one for every log.
 
-    Each log gets :func:`default_out_dir`, or ``<name>.wmr`` when another log of ``logs``
-    shares its stem (``fig9.mcap`` and ``fig9.csv``: ``fig9.mcap.wmr`` and ``fig9.csv.wmr``).
-    They are in the current folder without ``out``, and in ``out`` with several logs; one log
-    with ``out`` goes into ``out`` itself.  ``out`` may be a URL (:class:`~wmr_limit.urls.Url`).
+    Each log gets :func:`default_out_dir`; logs that would share a name get longer ones:
+    first ``<name>.wmr`` (``fig9.mcap`` and ``fig9.csv``: ``fig9.mcap.wmr`` and
+    ``fig9.csv.wmr``), then the names of the folders they are in, nearest last
+    (``a/fig9.csv`` and ``b/fig9.csv``: ``a_fig9.csv.wmr`` and ``b_fig9.csv.wmr``), and where
+    even that cannot tell them apart, a number (``-2``).  They are in the current folder
+    without ``out``, and in ``out`` with several logs; one log with ``out`` goes into ``out``
+    itself.  The names depend on the logs only, never on how many run at once.  Logs and
+    ``out`` may be URLs (:class:`~wmr_limit.urls.Url`).
 
     Raises:
-        OutputError: two logs would get the same folder (the same name in two folders, or one
-            log given twice).
+        OutputError: one log is given twice (the same file, symbolic links resolved).
     """
-    defaults = [default_out_dir(log) for log in logs]
-    stems = Counter(defaults)
-    names: list[Path | Url] = [
-        Path(f"{log.name}.wmr") if stems[name] > 1 else name
-        for log, name in zip(logs, defaults, strict=True)
-    ]
-    if out is not None:
-        names = [out] if len(logs) == 1 else [out / name for name in names]
     first: dict[Path | Url, Path | Url] = {}
-    for log, folder in zip(logs, names, strict=True):
-        if folder in first and first[folder] == log:
+    for log in logs:
+        key = log if isinstance(log, Url) else real_path(log)
+        if key in first:
             raise OutputError(f"{log}: given twice; give each log once")
-        if folder in first:
-            raise OutputError(
-                f"{folder}: both {first[folder]} and {log} would write their run here;"
-                " replay them separately, each with its own `out`"
-            )
-        first[folder] = log
+        first[key] = log
+    names: list[Path | Url] = [Path(name) for name in _distinct_names(logs)]
+    if out is not None:
+        return [out] if len(logs) == 1 else [out / name for name in names]
     return names
 
 
+def _distinct_names(logs: Sequence[Path | Url]) -> list[str]:
+    """Run-folder names for ``logs`` (distinct real paths), each as short as it can be."""
+    parents = [_folders_of(log) for log in logs]
+    levels = [0] * len(logs)
+
+    def name(i: int) -> str:
+        log, level = logs[i], levels[i]
+        if level == 0:
+            return default_out_dir(log).name
+        folders = parents[i][len(parents[i]) - (level - 1) :] if level > 1 else ()
+        return "_".join([*folders, f"{log.name}.wmr"])
+
+    while True:
+        names = [name(i) for i in range(len(logs))]
+        counts = Counter(names)
+        clashing = [i for i, n in enumerate(names) if counts[n] > 1]
+        if not clashing:
+            return names
+        longer = [i for i in clashing if levels[i] < 1 + len(parents[i])]
+        if not longer:
+            break
+        for i in longer:
+            levels[i] += 1
+    taken = set(names)
+    seen: Counter[str] = Counter()
+    for i in clashing:
+        seen[names[i]] += 1
+        if seen[names[i]] > 1:
+            stem = names[i].removesuffix(".wmr")
+            number = seen[names[i]]
+            while f"{stem}-{number}.wmr" in taken:
+                number += 1
+            names[i] = f"{stem}-{number}.wmr"
+            taken.add(names[i])
+    return names
+
+
+def _folders_of(log: Path | Url) -> tuple[str, ...]:
+    """The folders a log is in, outermost first, without the root (a URL: its bucket first)."""
+    if isinstance(log, Url):
+        return log.folders
+    return real_path(log).parent.parts[1:]
+
+
+def input_paths(items: Iterable[Path]) -> list[Path]:
+    """What an output must not replace, for the logs and run folders a command reads: a
+    file itself, a rosbag2 (or any) folder whole, but of a run folder only its run's files
+    (a figure may be written into a run folder, its ``run.json`` may not be replaced)."""
+    protected: list[Path] = []
+    for item in items:
+        if is_run_folder(item):
+            protected += [item / name for name in RUN_FILES]
+        else:
+            protected.append(item)
+    return protected
+
+
+_LOCK_FILE = ".wmr-lock"
+"""The lock where a folder cannot be locked itself (no flock: Windows, some network file
+systems): a file made with exclusive creation, removed when the run ends."""
+
+
 def prepare_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> None:
-    """Check that ``out`` may receive a run, and clear an earlier run's files under ``force``.
+    """Check that ``out`` may receive a run; nothing is changed (:func:`claim_out_dir`
+    checks, creates and locks).
+
+    ``out`` may not be an input or inside an input folder, nor hold an input under the name
+    of a run's file (symbolic links resolved, hard links found).  An existing ``out`` must be
+    an empty folder, or, with ``force``, one whose run files (if any) are regular files of a
+    run this tool wrote (:func:`~wmr_limit.run.is_tool_run`); other files in it are kept.
 
     Raises:
-        OutputError: ``out`` is an input or inside one, is a file, or holds files and
-            ``force`` is not set.
+        OutputError: any of that does not hold, or ``out`` cannot be examined.
     """
-    target = out.resolve()
+    target = real_path(out)
     for log in inputs:
-        source = log.resolve()
-        if target == source or (source.is_dir() and target.is_relative_to(source)):
+        source = real_path(log)
+        if target == source or (source.is_dir() and is_inside(target, source)):
             raise OutputError(
                 f"{out}: the output folder is the input or inside it; choose another `out`"
             )
-        for name in (*OPTIONAL_OUTPUT_FILES, *OUTPUT_FILES):
-            if (target / name) == source:
+        for name in RUN_FILES:
+            if _same_file(target / name, source):
                 raise OutputError(
                     f"{out}: writing {name} would overwrite the input {log}; choose another `out`"
                 )
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder; choose another `out`")
-    if out.is_dir() and any(out.iterdir()):
-        if not force:
-            raise OutputError(
-                f"{out}: folder exists and is not empty; pass `force` to replace its run,"
-                " or choose another `out`"
-            )
-        # run.json first: stopped half-way, the folder is plainly an incomplete run.
-        for name in (*reversed(OUTPUT_FILES), *OPTIONAL_OUTPUT_FILES):
-            (out / name).unlink(missing_ok=True)
-        for stale in out.glob(f"{STAGING_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        mode = out.stat().st_mode
+    except FileNotFoundError:
+        return
     except OSError as err:
-        raise OutputError(f"{out}: cannot create the output folder: {err.strerror}") from err
+        raise OutputError(os_error_message(err, out, what="cannot use the output folder")) from err
+    if not stat.S_ISDIR(mode):
+        raise OutputError(
+            f"{out}: exists and is {file_kind(mode)}, not a folder; choose another `out`"
+        )
+    try:
+        entries = [entry.name for entry in out.iterdir() if entry.name != _LOCK_FILE]
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot list the output folder")) from err
+    if not entries:
+        return
+    if not force:
+        raise OutputError(
+            f"{out}: folder exists and is not empty; pass `force` to replace its run,"
+            " or choose another `out`"
+        )
+    present = [name for name in RUN_FILES if name in entries]
+    for name in present:
+        mode = (out / name).lstat().st_mode
+        if not stat.S_ISREG(mode):
+            raise OutputError(
+                f"{out / name}: is {file_kind(mode)}, not a file of a run; `force` replaces only"
+                " the files of a run: move it away, or choose another `out`"
+            )
+    if present and not is_tool_run(out):
+        raise OutputError(
+            f"{out}: holds {', '.join(present)} but no run.json written by wmr-limit, so"
+            " `force` does not replace them; move them away, or choose another `out`"
+        )
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if a == b:
+        return True
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+@contextmanager
+def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator[None]:
+    """Hold ``out`` for one run: check it (:func:`prepare_out_dir`), create it (and any
+    missing parents), lock it, check it again under the lock, and with ``force`` clear the
+    tool's stale staging folders (never one holding an input, never a folder without the
+    tool's marker).
+
+    The lock is exclusive: a second process (or worker) that claims the same folder while
+    the first holds it gets an :class:`~wmr_limit.errors.OutputError` at once, so two runs
+    never both write one folder.  It is held until the block ends, and released by the
+    operating system if the process dies.  When the block raises (a bad log, an interrupt,
+    a full disk), the folders the claim created are removed again (if empty).
+
+    Raises:
+        OutputError: ``out`` may not receive a run, cannot be created, or is claimed.
+    """
+    prepare_out_dir(out, inputs, force=force)
+    created = _make_folders(out)
+    with _locked(out):
+        try:
+            prepare_out_dir(out, inputs, force=force)  # as it is now that it is ours
+            if force:
+                _clear_stale_staging(out, inputs)
+            yield
+        except BaseException:
+            _remove_folders(created)
+            raise
+
+
+def _make_folders(out: Path, attempts: int = 3) -> list[Path]:
+    """Create ``out`` and its missing parents; the folders created, outermost first.
+
+    A parent that vanishes meanwhile (another run of the same command made it, failed and
+    removed it again) is made again, up to ``attempts`` times.
+    """
+    missing: list[Path] = []
+    folder = out
+    while not os.path.lexists(folder) and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    created: list[Path] = []
+    for folder in reversed(missing):
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue  # made meanwhile by another process: not ours
+        except FileNotFoundError as err:
+            _remove_folders(created)
+            if attempts > 1:
+                return _make_folders(out, attempts - 1)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        except OSError as err:
+            _remove_folders(created)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        created.append(folder)
+    return created
+
+
+def _remove_folders(created: Sequence[Path]) -> None:
+    """Remove the folders a claim created, innermost first, each only if it is empty."""
+    for folder in reversed(created):
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+
+
+def _clear_stale_staging(out: Path, inputs: Sequence[Path]) -> None:
+    """Remove the tool's staging folders a killed run left in ``out`` (under the lock, so
+    none is in use), except any that holds an input."""
+    sources = [real_path(log) for log in inputs]
+    try:
+        entries = list(out.iterdir())
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot list the output folder")) from err
+    for entry in entries:
+        if not is_staging_folder(entry):
+            continue
+        folder = real_path(entry)
+        if any(is_inside(source, folder) for source in sources):
+            continue
+        remove_staging_folder(entry)
+
+
+def _busy(out: Path, detail: str = "") -> OutputError:
+    return OutputError(
+        f"{out}: another wmr-limit process is writing a run into this folder{detail}; wait"
+        " until it ends, or choose another `out`"
+    )
+
+
+@contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """An exclusive lock on the folder ``out`` while the block runs (see
+    :func:`claim_out_dir`): flock on the folder itself, else a lock file."""
+    if sys.platform == "win32":
+        with _lock_file(out):
+            yield
+        return
+    import fcntl
+
+    try:
+        descriptor = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as err:
+        raise OutputError(os_error_message(err, out, what="cannot open the output folder")) from err
+    try:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise _busy(out) from None
+        except OSError as err:
+            if err.errno not in (errno.EBADF, errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
+                raise OutputError(os_error_message(err, out, what="cannot lock it")) from err
+            with _lock_file(out):  # a file system without flock on folders (NFS)
+                yield
+            return
+        try:  # the folder may have been removed (a failed run) or replaced meanwhile
+            same = os.path.samestat(os.fstat(descriptor), out.stat())
+        except FileNotFoundError:
+            same = False
+        if not same:
+            raise OutputError(
+                f"{out}: the folder was removed or replaced while this run started; run it again"
+            )
+        yield
+    finally:
+        os.close(descriptor)  # releases the lock
+
+
+@contextmanager
+def _lock_file(out: Path) -> Iterator[None]:
+    lock = out / _LOCK_FILE
+    try:
+        descriptor = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        raise _busy(out, f" (if none is, delete {lock})") from None
+    except OSError as err:
+        raise OutputError(os_error_message(err, lock, what="cannot make the lock file")) from err
+    try:
+        os.write(descriptor, f"{os.getpid()}\n".encode())
+    except OSError as err:
+        lock.unlink(missing_ok=True)
+        raise OutputError(os_error_message(err, lock, what="cannot write the lock file")) from err
+    finally:
+        os.close(descriptor)
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
 
 
 # -- one log ----------------------------------------------------------------------------------
@@ -332,15 +653,42 @@ def replay_to_folder(
     *,
     force: bool = False,
     progress: Progress | None = None,
+    inputs: Sequence[Path] = (),
 ) -> LogStats:
-    """Replay one log and write its run folder ``out`` (:func:`prepare_out_dir`,
-    :func:`~wmr_limit.run.write_run`); the statistics.  A log or ``out`` by URL:
-    :func:`wmr_limit.urls.replay_to_folder`."""
+    """Replay one log and write its run folder ``out``; the statistics.
+
+    ``out`` is held for the run (:func:`claim_out_dir`: checked against the log and
+    ``inputs``, the other files the command reads; created; locked); with ``force`` an
+    earlier run in it is replaced only once the new one is complete
+    (:func:`~wmr_limit.run.write_run`), and a failure leaves it as it was and removes any
+    folder the run created.  The log's SHA-256 in ``run.json`` is of the bytes replayed:
+    should the log change while it is read (a recorder still writing it), the run warns so.
+
+    A log or ``out`` by URL: :func:`wmr_limit.urls.replay_to_folder`.
+
+    Raises:
+        WmrLimitError: the log cannot be read, or ``out`` cannot receive the run.
+    """
     if isinstance(request.log, Url) or isinstance(out, Url):
         return urls.replay_to_folder(request, out, force=force, progress=progress)
-    prepare_out_dir(out, [request.log], force=force)
-    reader, result, stats = replay_request(request, progress=progress)
-    write_run(out, request.log, reader, result, stats)
+    with claim_out_dir(out, [request.log, *inputs], force=force):
+        before = input_state(request.log)
+        reader, result, stats = replay_request(request, progress=progress)
+        try:
+            digest = file_sha256(request.log)
+        except OSError as err:
+            raise LogReadError(
+                f"cannot read the log again to hash it: {err.strerror}", path=request.log
+            ) from err
+        if input_state(request.log) != before:
+            changed = (
+                "the log changed while it was read (a recorder still writing it?): run.json's"
+                " SHA-256 is of the file as it was afterwards, not of the bytes replayed;"
+                " replay it again once it is complete"
+            )
+            result.warnings.append(changed)
+            stats["warnings"] = [*stats.get("warnings", []), changed]
+        write_run(out, request.log, reader, result, stats, input_sha256=digest)
     return stats
 
 
@@ -397,22 +745,27 @@ def replay_all(
     force: bool = False,
     jobs: int | None = None,
     progress: Progress | None = None,
+    inputs: Sequence[Path] = (),
     scheduler: str | None = None,
     task_progress: TaskProgress | None = None,
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`replay_to_folder` of each request into the folder of ``outs`` at its index
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
-    ``progress`` is for a single request only, without ``scheduler`` (several run in other
-    processes); ``scheduler`` and ``task_progress`` are :func:`run_parallel`'s.  With a
-    scheduler, paths are made absolute (a worker's current folder is not this one): they must
-    name the same files on every worker.
+    Every run folder is checked against every request's log and ``inputs`` (the other files
+    read, such as the robot file).  ``progress`` is for a single request only, without
+    ``scheduler`` (several run in other processes); ``scheduler`` and ``task_progress`` are
+    :func:`run_parallel`'s.  With a scheduler, paths are made absolute (a worker's current
+    folder is not this one): they must name the same files on every worker.
     """
     if progress is not None and (len(requests) > 1 or scheduler is not None):
         raise ValueError("progress is reported for a single request only, in this process")
-    work = partial(_replay_pair, force=force, progress=progress)
     if scheduler is not None:
         requests, outs = _on_a_cluster(requests), [_absolute(out) for out in outs]
+        inputs = [path.absolute() for path in inputs]
+    logs = [request.log for request in requests if isinstance(request.log, Path)]
+    protected = (*logs, *inputs)
+    work = partial(_replay_pair, force=force, progress=progress, inputs=protected)
     pairs = list(zip(requests, outs, strict=True))
     return run_parallel(
         work,
@@ -425,9 +778,13 @@ def replay_all(
 
 
 def _replay_pair(
-    pair: tuple[LogRequest, Path | Url], *, force: bool, progress: Progress | None
+    pair: tuple[LogRequest, Path | Url],
+    *,
+    force: bool,
+    progress: Progress | None,
+    inputs: Sequence[Path],
 ) -> LogStats:
-    return replay_to_folder(*pair, force=force, progress=progress)
+    return replay_to_folder(*pair, force=force, progress=progress, inputs=inputs)
 
 
 def stats_all(

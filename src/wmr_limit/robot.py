@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,6 +46,13 @@ MAX_PERIOD = 10.0
 #: Largest |coordinate|, wheel radius and length_scale, m: a robot is not kilometres wide, and
 #: far larger lengths overflow the limiter's float arithmetic.
 MAX_LENGTH = 1e3
+#: Most wheels a robot may have: a robot has a handful; far more is a generated file gone
+#: wrong, and every tick's work grows with the count.
+MAX_WHEELS = 64
+#: Largest robot file, bytes: a robot file of MAX_WHEELS wheels, every key set, is ~20 kB.
+MAX_ROBOT_FILE_BYTES = 1 << 20
+#: Closest two steering axes may be, m.
+_MIN_WHEEL_SPACING = 1e-6
 # Wheel names become CSV columns (steer_<name>) and JSON fields: no commas, quotes or spaces.
 _WHEEL_NAME = re.compile(r"[\w.\-]+")
 
@@ -176,6 +184,9 @@ class Robot:
             distance of a wheel from the reference point.
         pilot: the gains of the path controller a replay puts in front of the limiter
             (the robot file's ``[pilot]`` table; :mod:`wmr_limit.pilot`).
+        joint_prefix: put before every ``steer_joint`` and ``drive_joint`` to give the joint
+            names logs carry (a namespace such as ``robot1/``); :attr:`steer_joints` and
+            :attr:`drive_joints` are the names with it.  Default: none.
     """
 
     name: str
@@ -184,6 +195,7 @@ class Robot:
     reference_point: tuple[float, float] = (0.0, 0.0)
     length_scale: float = field(default=0.0)
     pilot: PilotGains = field(default_factory=PilotGains)
+    joint_prefix: str = ""
 
     def __post_init__(self) -> None:
         if (
@@ -201,6 +213,16 @@ class Robot:
     def wheel_names(self) -> tuple[str, ...]:
         return tuple(w.name for w in self.wheels)
 
+    @property
+    def steer_joints(self) -> tuple[str, ...]:
+        """Each wheel's steering joint as logs name it: :attr:`joint_prefix` + ``steer_joint``."""
+        return tuple(self.joint_prefix + w.steer_joint for w in self.wheels)
+
+    @property
+    def drive_joints(self) -> tuple[str, ...]:
+        """Each wheel's drive joint as logs name it: :attr:`joint_prefix` + ``drive_joint``."""
+        return tuple(self.joint_prefix + w.drive_joint for w in self.wheels)
+
     def validate(self, path: Path | None = None) -> None:
         """Raise :class:`ConfigError` with the key and the fix when the description is unusable."""
         _check_period(self.period, path)
@@ -210,6 +232,7 @@ class Robot:
                 path=path,
                 key="wheels",
             )
+        _check_wheel_count(len(self.wheels), path)
         if not _is_point(self.reference_point):
             raise ConfigError(
                 f"must be two finite numbers [x, y] in m, each within +-{MAX_LENGTH:g} m, got"
@@ -240,6 +263,13 @@ class Robot:
             )
         _check_distinct_positions(self.wheels, path)
         self.pilot.validate(self.period, path=path)
+        if not isinstance(self.joint_prefix, str) or not self.joint_prefix.isprintable():
+            raise ConfigError(
+                f'must be a string of printable characters (such as "robot1/"), got'
+                f" {self.joint_prefix!r}",
+                path=path,
+                key="joint_prefix",
+            )
 
     def with_limits(self, **overrides: float | None) -> Robot:
         """A copy whose every wheel has the given limit keys replaced (e.g. ``steer_rate=1.0``)."""
@@ -307,17 +337,38 @@ def _check_wheel_module(wheel: Wheel, key: str, path: Path | None) -> None:
     wheel.limits.validate(key=key, path=path)
 
 
+def _check_wheel_count(count: int, path: Path | None) -> None:
+    if count > MAX_WHEELS:
+        raise ConfigError(
+            f"{count} [[wheels]]; at most {MAX_WHEELS} are supported (is the file generated"
+            " wrongly?)",
+            path=path,
+            key="wheels",
+        )
+
+
 def _check_distinct_positions(wheels: Sequence[Wheel], path: Path | None) -> None:
-    """No two steering axes at the same place (within 1e-6 m)."""
-    for i, a in enumerate(wheels):
-        for b in wheels[i + 1 :]:
-            if math.hypot(a.position[0] - b.position[0], a.position[1] - b.position[1]) < 1e-6:
-                raise ConfigError(
-                    f"wheels '{a.name}' and '{b.name}' are at the same position"
-                    f" {list(a.position)}; every steering axis needs its own place",
-                    path=path,
-                    key="wheels",
-                )
+    """No two steering axes at the same place (within 1e-6 m).
+
+    Each wheel is compared only with the earlier ones in its cell of a 1e-6 m grid and the
+    eight cells around it (a cell holds a few wheels at most), so the check is linear in
+    the wheel count, not quadratic.
+    """
+    cells: dict[tuple[int, int], list[Wheel]] = {}
+    for b in wheels:
+        x, y = b.position
+        cx, cy = math.floor(x / _MIN_WHEEL_SPACING), math.floor(y / _MIN_WHEEL_SPACING)
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for a in cells.get((cx + dx, cy + dy), ()):
+                    if math.hypot(a.position[0] - x, a.position[1] - y) < _MIN_WHEEL_SPACING:
+                        raise ConfigError(
+                            f"wheels '{a.name}' and '{b.name}' are at the same position"
+                            f" {list(a.position)}; every steering axis needs its own place",
+                            path=path,
+                            key="wheels",
+                        )
+        cells.setdefault((cx, cy), []).append(b)
 
 
 def paper_robot() -> Robot:
@@ -354,13 +405,26 @@ def load_robot(path: Path | str) -> Robot:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):  # a FIFO would wait for ever, /dev/zero never end
+            raise ConfigError(
+                f"is {_kind(mode)}, not a regular file; pass a robot file (TOML)", path=path
+            )
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_ROBOT_FILE_BYTES + 1)
     except FileNotFoundError as err:
         raise ConfigError(
             "robot file not found; run 'wmr-limit robot > robot.toml' to start one", path=path
         ) from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"cannot read robot file: {err}", path=path) from err
+    except OSError as err:
+        raise ConfigError(f"cannot read robot file: {err.strerror or err}", path=path) from err
+    if len(raw) > MAX_ROBOT_FILE_BYTES:
+        raise ConfigError(
+            f"is larger than {MAX_ROBOT_FILE_BYTES // 1024} kB, far more than a robot file"
+            f" needs (at most {MAX_WHEELS} wheels); pass the robot file itself",
+            path=path,
+        )
+    text = _toml_text(raw, path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -368,15 +432,63 @@ def load_robot(path: Path | str) -> Robot:
     return parse_robot(data, path=path)
 
 
+def _kind(mode: int) -> str:
+    for test, kind in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return kind
+    return "not a file"
+
+
+def _toml_text(raw: bytes, path: Path) -> str:
+    """A robot file's bytes as text: UTF-8, as TOML requires; anything else is refused with
+    how to save it."""
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raise ConfigError(
+            "cannot read robot file: it starts with a UTF-8 byte-order mark (BOM), which TOML"
+            " does not allow; save it as UTF-8 without BOM (the editor's 'UTF-8', not 'UTF-8"
+            " with BOM')",
+            path=path,
+        )
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(
+            "cannot read robot file: it is UTF-16 text, and TOML files are UTF-8; save it as UTF-8",
+            path=path,
+        )
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw.count(b"\n", 0, err.start) + 1
+        column = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
+        raise ConfigError(
+            f"cannot read robot file: it is not UTF-8 text (byte {raw[err.start]:#04x} at line"
+            f" {line}, column {column}: Latin-1 or Windows-1252?), and TOML files are UTF-8;"
+            " save it as UTF-8",
+            path=path,
+        ) from err
+
+
 def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
     """Build a :class:`Robot` from the parsed TOML mapping (see :func:`load_robot`)."""
-    _reject_unknown(data, _ROBOT_KEYS, "", path)
+    _reject_unknown(data, (*_ROBOT_KEYS, "joint_prefix"), "", path)
     name = data.get("name", "robot")
     if not isinstance(name, str):
         raise ConfigError(f"must be a string, got {name!r}", path=path, key="name")
     period = _number(data, "period", path, required=True)
     reference = _pair(data.get("reference_point", [0.0, 0.0]), "reference_point", path)
     length_scale = _number(data, "length_scale", path, required=False)
+    joint_prefix = data.get("joint_prefix", "")
+    if not isinstance(joint_prefix, str):
+        raise ConfigError(
+            f'must be a string such as "robot1/", got {joint_prefix!r}',
+            path=path,
+            key="joint_prefix",
+        )
     limits_table = _limits_table(data, path)
     pilot = _pilot_table(data, path)
     wheels = tuple(
@@ -391,6 +503,7 @@ def parse_robot(data: Mapping[str, Any], *, path: Path | None = None) -> Robot:
             reference_point=reference,
             length_scale=length_scale or 0.0,
             pilot=pilot,
+            joint_prefix=joint_prefix,
         )
     except ConfigError as err:
         if path is None or err.path is not None:
@@ -432,6 +545,7 @@ def _wheel_tables(data: Mapping[str, Any], path: Path | None) -> list[Any]:
             path=path,
             key="wheels",
         )
+    _check_wheel_count(len(wheels), path)
     return wheels
 
 
@@ -502,6 +616,12 @@ def robot_to_toml(robot: Robot) -> str:
         f"period = {robot.period!r}                  # s, control period T",
         f"reference_point = [{robot.reference_point[0]!r}, {robot.reference_point[1]!r}]   # m",
         f"length_scale = {robot.length_scale!r}   # m, L: weighs omega against vx, vy",
+    ]
+    if robot.joint_prefix:
+        lines.append(
+            f"joint_prefix = {_toml_str(robot.joint_prefix)}   # before every joint name below"
+        )
+    lines += [
         "",
         "[limits]                       # for every wheel unless a wheel overrides a key",
     ]

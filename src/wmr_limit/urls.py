@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import shutil
 import tempfile
 import uuid
 from collections.abc import Iterator, Sequence
@@ -105,6 +104,13 @@ class Url(str):
     def suffix(self) -> str:
         """The suffix of :attr:`name` (``.mcap``), or ``""``."""
         return PurePosixPath(self.name).suffix
+
+    @property
+    def folders(self) -> tuple[str, ...]:
+        """The folders the named file or folder is in, outermost first: the host (a bucket)
+        and the path's folders (``s3://b/x/y.mcap``: ``("b", "x")``)."""
+        parts = urlsplit(self)
+        return (parts.netloc, *PurePosixPath(unquote(parts.path)).parent.parts[1:])
 
     def __truediv__(self, other: str | PurePath) -> Url:
         """The URL of ``other`` inside this one, as ``Path / name`` is for paths."""
@@ -230,9 +236,13 @@ def find_urls(
                 found.append(here)
                 continue
             listing = {PurePosixPath(str(p)).name: i for p, i in _listing(fs, name)}
-            if "metadata.yaml" in listing or (
-                keep_runs and ("run.json" in listing or "stats.json" in listing)
-            ):
+            is_run = "run.json" in listing or "stats.json" in listing
+            if is_run and not keep_runs:
+                raise WmrLimitError(
+                    f"{here}: a run folder (what `replay` writes), not a log; pass the log it"
+                    " was made from (its run.json names it), or read the run with `stats`"
+                )
+            if "metadata.yaml" in listing or is_run:
                 found.append(here)
                 continue
             logs = sorted(
@@ -373,66 +383,53 @@ def replay_to_folder(
 ) -> LogStats:
     """:func:`wmr_limit.batch.replay_to_folder` where the log, the run folder or both are URLs.
 
-    The run is written into a staging folder (inside ``out`` when ``out`` is local, else a
-    temporary one), and published (see the module docstring).  ``run.json`` records the
-    log's URL and the SHA-256 of what was fetched.
+    A local ``out`` is held as for a local log (:func:`wmr_limit.batch.claim_out_dir`) and
+    written by :func:`~wmr_limit.run.write_run`; an ``out`` by URL is checked and cleared
+    (with ``force``) first, written into a temporary folder, then published (see the module
+    docstring).  ``run.json`` records the log's URL and the SHA-256 of what was fetched.
 
     Raises:
         OutputError: as :func:`wmr_limit.batch.prepare_out_dir`, for a URL too; the store
             refused the upload.
     """
-    from wmr_limit.batch import prepare_out_dir, replay_request
+    from wmr_limit.batch import claim_out_dir  # (batch imports this module)
 
     if isinstance(out, Url):
         _prepare_url_out(out, request.log, force=force)
-    else:
-        prepare_out_dir(out, [request.log] if isinstance(request.log, Path) else [], force=force)
-    with _fetched(request) as local_request, _staging(out) as stage:
-        log = local_request.log
-        assert isinstance(log, Path)
-        reader, result, stats = replay_request(local_request, progress=progress)
-        extra = None
-        if isinstance(request.log, Url):
-            _relabel_all(result.warnings, log, request.log)
-            _relabel_all(stats["warnings"], log, request.log)
-            source = {"path": str(request.log), "format": reader.format, "sha256": file_sha256(log)}
-            extra = {"input": source}
-        write_run(stage, log, reader, result, stats, extra=extra)
-        if isinstance(out, Url):
-            _publish_url(stage, out)
-        else:
-            _publish_local(stage, out)
+        with (
+            _fetched(request) as local,
+            tempfile.TemporaryDirectory(prefix="wmr-limit-run-") as folder,
+        ):
+            stats = _replay_into(local, request.log, Path(folder), progress)
+            _publish_url(Path(folder), out)
+        return stats
+    with claim_out_dir(out, [], force=force), _fetched(request) as local:
+        return _replay_into(local, request.log, out, progress)
+
+
+def _replay_into(
+    local: LogRequest, source: Path | Url, folder: Path, progress: Progress | None
+) -> LogStats:
+    """Replay the (local) log of ``local`` and write its run into ``folder``; ``run.json``
+    names ``source``."""
+    from wmr_limit.batch import replay_request
+
+    log = local.log
+    assert isinstance(log, Path)
+    reader, result, stats = replay_request(local, progress=progress)
+    digest = file_sha256(log)
+    extra = None
+    if isinstance(source, Url):
+        _relabel_all(result.warnings, log, source)
+        _relabel_all(stats["warnings"], log, source)
+        extra = {"input": {"path": str(source), "format": reader.format, "sha256": digest}}
+    write_run(folder, log, reader, result, stats, extra=extra, input_sha256=digest)
     return stats
-
-
-@contextmanager
-def _staging(out: Path | Url) -> Iterator[Path]:
-    """A local folder to write the run into, removed afterwards: inside ``out`` when local
-    (so that publishing is renames), else a temporary folder."""
-    parent = out if isinstance(out, Path) else None
-    stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=parent))
-    try:
-        yield stage
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
 
 
 def _staged(stage: Path) -> list[str]:
     """The files of the run in ``stage``, in the order they are put in place (run.json last)."""
     return [n for n in OPTIONAL_OUTPUT_FILES if (stage / n).exists()] + list(OUTPUT_FILES)
-
-
-def _publish_local(stage: Path, out: Path) -> None:
-    """Rename the staged files into ``out``, ``run.json`` last; all of them or none."""
-    moved: list[Path] = []
-    try:
-        for name in _staged(stage):
-            (stage / name).replace(out / name)
-            moved.append(out / name)
-    except BaseException:
-        for path in moved:
-            path.unlink(missing_ok=True)
-        raise
 
 
 def _prepare_url_out(out: Url, log: Path | Url, *, force: bool) -> None:
