@@ -51,6 +51,8 @@ from wmr_limit.report import (
 )
 from wmr_limit.robot import Robot, load_robot, paper_robot, robot_to_toml
 from wmr_limit.servo import ServoConfig, ServoKind
+from wmr_limit.stats import LogStats
+from wmr_limit.urls import Url, location
 from wmr_limit_cli import options as opt
 from wmr_limit_cli.options import FLAGS
 
@@ -236,7 +238,7 @@ def note(text: str) -> None:
     typer.echo(f"wmr-limit: note: {text}", err=True)
 
 
-def find_logs(items: list[str], *, runs: bool = False) -> list[Path]:
+def find_logs(items: list[str], *, runs: bool = False) -> list[Path | Url]:
     """:func:`wmr_limit.batch.find_logs` (or ``find_runs_or_logs``), saying on stderr what
     folders of logs skip."""
     skipped: list[str] = []
@@ -288,6 +290,32 @@ def _root(version: opt.Version = False, debug: opt.Debug = False) -> None:
     """Feasible drive commands for wheeled mobile robots with steered wheels."""
 
 
+def interactive(quiet: bool = False) -> bool:
+    """Whether to draw progress: on a terminal, not in CI, not with --quiet."""
+    return not quiet and sys.stderr.isatty() and not os.environ.get("CI")
+
+
+def require_scheduler(scheduler: str | None) -> None:
+    """With --scheduler, check that Dask is installed (a one-line error, exit 2, if not)."""
+    if scheduler is not None:
+        from wmr_limit.fleet import require_dask
+
+        try:
+            require_dask()
+        except WmrLimitError as err:
+            raise fail(err) from err
+
+
+@contextmanager
+def batch_errors() -> Iterator[None]:
+    """An error of the whole batch (the cluster cannot be reached), as opposed to one log's,
+    which is a result: one line, exit 2."""
+    try:
+        yield
+    except WmrLimitError as err:
+        raise fail(err) from err
+
+
 def check_output(target: Path, option: str, inputs: list[Path], robot: Path | None = None) -> Path:
     """The path to write an output file to (symbolic links resolved), after refusing one
     that is an input or not a regular file (:func:`~wmr_limit.io.atomic.output_file`)."""
@@ -333,6 +361,7 @@ def replay(
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
     quiet: opt.Quiet = False,
 ) -> None:
     """Replay logs through the limiter and write run folders.
@@ -345,6 +374,7 @@ def replay(
     """
     if out is not None and str(out) == STDOUT:
         raise fail("--out -: a run folder cannot go to standard output; give a folder")
+    require_scheduler(scheduler)
     try:
         paths = find_logs(logs)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
@@ -354,18 +384,32 @@ def replay(
             LogRequest(p, model, options, cmd_topic, state_topic, strict, validate_crc, csv)
             for p in paths
         ]
-        outs = batch.out_dirs(paths, out)
+        outs = batch.out_dirs(paths, None if out is None else location(out))
     except WmrLimitError as err:
         raise fail(err) from err
-    show = len(paths) == 1 and not quiet and sys.stderr.isatty() and not os.environ.get("CI")
+    show = interactive(quiet) and (len(paths) == 1 or scheduler is not None)
     errors = 0
     inputs = [robot] if robot is not None else []
-    with interruptible("; a run that had not finished left no output, an earlier run as it was"):
-        with progress_bar(f"replay {paths[0].name}" if show else None) as tick:
+    with (
+        interruptible("; a run that had not finished left no output, an earlier run as it was"),
+        batch_errors(),
+    ):
+        if scheduler is None:
+            label = f"replay {paths[0].name}"
+        else:
+            label = f"replay {len(paths)} logs on {scheduler}"
+        with progress_bar(label if show else None) as tick:
             outcomes = batch.replay_all(
-                requests, outs, force=force, jobs=jobs, progress=tick, inputs=inputs
+                requests,
+                outs,
+                force=force,
+                jobs=jobs,
+                progress=tick if scheduler is None else None,
+                inputs=inputs,
+                scheduler=scheduler,
+                task_progress=tick if scheduler is not None else None,
             )
-            if tick is not None:  # one log: done with its bar before its summary
+            if tick is not None:  # done with the bar before the summaries
                 outcomes = iter(list(outcomes))
         with ending(outcomes):
             for path, folder, outcome in zip(paths, outs, outcomes, strict=True):
@@ -374,7 +418,7 @@ def replay(
                     errors += 1
                 elif not quiet:
                     say(summary(str(path), outcome, f"{folder}/"))
-                    written = run_note(folder)
+                    written = run_note(folder) if isinstance(folder, Path) else None
                     if written is not None:
                         say(f"  note: {written}")
     if errors:
@@ -407,10 +451,14 @@ def stats(
     strict: opt.Strict = False,
     validate_crc: opt.Crc = False,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
+    table: opt.Table = None,
+    report: opt.Report = None,
 ) -> None:
     """Gate on limit-violation statistics: exit 0 when every threshold holds, 1 when one fails.
 
-    Prints one row per log and a total. Exit 2 for a usage or input error.
+    Prints one row per log and a total. Exit 2 for a usage or input error. With --table and
+    --report, also the fleet report: one row per log, and a summary with the worst logs first.
 
     Example: wmr-limit stats fig9.wmr --max-limited-violations 0 --max-path-deviation 1.0 --junit stats.xml
     """
@@ -419,10 +467,16 @@ def stats(
         raise fail("choose one of --json, --markdown and --junit - (each uses standard output)")
     if as_json and as_markdown:
         raise fail("choose one of --json and --markdown")
+    require_scheduler(scheduler)
     try:
         paths = find_logs(items, runs=True)
+        local = [p for p in paths if isinstance(p, Path)]  # (what a URL names is not here)
         if junit is not None and not junit_stdout:
-            junit = check_output(junit, "junit", paths, robot)
+            junit = check_output(junit, "junit", local, robot)
+        if table is not None:
+            table = check_output(table, "table", local, robot)
+        if report is not None:
+            report = check_output(report, "report", local, robot)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, method=method, pilot=pilot)
         csv = csv_options(columns, time_unit)
@@ -435,13 +489,22 @@ def stats(
     gate = Gate(max_infeasible_fraction, max_limited_violations, max_path_deviation)
     rows: list[StatsRow] = []
     errors: list[tuple[str, str]] = []
-    with interruptible(), ending(batch.stats_all(requests, jobs=jobs)) as outcomes:
+    in_order: list[tuple[str, LogStats | str]] = []  # for the fleet report
+    show = interactive() and scheduler is not None
+    with progress_bar(f"stats of {len(paths)} logs on {scheduler}" if show else None) as tick:
+        outcomes = batch.stats_all(requests, jobs=jobs, scheduler=scheduler, task_progress=tick)
+        if tick is not None:  # done with the bar before the table
+            with interruptible(), batch_errors():
+                outcomes = iter(list(outcomes))
+    with interruptible(), batch_errors(), ending(outcomes) as outcomes:
         for path, outcome in zip(paths, outcomes, strict=True):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)
                 errors.append((str(path), message(outcome)))
+                in_order.append((str(path), message(outcome)))
             else:
                 rows.append((str(path), outcome, check_gates(outcome, gate)))
+                in_order.append((str(path), outcome))
     if as_json:
         say(json.dumps({label: s for label, s, _ in rows}, indent=2))
     elif as_markdown:
@@ -464,6 +527,8 @@ def stats(
             atomic_write_text(junit, junit_xml(rows, errors))
         except WmrLimitError as err:
             raise fail(err) from err
+    if table is not None or report is not None:
+        write_fleet_report(in_order, gate, table, report, quiet=as_json)
     if errors:
         raise typer.Exit(EXIT_INPUT)
     if failures:
@@ -541,6 +606,32 @@ def plot(
     say(f"wrote {target}")
 
 
+def write_fleet_report(
+    outcomes: list[tuple[str, LogStats | str]],
+    gate: Gate,
+    table: Path | None,
+    report: Path | None,
+    *,
+    quiet: bool,
+) -> None:
+    """--table and --report: write them, and say so on stderr (stdout holds the table)."""
+    from wmr_limit import fleet_report
+
+    try:
+        frame = fleet_report.stats_table(outcomes, gate)
+        written: list[Path] = []
+        if table is not None:
+            fleet_report.write_table(frame, table)
+            written.append(table)
+        if report is not None:
+            written += fleet_report.write_report(frame, report, gate=gate)
+    except WmrLimitError as err:
+        raise fail(err) from err
+    if not quiet:
+        for path in written:
+            typer.echo(f"wrote {path}", err=True)
+
+
 def parse_methods(text: str) -> list[Method]:
     """``paper,setpoint`` to methods; a usage error names any unknown one."""
     names = [name.strip() for name in text.split(",") if name.strip()]
@@ -573,6 +664,7 @@ def compare(
     pilot_ky: opt.PilotKy = None,
     pilot_kyaw: opt.PilotKyaw = None,
     jobs: opt.Jobs = None,
+    scheduler: opt.Scheduler = None,
 ) -> None:
     """Run several limiting methods on the same logs and print one table: violations,
     modified ticks, command deviation, slip, path deviation, time per tick.
@@ -588,10 +680,11 @@ def compare(
         raise fail(
             "-o -: compare prints its table on standard output; give an image file for the figure"
         )
+    require_scheduler(scheduler)
     try:
         paths = find_logs(logs)
         if output is not None:
-            check_output(output, "output", paths, robot)
+            check_output(output, "output", [p for p in paths if isinstance(p, Path)], robot)
         model = resolve_robot(robot, pilot_kx, pilot_ky, pilot_kyaw, joint_prefix=joint_prefix)
         options = replay_options(period, state, servo, pilot=pilot)
         csv = csv_options(columns, time_unit)
@@ -602,8 +695,20 @@ def compare(
     ]
     done: list[tuple[str, list[batch.MethodRun]]] = []
     traces: dict[str, Any] = {}  # the first log's, for the figure
-    outcomes = batch.compare_all(requests, chosen, keep_traces=output is not None, jobs=jobs)
-    with interruptible(), ending(outcomes):
+    show = interactive() and scheduler is not None
+    with progress_bar(f"compare {len(paths)} logs on {scheduler}" if show else None) as tick:
+        outcomes = batch.compare_all(
+            requests,
+            chosen,
+            keep_traces=output is not None,
+            jobs=jobs,
+            scheduler=scheduler,
+            task_progress=tick,
+        )
+        if tick is not None:  # done with the bar before the table
+            with interruptible(), batch_errors():
+                outcomes = iter(list(outcomes))
+    with interruptible(), batch_errors(), ending(outcomes):
         for i, (path, outcome) in enumerate(zip(paths, outcomes, strict=True)):
             if isinstance(outcome, WmrLimitError):
                 error(outcome)

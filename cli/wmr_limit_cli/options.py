@@ -40,6 +40,9 @@ FLAGS = {
     "junit": "--junit",
     "output": "--output",
     "joint_prefix": "--joint-prefix",
+    "scheduler": "--scheduler",
+    "table": "--table",
+    "report": "--report",
 }
 
 
@@ -69,7 +72,7 @@ Debug = Annotated[
 Logs = Annotated[
     list[str],
     typer.Argument(
-        help="Logs: .mcap, .db3, .bag, .wpilog, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders).",
+        help="Logs: .mcap, .db3, .bag, .wpilog, .csv, rosbag2 folders, globs or folders of logs (and of rosbag2 folders); paths or URLs (s3://, gs://, https://, file://).",
         show_default=False,
     ),
 ]
@@ -197,14 +200,25 @@ Jobs = Annotated[
     ),
 ]
 
+Scheduler = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Run one task per log on the Dask cluster whose scheduler is at ADDRESS (tcp://HOST:8786), or 'local' for a cluster of this machine's cores (--jobs workers). Needs pip install 'wmr-limit[fleet]'.",
+        show_default=False,
+    ),
+]
+
 # -- replay ---------------------------------------------------------------------------------
 
 RunOut = Annotated[
-    Path | None,
+    str | None,
     typer.Option(
         "--out",
         "-o",
-        help="Run folder (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr, same-named logs told apart by their folders). Locked while the run is written.",
+        metavar="DIR",
+        help="Run folder, a path or a URL such as s3://bucket/runs (default: <log stem>.wmr in the current folder; with several logs, DIR/<stem>.wmr, same-named logs told apart by their folders). Locked while the run is written.",
         show_default=False,
     ),
 ]
@@ -227,7 +241,7 @@ RunsOrLogs = Annotated[
     list[str],
     typer.Argument(
         metavar="RUN_OR_LOG...",
-        help="Run folders (from replay) or logs (replayed in memory).",
+        help="Run folders (from replay) or logs (replayed in memory); paths or URLs.",
         show_default=False,
     ),
 ]
@@ -240,6 +254,24 @@ Junit = Annotated[
     typer.Option(
         "--junit",
         help="Also write JUnit XML to FILE (one test case per log); - for standard output (then in place of the table).",
+        show_default=False,
+    ),
+]
+Table = Annotated[
+    Path | None,
+    typer.Option(
+        "--table",
+        metavar="FILE",
+        help="Also write one row per log with every stats.json figure as a column: Parquet (.parquet) or CSV (.csv).",
+        show_default=False,
+    ),
+]
+Report = Annotated[
+    Path | None,
+    typer.Option(
+        "--report",
+        metavar="FILE",
+        help="Also write the fleet report: counts, worst logs first, the distribution of each figure (histograms); Markdown (.md, picture beside it) or HTML (.html).",
         show_default=False,
     ),
 ]

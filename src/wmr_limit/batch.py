@@ -23,6 +23,9 @@ What ``wmr-limit replay``, ``stats`` and ``compare`` do, as functions::
   :func:`replay_request` and :func:`replay_log`.
 * Many logs: :func:`run_parallel` runs such work over a list, in processes, results in input
   order; :func:`replay_all`, :func:`stats_all` and :func:`compare_all` are its three uses.
+  With ``scheduler`` the same work runs as one task per log on a Dask cluster instead
+  (:mod:`wmr_limit.fleet`).
+* Logs and run folders may be URLs (:class:`~wmr_limit.urls.Url`, :mod:`wmr_limit.urls`).
 
 A :class:`~wmr_limit.errors.WmrLimitError` of one log is that log's result, so one bad log
 does not stop the others.  Interrupts: while :func:`run_parallel` runs, SIGTERM raises
@@ -58,6 +61,7 @@ from pathlib import Path
 from types import FrameType
 from typing import NoReturn, TypeVar
 
+import wmr_limit.urls as urls  # (not "from wmr_limit import": that is the package)
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.atomic import file_kind, is_inside, os_error_message, real_path
 from wmr_limit.io.base import LogReader
@@ -78,6 +82,7 @@ from wmr_limit.run import (
 )
 from wmr_limit.stats import LogStats, compute_stats
 from wmr_limit.trace import Trace
+from wmr_limit.urls import Url, find_urls, location
 
 __all__ = [
     "LOG_SUFFIXES",
@@ -107,6 +112,8 @@ A = TypeVar("A")
 T = TypeVar("T")
 Progress = Callable[[int, int], None]
 """Called with (ticks done, ticks in all) while a log is replayed."""
+TaskProgress = Callable[[int, int], None]
+"""Called with (logs done, logs in all) while a batch runs on a cluster."""
 
 LOG_SUFFIXES = (".mcap", ".db3", ".bag", ".wpilog", ".csv")
 """The files :func:`find_logs` takes from a folder of logs (besides rosbag2 bag folders)."""
@@ -123,7 +130,7 @@ _WORKER_INTERRUPTED = 130
 # -- finding logs -----------------------------------------------------------------------------
 
 
-def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) -> list[Path]:
+def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) -> list[Path | Url]:
     """Log paths from files, glob patterns and folders, in the given order.
 
     A pattern's matches come in name order.  A rosbag2 folder (one with ``metadata.yaml``) is
@@ -132,7 +139,9 @@ def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) 
     (what ``ros2 bag record`` leaves over days); not deeper.  What else such a folder holds
     is skipped, and ``skipped`` (when given) gets one line per kind, counted, saying why
     (hidden files and folders, names starting with '.', are passed over without a word).  A
-    path that does not exist is passed on: opening it says so.
+    path that does not exist is passed on: opening it says so.  A URL
+    (``s3://bucket/bags/*.mcap``) is expanded the same way in its store
+    (:func:`wmr_limit.urls.find_urls`); a ``file://`` URL is the local path it names.
 
     Raises:
         LogReadError: a pattern matches nothing, a folder holds no log, or a run folder is
@@ -143,7 +152,7 @@ def find_logs(items: Iterable[str | Path], *, skipped: list[str] | None = None) 
 
 def find_runs_or_logs(
     items: Iterable[str | Path], *, skipped: list[str] | None = None
-) -> list[Path]:
+) -> list[Path | Url]:
     """As :func:`find_logs`, but a run folder (:func:`is_run_folder`), given, matched by a
     pattern or inside a given folder, stays as it is: what ``wmr-limit stats`` reads."""
     return _expand(items, keep_runs=True, skipped=skipped)
@@ -151,9 +160,14 @@ def find_runs_or_logs(
 
 def _expand(
     items: Iterable[str | Path], *, keep_runs: bool, skipped: list[str] | None
-) -> list[Path]:
-    paths: list[Path] = []
-    for item in map(str, items):
+) -> list[Path | Url]:
+    paths: list[Path | Url] = []
+    for given in items:
+        place = location(given)
+        if isinstance(place, Url):
+            paths += find_urls(place, keep_runs=keep_runs, suffixes=LOG_SUFFIXES)
+            continue
+        item = str(place)
         matches = sorted(glob.glob(item)) if glob.has_magic(item) else [item]
         if not matches:
             raise LogReadError("no file matches this pattern", path=item)
@@ -235,13 +249,13 @@ def _counted(count: int, kind: _Skip) -> str:
 # -- naming and preparing run folders ---------------------------------------------------------
 
 
-def default_out_dir(log: Path) -> Path:
+def default_out_dir(log: Path | Url) -> Path:
     """``<log stem>.wmr`` in the current folder (a rosbag2 folder: ``<folder name>.wmr``)."""
-    stem = log.name if log.is_dir() else log.stem
+    stem = log.stem if isinstance(log, Url) else log.name if log.is_dir() else log.stem
     return Path(f"{stem}.wmr")
 
 
-def out_dirs(logs: Sequence[Path], out: Path | None = None) -> list[Path]:
+def out_dirs(logs: Sequence[Path | Url], out: Path | Url | None = None) -> list[Path | Url]:
     """The run folder of each log, a distinct one for every log.
 
     Each log gets :func:`default_out_dir`; logs that would share a name get longer ones:
@@ -250,26 +264,27 @@ def out_dirs(logs: Sequence[Path], out: Path | None = None) -> list[Path]:
     (``a/fig9.csv`` and ``b/fig9.csv``: ``a_fig9.csv.wmr`` and ``b_fig9.csv.wmr``), and where
     even that cannot tell them apart, a number (``-2``).  They are in the current folder
     without ``out``, and in ``out`` with several logs; one log with ``out`` goes into ``out``
-    itself.  The names depend on the logs only, never on how many run at once.
+    itself.  The names depend on the logs only, never on how many run at once.  Logs and
+    ``out`` may be URLs (:class:`~wmr_limit.urls.Url`).
 
     Raises:
         OutputError: one log is given twice (the same file, symbolic links resolved).
     """
-    first: dict[Path, Path] = {}
+    first: dict[Path | Url, Path | Url] = {}
     for log in logs:
-        key = real_path(log)
+        key = log if isinstance(log, Url) else real_path(log)
         if key in first:
             raise OutputError(f"{log}: given twice; give each log once")
         first[key] = log
-    names = [Path(name) for name in _distinct_names(logs)]
+    names: list[Path | Url] = [Path(name) for name in _distinct_names(logs)]
     if out is not None:
         return [out] if len(logs) == 1 else [out / name for name in names]
     return names
 
 
-def _distinct_names(logs: Sequence[Path]) -> list[str]:
+def _distinct_names(logs: Sequence[Path | Url]) -> list[str]:
     """Run-folder names for ``logs`` (distinct real paths), each as short as it can be."""
-    parents = [real_path(log).parent.parts[1:] for log in logs]  # without the root
+    parents = [_folders_of(log) for log in logs]
     levels = [0] * len(logs)
 
     def name(i: int) -> str:
@@ -302,6 +317,13 @@ def _distinct_names(logs: Sequence[Path]) -> list[str]:
             names[i] = f"{stem}-{number}.wmr"
             taken.add(names[i])
     return names
+
+
+def _folders_of(log: Path | Url) -> tuple[str, ...]:
+    """The folders a log is in, outermost first, without the root (a URL: its bucket first)."""
+    if isinstance(log, Url):
+        return log.folders
+    return real_path(log).parent.parts[1:]
 
 
 def input_paths(items: Iterable[Path]) -> list[Path]:
@@ -554,7 +576,8 @@ class LogRequest:
     """One log to replay, with everything needed to open it (picklable, for worker processes).
 
     Attributes:
-        log: the log file or rosbag2 folder (or, for :func:`load_or_replay_stats`, a run folder).
+        log: the log file or rosbag2 folder (or, for :func:`load_or_replay_stats`, a run
+            folder), a path or a URL (fetched by the process that works on it).
         robot: the robot.
         options: how to replay it.
         cmd_topic: the command topic (None: the format's default).
@@ -564,7 +587,7 @@ class LogRequest:
         csv_options: a CSV log's column map and time unit (None: wmr-limit's own columns).
     """
 
-    log: Path
+    log: Path | Url
     robot: Robot
     options: ReplayOptions
     cmd_topic: str | None = None
@@ -627,7 +650,7 @@ def replay_request(
 
 def replay_to_folder(
     request: LogRequest,
-    out: Path,
+    out: Path | Url,
     *,
     force: bool = False,
     progress: Progress | None = None,
@@ -642,9 +665,13 @@ def replay_to_folder(
     folder the run created.  The log's SHA-256 in ``run.json`` is of the bytes replayed:
     should the log change while it is read (a recorder still writing it), the run warns so.
 
+    A log or ``out`` by URL: :func:`wmr_limit.urls.replay_to_folder`.
+
     Raises:
         WmrLimitError: the log cannot be read, or ``out`` cannot receive the run.
     """
+    if isinstance(request.log, Url) or isinstance(out, Url):
+        return urls.replay_to_folder(request, out, force=force, progress=progress)
     with claim_out_dir(out, [request.log, *inputs], force=force):
         before = input_state(request.log)
         reader, result, stats = replay_request(request, progress=progress)
@@ -673,6 +700,8 @@ def load_or_replay_stats(request: LogRequest) -> LogStats:
     Raises:
         LogReadError: an incomplete run folder, or a log that cannot be read.
     """
+    if isinstance(request.log, Url):
+        return urls.load_or_replay_stats(request)
     if is_run_folder(request.log):
         return load_run(request.log).stats
     return replay_request(request)[2]
@@ -697,6 +726,8 @@ def compare_methods(
     request: LogRequest, methods: Sequence[Method], *, keep_traces: bool = False
 ) -> list[MethodRun]:
     """Replay one log with each method in turn (``request.options`` otherwise)."""
+    if isinstance(request.log, Url):
+        return urls.compare_methods(request, methods, keep_traces=keep_traces)
     runs = []
     for method in methods:
         options = dataclasses.replace(request.options, method=method)
@@ -710,30 +741,45 @@ def compare_methods(
 
 def replay_all(
     requests: Sequence[LogRequest],
-    outs: Sequence[Path],
+    outs: Sequence[Path | Url],
     *,
     force: bool = False,
     jobs: int | None = None,
     progress: Progress | None = None,
     inputs: Sequence[Path] = (),
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`replay_to_folder` of each request into the folder of ``outs`` at its index
     (:func:`out_dirs`), through :func:`run_parallel`; the statistics or the error of each.
 
     Every run folder is checked against every request's log and ``inputs`` (the other files
-    read, such as the robot file).  ``progress`` is for a single request only (several run
-    in other processes).
+    read, such as the robot file).  ``progress`` is for a single request only, without
+    ``scheduler`` (several run in other processes); ``scheduler`` and ``task_progress`` are
+    :func:`run_parallel`'s.  With a scheduler, paths are made absolute (a worker's current
+    folder is not this one): they must name the same files on every worker.
     """
-    if progress is not None and len(requests) > 1:
-        raise ValueError("progress is reported for a single request only")
-    protected = (*(request.log for request in requests), *inputs)
+    if progress is not None and (len(requests) > 1 or scheduler is not None):
+        raise ValueError("progress is reported for a single request only, in this process")
+    if scheduler is not None:
+        requests, outs = _on_a_cluster(requests), [_absolute(out) for out in outs]
+        inputs = [path.absolute() for path in inputs]
+    logs = [request.log for request in requests if isinstance(request.log, Path)]
+    protected = (*logs, *inputs)
     work = partial(_replay_pair, force=force, progress=progress, inputs=protected)
     pairs = list(zip(requests, outs, strict=True))
-    return run_parallel(work, pairs, jobs=jobs, label=lambda pair: pair[0].log)
+    return run_parallel(
+        work,
+        pairs,
+        jobs=jobs,
+        label=lambda pair: pair[0].log,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
 def _replay_pair(
-    pair: tuple[LogRequest, Path],
+    pair: tuple[LogRequest, Path | Url],
     *,
     force: bool,
     progress: Progress | None,
@@ -743,10 +789,21 @@ def _replay_pair(
 
 
 def stats_all(
-    requests: Sequence[LogRequest], *, jobs: int | None = None
+    requests: Sequence[LogRequest],
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[LogStats | WmrLimitError]:
     """:func:`load_or_replay_stats` of each request, through :func:`run_parallel`."""
-    return run_parallel(load_or_replay_stats, requests, jobs=jobs, label=_log_of)
+    return run_parallel(
+        load_or_replay_stats,
+        requests if scheduler is None else _on_a_cluster(requests),
+        jobs=jobs,
+        label=_log_of,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
 def compare_all(
@@ -755,13 +812,31 @@ def compare_all(
     *,
     keep_traces: bool = False,
     jobs: int | None = None,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[list[MethodRun] | WmrLimitError]:
     """:func:`compare_methods` of each request, through :func:`run_parallel`."""
     work = partial(compare_methods, methods=tuple(methods), keep_traces=keep_traces)
-    return run_parallel(work, requests, jobs=jobs, label=_log_of)
+    return run_parallel(
+        work,
+        requests if scheduler is None else _on_a_cluster(requests),
+        jobs=jobs,
+        label=_log_of,
+        scheduler=scheduler,
+        task_progress=task_progress,
+    )
 
 
-def _log_of(request: LogRequest) -> Path:
+def _on_a_cluster(requests: Sequence[LogRequest]) -> list[LogRequest]:
+    """The requests with absolute paths: a worker's current folder is not this one."""
+    return [dataclasses.replace(r, log=_absolute(r.log)) for r in requests]
+
+
+def _absolute(place: Path | Url) -> Path | Url:
+    return place if isinstance(place, Url) else place.absolute()
+
+
+def _log_of(request: LogRequest) -> Path | Url:
     return request.log
 
 
@@ -771,6 +846,8 @@ def run_parallel(
     *,
     jobs: int | None = None,
     label: Callable[[A], object] = str,
+    scheduler: str | None = None,
+    task_progress: TaskProgress | None = None,
 ) -> Iterator[T | WmrLimitError]:
     """``work(item)`` for every item in ``jobs`` processes (default: one per CPU); each
     result, or the :class:`~wmr_limit.errors.WmrLimitError` it raised, in input order as soon
@@ -787,8 +864,20 @@ def run_parallel(
     and for the items not finished with it.  Limit: one that dies while it passes a large
     result back can leave the pool waiting for ever (ProcessPoolExecutor, Python 3.11); an
     interrupt still ends the wait.
+
+    With ``scheduler`` (a Dask scheduler's address, or ``"local"``) the work runs as one task
+    per item on that cluster instead, with the same guarantees
+    (:func:`wmr_limit.fleet.run_on_cluster`: ``jobs`` is then the size of a local cluster),
+    and ``task_progress`` is called with (items done, items in all) as tasks finish.
     """
     with _sigterm_as_interrupt():
+        if scheduler is not None:
+            from wmr_limit.fleet import run_on_cluster  # imports Dask: only when asked for
+
+            yield from run_on_cluster(
+                work, items, scheduler=scheduler, jobs=jobs, label=label, progress=task_progress
+            )
+            return
         workers = min(len(items), (os.cpu_count() or 1) if jobs is None else jobs)
         if workers <= 1:
             for item in items:
