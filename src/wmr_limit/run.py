@@ -50,6 +50,7 @@ import pandas as pd
 
 from wmr_limit import __version__
 from wmr_limit._compat import tomllib
+from wmr_limit._csvtext import csv_rows
 from wmr_limit.errors import LogReadError, OutputError
 from wmr_limit.io.atomic import (
     atomic_path,
@@ -216,21 +217,24 @@ def _options_dict(options: ReplayOptions) -> dict[str, Any]:
 _CSV_FORMATS = {"float": "%.9g", "bool": "%d", "text": "%s"}
 
 
-def write_trace_csv(path: Path, trace: Trace, chunk: int = 20_000) -> None:
-    """Write the trace, ``chunk`` rows at a time (floats with 9 significant digits)."""
+def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
+    """Write the trace, ``chunk`` rows at a time: floats ``"%.9g"`` (9 significant digits),
+    flags ``0``/``1``, text as it is.
+
+    The rows are made by :func:`wmr_limit._csvtext.csv_rows`, which gives the bytes of
+    per-cell %-formatting with numpy on whole blocks of rows (formatting one row at a time
+    was a fifth of a long replay, issue 14); small blocks keep its arrays in the cache.
+    """
     formats: list[str] = []
     for spec in trace_columns():
         if spec.optional and getattr(trace, spec.name) is None:
             continue
         formats += [_CSV_FORMATS[spec.kind]] * (len(trace.wheel_names) if spec.per_wheel else 1)
-    row_format = ",".join(formats)
     names, columns = zip(*trace.columns(), strict=True)
-    with atomic_path(path) as temporary, temporary.open("w", encoding="utf-8", newline="") as out:
-        out.write(",".join(names) + "\n")
+    with atomic_path(path) as temporary, temporary.open("wb") as out:
+        out.write((",".join(names) + "\n").encode("utf-8"))
         for start in range(0, trace.ticks, chunk):
-            lists = [np.asarray(c[start : start + chunk]).tolist() for c in columns]
-            out.write("\n".join([row_format % row for row in zip(*lists, strict=True)]))
-            out.write("\n")
+            out.write(csv_rows([c[start : start + chunk] for c in columns], formats))
 
 
 def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
