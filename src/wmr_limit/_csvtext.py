@@ -112,6 +112,13 @@ _FOUR_DIGITS = (
     .view(np.uint64)
     .ravel()
 )
+#: The first word of a cell with only its first digit, 0 .. 9 (byte 6; built from bytes,
+#: as every table here, so that the words mean the same bytes on any byte order).
+_FIRST_DIGIT = (
+    np.array([[0] * 6 + [ord("0") + d, 0] for d in range(10)], dtype=np.uint8)
+    .view(np.uint64)
+    .ravel()
+)
 #: How many of the four digits of 0 .. 9999 are trailing zeros (4 for 0).
 _TRAILING_ZEROS = np.array(
     [4 if i == 0 else len(str(i)) - len(str(i).rstrip("0")) for i in range(10_000)],
@@ -207,7 +214,7 @@ def _float_cells(values: NDArray[Any]) -> _U64:
     code += 10 * X + 9
     code -= trailing
     words: _U64 = np.take(_LAYOUT, code, axis=0)  # (rows, columns, 4)
-    words[..., 0] |= (first.astype(np.uint64) + np.uint64(ord("0"))) << np.uint64(48)
+    words[..., 0] |= np.take(_FIRST_DIGIT, first)
     words[..., 1] &= np.take(_FOUR_DIGITS, middle)
     words[..., 2] &= np.take(_FOUR_DIGITS, last)
 
