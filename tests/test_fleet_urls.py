@@ -260,6 +260,27 @@ def test_an_interrupted_publish_leaves_no_part_of_the_run(
     assert memory().find(f"/{root}") == []
 
 
+def test_a_stop_inside_the_move_of_run_json_takes_it_back(
+    bucket: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A store's move is a copy and a delete: stopped between the two for run.json, the
+    copied run.json must not stay behind alone, looking like a complete run."""
+    real_rm = MemoryFileSystem.rm
+
+    def rm(self: MemoryFileSystem, path: Any, *args: Any, **kwargs: Any) -> None:
+        if str(path).endswith("/run.json") and STAGING_PREFIX in str(path):
+            raise KeyboardInterrupt
+        real_rm(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(MemoryFileSystem, "rm", rm)
+    out = Url(f"{bucket}/runs/fig9.wmr")
+    with pytest.raises(KeyboardInterrupt):
+        batch.replay_to_folder(request(Url(f"{bucket}/bags/fig9.mcap")), out)
+    monkeypatch.undo()
+    root = out.removeprefix("memory://")
+    assert [p for p in memory().find(f"/{root}") if STAGING_PREFIX not in p] == []
+
+
 def test_stats_read_run_folders_by_url(bucket: str) -> None:
     logs = batch.find_logs([f"{bucket}/bags"])
     outs = batch.out_dirs(logs, Url(f"{bucket}/runs"))

@@ -244,6 +244,48 @@ def test_publishing_is_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert not file_names(tmp_path) & set(OUTPUT_FILES)
 
 
+class _Stopped(BaseException):
+    """As a Dask task's cancel: an exception that can land at any bytecode."""
+
+
+@pytest.mark.parametrize(
+    ("earlier", "after"),
+    [(False, n) for n in range(len(OUTPUT_FILES))]
+    + [(True, n) for n in range(2 * len(OUTPUT_FILES))],
+    ids=lambda value: {False: "fresh", True: "replacing"}.get(value, str(value)),
+)
+def test_a_stop_just_after_any_rename_is_undone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, after: int, earlier: bool
+) -> None:
+    """Stopped right after the n-th rename, before the code that counts it: the folder holds
+    the earlier run, whole, or nothing; never the new run.json alone."""
+    stage = tmp_path / f"{STAGING_PREFIX}new"
+    stage.mkdir()
+    for name in OUTPUT_FILES:
+        (stage / name).write_text(f"new {name}")
+        if earlier:
+            (tmp_path / name).write_text(f"old {name}")
+    done: list[Path] = []
+    real_replace = Path.replace
+
+    def replace_then_stop(self: Path, target: Path) -> Path:
+        moved = real_replace(self, target)
+        done.append(target)
+        if len(done) == after + 1:
+            raise _Stopped
+        return moved
+
+    monkeypatch.setattr(Path, "replace", replace_then_stop)
+    with pytest.raises(_Stopped):
+        run_module._publish(stage, tmp_path)
+    monkeypatch.undo()
+    present = file_names(tmp_path) & set(OUTPUT_FILES)
+    if earlier:
+        assert {(tmp_path / n).read_text() for n in present} == {f"old {n}" for n in OUTPUT_FILES}
+    else:
+        assert present == set(), present
+
+
 @pytest.fixture
 def sigterm_received() -> Iterator[list[int]]:
     """A SIGTERM handler for the test that records what it receives; the old one after."""

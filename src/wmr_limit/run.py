@@ -358,13 +358,15 @@ def _publish(stage: Path, out: Path) -> None:
     put_aside: list[str] = []
     moved_in: list[str] = []
     try:
+        # Each name is counted before its rename: an exception that lands between the two
+        # (a Dask task's cancel can, at any bytecode) must still be undone by _take_back.
         for name in sorted(earlier, key=lambda n: n != "run.json"):  # run.json first
             assert aside is not None
-            (out / name).replace(aside / name)
             put_aside.append(name)
+            (out / name).replace(aside / name)
         for name in (*optional, *OUTPUT_FILES):  # run.json is last in OUTPUT_FILES
-            (stage / name).replace(out / name)
             moved_in.append(name)
+            (stage / name).replace(out / name)
     except BaseException as err:
         _take_back(out, aside, moved_in, put_aside, err)
         raise
@@ -378,11 +380,12 @@ def _take_back(
     """Undo a part-done :func:`_publish`: the new files out, the earlier ones back
     (``run.json`` last)."""
     try:
-        for name in moved_in:
+        for name in reversed(moved_in):  # run.json first
             (out / name).unlink(missing_ok=True)
         for name in reversed(put_aside):
             assert aside is not None
-            (aside / name).replace(out / name)
+            if os.path.lexists(aside / name):  # (counted, but not yet renamed)
+                (aside / name).replace(out / name)
     except OSError as failed:
         raise OutputError(
             f"{out}: {os_error_message(failed, what='cannot put the earlier run back')}; its"

@@ -480,8 +480,10 @@ def _publish_url(stage: Path, out: Url) -> None:
         for name in names:
             fs.put_file(str(stage / name), f"{remote_stage}/{name}")
         for name in names:
-            fs.mv(f"{remote_stage}/{name}", f"{root}/{name}")
+            # Counted before the move: an interrupt inside or just after it (a store's move
+            # is a copy, then a delete) must still take run.json back out.
             moved.append(f"{root}/{name}")
+            fs.mv(f"{remote_stage}/{name}", f"{root}/{name}")
     except BaseException as err:
         for done in reversed(moved):
             with suppress(Exception):
