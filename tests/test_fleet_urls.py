@@ -231,6 +231,20 @@ def test_a_url_run_folder_is_replaced_only_with_force_and_keeps_foreign_files(
     assert fs.cat(f"/{root}/notes.txt") == b"mine"
 
 
+def test_a_failed_replay_with_force_leaves_the_earlier_run_by_url(bucket: str) -> None:
+    """--force replaces a run by URL only with a complete new one: a log that cannot be
+    read leaves the earlier run as it was."""
+    out = Url(f"{bucket}/runs/fig9.wmr")
+    batch.replay_to_folder(request(Url(f"{bucket}/bags/fig9.mcap")), out)
+    fs = memory()
+    root = out.removeprefix("memory://")
+    before = {p: fs.cat(p) for p in fs.find(f"/{root}")}
+    fs.pipe(f"/{bucket.removeprefix('memory://')}/bags/bad.mcap", b"not a log at all")
+    with pytest.raises(WmrLimitError):
+        batch.replay_to_folder(request(Url(f"{bucket}/bags/bad.mcap")), out, force=True)
+    assert {p: fs.cat(p) for p in fs.find(f"/{root}")} == before
+
+
 def test_an_output_url_inside_the_input_is_refused(bucket: str) -> None:
     with pytest.raises(OutputError, match="the output folder is the input or inside it"):
         batch.replay_to_folder(request(Url(f"{bucket}/bag_1")), Url(f"{bucket}/bag_1/run"))

@@ -25,8 +25,10 @@ a reader listing ``<out>/`` while a run is published may see some of its files b
 (:func:`wmr_limit.run.load_run` refuses it, and ``wmr-limit stats`` says so).  An interrupted
 or failed publish removes what it had moved, so a run is complete or absent, apart from a
 ``.wmr-partial-*`` prefix that a killed process (SIGKILL, a lost machine) can leave behind;
-``--force`` removes those.  Replacing a run (``force``) first removes the earlier run's
-``run.json``, then its other files.
+``--force`` removes those.  Replacing a run (``force``) removes the earlier run's
+``run.json``, then its other files, once the new run is complete (written locally), just
+before it is published: a replay that fails leaves the earlier run; a publish that fails
+leaves neither, as a store cannot swap them.
 """
 
 from __future__ import annotations
@@ -384,9 +386,10 @@ def replay_to_folder(
     """:func:`wmr_limit.batch.replay_to_folder` where the log, the run folder or both are URLs.
 
     A local ``out`` is held as for a local log (:func:`wmr_limit.batch.claim_out_dir`) and
-    written by :func:`~wmr_limit.run.write_run`; an ``out`` by URL is checked and cleared
-    (with ``force``) first, written into a temporary folder, then published (see the module
-    docstring).  ``run.json`` records the log's URL and the SHA-256 of what was fetched.
+    written by :func:`~wmr_limit.run.write_run`; an ``out`` by URL is checked first, the run
+    written into a temporary folder, the folder cleared of an earlier run (with ``force``),
+    then the run published (see the module docstring).  ``run.json`` records the log's URL
+    and the SHA-256 of what was fetched.
 
     Raises:
         OutputError: as :func:`wmr_limit.batch.prepare_out_dir`, for a URL too; the store
@@ -395,12 +398,15 @@ def replay_to_folder(
     from wmr_limit.batch import claim_out_dir  # (batch imports this module)
 
     if isinstance(out, Url):
-        _prepare_url_out(out, request.log, force=force)
+        _prepare_url_out(out, request.log, force=force, clear=False)
         with (
             _fetched(request) as local,
             tempfile.TemporaryDirectory(prefix="wmr-limit-run-") as folder,
         ):
             stats = _replay_into(local, request.log, Path(folder), progress)
+            # An earlier run goes only once the new one is complete (a store cannot swap
+            # them: from here until the publish ends, the folder holds neither).
+            _prepare_url_out(out, request.log, force=force, clear=True)
             _publish_url(Path(folder), out)
         return stats
     with claim_out_dir(out, [], force=force), _fetched(request) as local:
@@ -432,8 +438,9 @@ def _staged(stage: Path) -> list[str]:
     return [n for n in OPTIONAL_OUTPUT_FILES if (stage / n).exists()] + list(OUTPUT_FILES)
 
 
-def _prepare_url_out(out: Url, log: Path | Url, *, force: bool) -> None:
-    """:func:`wmr_limit.batch.prepare_out_dir` for a run folder by URL.
+def _prepare_url_out(out: Url, log: Path | Url, *, force: bool, clear: bool) -> None:
+    """:func:`wmr_limit.batch.prepare_out_dir` for a run folder by URL: checked, and with
+    ``clear`` (and ``force``) emptied of an earlier run.
 
     Raises:
         OutputError: ``out`` is the log or inside it, is a file, or holds files and ``force``
@@ -455,6 +462,8 @@ def _prepare_url_out(out: Url, log: Path | Url, *, force: bool) -> None:
                 f"{out}: folder exists and is not empty; pass `force` to replace its run,"
                 " or choose another `out`"
             )
+        if not clear:
+            return
         # run.json first: the earlier run is plainly incomplete from then on
         for name in (*reversed(OUTPUT_FILES), *OPTIONAL_OUTPUT_FILES):
             if name in names:
