@@ -84,7 +84,6 @@ class _RosbagsReader(McapRos2Reader):
         path: Path | str,
         robot: Robot,
         *,
-        format: LogFormat,
         cmd_topic: str | None = None,
         state_topic: str | None = None,
         strict: bool = False,
@@ -94,7 +93,6 @@ class _RosbagsReader(McapRos2Reader):
         self._bag: Ros1Reader | Ros2Reader | None = None
         self._channel_of: dict[int, tuple[Channel, Schema]] = {}
         self._stores: dict[int, Typestore] = {}
-        self._log_format: LogFormat = format
         notes = list(notes)
         if validate_crc:
             notes.append(f"validate_crc has no effect: {self.no_crc}")
@@ -111,7 +109,12 @@ class _RosbagsReader(McapRos2Reader):
     # -- the container ----------------------------------------------------------------------
 
     def _container(self, path: Path) -> tuple[list[Path] | None, LogFormat]:
-        return None, self._log_format
+        return None, self._format_of(path)
+
+    @staticmethod
+    def _format_of(path: Path) -> LogFormat:
+        """The log format a bag at ``path`` is (``info`` and ``run.json`` name it)."""
+        raise NotImplementedError
 
     def _make_bag(self) -> Ros1Reader | Ros2Reader:
         raise NotImplementedError
@@ -357,29 +360,10 @@ class RosbagReader(_RosbagsReader):
     container = "rosbag2 bag"
     no_crc = "a .db3 carries no checksums, and rosbags checks none in MCAP storage"
 
-    def __init__(
-        self,
-        path: Path | str,
-        robot: Robot,
-        *,
-        cmd_topic: str | None = None,
-        state_topic: str | None = None,
-        strict: bool = False,
-        validate_crc: bool = False,
-        notes: Sequence[str] = (),
-    ) -> None:
-        path = Path(path)
+    @staticmethod
+    def _format_of(path: Path) -> LogFormat:
         storage = "mcap" if path.is_dir() and _storage(path) == "mcap" else "sqlite3"
-        super().__init__(
-            path,
-            robot,
-            format="rosbag2" if storage == "mcap" else "rosbag2-sqlite3",
-            cmd_topic=cmd_topic,
-            state_topic=state_topic,
-            strict=strict,
-            validate_crc=validate_crc,
-            notes=notes,
-        )
+        return "rosbag2" if storage == "mcap" else "rosbag2-sqlite3"
 
     def _make_bag(self) -> Ros2Reader:
         if self.path.is_file():
@@ -412,27 +396,9 @@ class Ros1BagReader(_RosbagsReader):
     command_what = f"{TWIST} or {TWIST_STAMPED} (ros1)"
     state_what = f"{JOINT_STATE} (ros1)"
 
-    def __init__(
-        self,
-        path: Path | str,
-        robot: Robot,
-        *,
-        cmd_topic: str | None = None,
-        state_topic: str | None = None,
-        strict: bool = False,
-        validate_crc: bool = False,
-        notes: Sequence[str] = (),
-    ) -> None:
-        super().__init__(
-            path,
-            robot,
-            format="ros1",
-            cmd_topic=cmd_topic,
-            state_topic=state_topic,
-            strict=strict,
-            validate_crc=validate_crc,
-            notes=notes,
-        )
+    @staticmethod
+    def _format_of(path: Path) -> LogFormat:
+        return "ros1"
 
     def _make_bag(self) -> Ros1Reader:
         return Ros1Reader(self.path)
