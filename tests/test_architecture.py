@@ -26,7 +26,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "base": ("errors", "_compat", "_csvtext", "trace"),
     "core": ("robot", "kinematics", "limits", "region", "limiter", "servo", "methods", "pilot"),
     "io": ("io",),
-    "engine": ("replay", "stats"),
+    "engine": ("ticks", "replay", "stats"),
     "outputs": ("report", "describe", "run", "samples"),
     "plotting": ("plotting",),
     "batch": ("batch", "urls", "fleet", "fleet_report"),

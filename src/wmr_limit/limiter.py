@@ -375,7 +375,9 @@ class Limiter:
         n = self._count
         drive = state.drive
         total = (
-            sum(state.steer) + sum(state.steer_rate) + (sum(drive) if drive is not None else 0.0)
+            sum(state.steer, 0.0)
+            + sum(state.steer_rate, 0.0)
+            + (sum(drive, 0.0) if drive is not None else 0.0)
         )
         if (
             len(state.steer) != n

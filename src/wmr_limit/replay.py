@@ -36,7 +36,6 @@ import dataclasses
 import math
 import os
 import sys
-import time
 from array import array
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -49,12 +48,13 @@ from numpy.typing import NDArray
 
 from wmr_limit.errors import ConfigError, LogReadError
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
-from wmr_limit.kinematics import Twist, inverse_kinematics, odometry
+from wmr_limit.kinematics import odometry
 from wmr_limit.limiter import LimiterOptions, WheelState
 from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
-from wmr_limit.pilot import Odometer, PilotMode, Pose, pilot_command
+from wmr_limit.pilot import PilotMode, Pose
 from wmr_limit.robot import Robot
-from wmr_limit.servo import Servo, ServoConfig
+from wmr_limit.servo import ServoConfig
+from wmr_limit.ticks import LOOP_WHEEL_SERIES, run_loop
 from wmr_limit.trace import Trace
 
 __all__ = [
@@ -704,33 +704,7 @@ def run_ticks(
     limiter = make_limiter(
         options.method, robot, options=options.limiter, axis_limits=options.axis_limits
     )
-    servo_lim = Servo(robot, options.servo, initial)
-    servo_unl = Servo(robot, options.servo, initial)
-    out = {name: array("d") for name in _LOOP_SERIES}
-    put_vx, put_vy, put_omega = out["vx"].append, out["vy"].append, out["omega"].append
-    put_distance, put_violation = out["distance"].append, out["violation"].append
-    put_us = out["limiter_us"].append
-    put_des, put_set = out["steer_des"].extend, out["steer_set"].extend
-    put_lo, put_hi = out["steer_lo"].extend, out["steer_hi"].extend
-    put_steer, put_rate = out["steer"].extend, out["steer_rate"].extend
-    put_accel, put_drive_set = out["steer_accel"].extend, out["drive_set"].extend
-    put_speed = out["speed"].extend
-    put_unl, put_rate_unl = out["steer_unl"].extend, out["steer_rate_unl"].extend
-    put_accel_unl, put_speed_unl = out["steer_accel_unl"].extend, out["speed_unl"].extend
-    feasible: list[bool] = []
-    modified: list[bool] = []
-    cases: list[str] = []
-    flags_seen: dict[str, int] = {}
-    saturated_lim = 0
-    saturated_unl = 0
-    reference_des = tuple(initial.steer)
-    perf = time.perf_counter_ns
-    report_every = 5000
-    desired_rows = desired.tolist()
-    step_limited, step_unlimited = servo_lim.step, servo_unl.step
-    sim_state = servo_lim.state
     piloted = options.pilot == PilotMode.TRACK
-    gains = robot.pilot
     reference_path = (
         [
             Pose(*pose)
@@ -739,70 +713,19 @@ def run_ticks(
             )
         ]
         if piloted
-        else []
+        else None
     )
-    odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
-    pilot_out = {name: array("d") for name in ("pilot", "pilot_unl", "pose", "pose_unl")}
-    put_pilot, put_pilot_unl = pilot_out["pilot"].extend, pilot_out["pilot_unl"].extend
-    put_pose, put_pose_unl = pilot_out["pose"].extend, pilot_out["pose_unl"].extend
-    for k in range(count):
-        command = Twist(*desired_rows[k])
-        command_unl = command
-        if piloted:
-            reference = reference_path[k]
-            pose, pose_unl = odometer_lim.pose, odometer_unl.pose
-            command = pilot_command(reference, command, pose, gains)
-            command_unl = pilot_command(reference, command_unl, pose_unl, gains)
-            put_pilot(command)
-            put_pilot_unl(command_unl)
-            put_pose(pose)
-            put_pose_unl(pose_unl)
-        # Limited pipeline.
-        state = log_states[k] if log_states is not None else sim_state
-        started = perf()
-        result = limiter.step(command, state)
-        elapsed = perf() - started
-        sim_state = step_limited(result.steer_set, result.wheel_speed_set)
-        saturated_lim += any(servo_lim.saturated)
-        # Unlimited pipeline.
-        steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
-        reference_des = steer_des
-        step_unlimited(steer_des, speed_des)
-        saturated_unl += any(servo_unl.saturated)
-        if piloted:
-            odometer_lim.advance(servo_lim.steer, servo_lim.speed)
-            odometer_unl.advance(servo_unl.steer, servo_unl.speed)
-        # Record.
-        opt = result.command
-        put_vx(opt.vx)
-        put_vy(opt.vy)
-        put_omega(opt.omega)
-        put_distance(result.distance)
-        put_violation(result.violation)
-        put_us(elapsed / 1000.0)
-        feasible.append(result.feasible)
-        modified.append(result.modified)
-        cases.append(result.case)
-        for flag in result.flags:
-            flags_seen[flag] = flags_seen.get(flag, 0) + 1
-        put_des(steer_des)
-        put_set(result.steer_set)
-        bounds = result.window_bounds
-        put_lo([b[0] for b in bounds])
-        put_hi([b[1] for b in bounds])
-        put_steer(servo_lim.steer)
-        put_rate(servo_lim.steer_rate)
-        put_accel(servo_lim.steer_accel)
-        put_drive_set(result.drive_set)
-        put_speed(servo_lim.speed)
-        put_unl(servo_unl.steer)
-        put_rate_unl(servo_unl.steer_rate)
-        put_accel_unl(servo_unl.steer_accel)
-        put_speed_unl(servo_unl.speed)
-        if progress is not None and k % report_every == 0:
-            progress(k, count)
-    if progress is not None:
-        progress(count, count)
+    loop = run_loop(
+        robot,
+        limiter.step,
+        options.servo,
+        desired.tolist(),
+        initial,
+        log_states,
+        reference_path,
+        progress,
+    )
+    out = loop.series
 
     def scalar(name: str) -> FloatArray:
         return np.frombuffer(out[name], dtype=np.float64)
@@ -813,32 +736,25 @@ def run_ticks(
     def triples(name: str) -> FloatArray | None:
         if not piloted:
             return None
-        return np.frombuffer(pilot_out[name], dtype=np.float64).reshape(count, 3)
+        return np.frombuffer(out[name], dtype=np.float64).reshape(count, 3)
 
     return TickRecord(
         command=np.column_stack([scalar("vx"), scalar("vy"), scalar("omega")]),
         distance=scalar("distance"),
         violation=scalar("violation"),
         limiter_us=scalar("limiter_us"),
-        feasible=np.array(feasible, dtype=np.bool_),
-        modified=np.array(modified, dtype=np.bool_),
-        cases=cases,
-        flags=flags_seen,
-        **{name: wheels(name) for name in _LOOP_WHEEL_SERIES},
-        saturated_limited=saturated_lim,
-        saturated_unlimited=saturated_unl,
+        feasible=np.array(loop.feasible, dtype=np.bool_),
+        modified=np.array(loop.modified, dtype=np.bool_),
+        cases=loop.cases,
+        flags=loop.flags,
+        **{name: wheels(name) for name in LOOP_WHEEL_SERIES},
+        saturated_limited=loop.saturated_limited,
+        saturated_unlimited=loop.saturated_unlimited,
         pilot=triples("pilot"),
         pilot_unl=triples("pilot_unl"),
         pose=triples("pose"),
         pose_unl=triples("pose_unl"),
     )
-
-
-_LOOP_WHEEL_SERIES = (
-    "steer_des", "steer_set", "steer_lo", "steer_hi", "steer", "steer_rate", "steer_accel",
-    "drive_set", "speed", "steer_unl", "steer_rate_unl", "steer_accel_unl", "speed_unl",
-)  # fmt: skip
-_LOOP_SERIES = ("vx", "vy", "omega", "distance", "violation", "limiter_us", *_LOOP_WHEEL_SERIES)
 
 
 def assemble_trace(
