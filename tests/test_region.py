@@ -11,12 +11,14 @@ from hypothesis import strategies as st
 
 import wmr_limit.region as region
 from oracles import admitted, brute_closest, distances, local_grid
+from wmr_limit import kernel_status
 from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
     WheelConstraint,
     _nearest_by_candidates,
     admits_all,
     border_search_input,
+    closest_by_candidates,
     closest_feasible,
     max_violation,
     region_fast,
@@ -356,9 +358,12 @@ def test_circle_search_falls_back_to_the_candidates_on_a_sliver(
         answers.append(fallback(*args))
         return answers[-1]
 
+    fallback_answer = closest_by_candidates(constraints, target)
     monkeypatch.setattr(region, "_nearest_by_candidates", spy)
     found = closest_feasible(constraints, target)
-    assert answers == [found]
+    assert found == fallback_answer
+    if not kernel_status().compiled:  # compiled code calls its module's functions directly
+        assert answers == [found]
     assert found is not None
     assert admits_all(constraints, found[0], 1e-9)
     assert found[1] == pytest.approx(closest_eager(constraints, target)[1], abs=1e-12)  # type: ignore[index]

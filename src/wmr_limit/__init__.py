@@ -1,10 +1,17 @@
 """wmr-limit: feasible drive commands for wheeled mobile robots with steered wheels.
 
 The core (robot, kinematics, limits, region, limiter, servo) is pure numpy and math; I/O,
-replay, statistics and plotting build on it.  Frames and units: REP 103, SI.
+replay, statistics and plotting build on it.  Frames and units: REP 103, SI.  The core and
+the replay's per-tick loop run compiled by mypyc where it was built at install time, else as
+the same Python source (:mod:`wmr_limit.kernel`, :func:`kernel_status`).
 """
 
 from __future__ import annotations
+
+# First: which kernel (compiled or pure Python) the imports below load; see wmr_limit.kernel.
+from wmr_limit.kernel import KernelStatus, KernelWarning, kernel_status, select_kernel
+
+select_kernel()
 
 from wmr_limit.errors import ConfigError, LimiterError, LogReadError, OutputError, WmrLimitError
 from wmr_limit.kinematics import Twist, inverse_kinematics, odometry
@@ -17,6 +24,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ConfigError",
+    "KernelStatus",
+    "KernelWarning",
     "Limiter",
     "LimiterError",
     "LimiterOptions",
@@ -33,6 +42,7 @@ __all__ = [
     "WmrLimitError",
     "__version__",
     "inverse_kinematics",
+    "kernel_status",
     "limit_command",
     "load_robot",
     "odometry",

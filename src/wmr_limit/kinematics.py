@@ -16,6 +16,7 @@ same ICR, driven in opposite directions.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -120,7 +121,7 @@ def nearest_equivalent_angle(angle: float, reference: float) -> float:
 
 
 def inverse_kinematics(
-    robot: Robot, twist: Twist, reference_angles: tuple[float, ...] | None = None
+    robot: Robot, twist: Twist, reference_angles: Sequence[float] | None = None
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Steering angles (rad) and wheel ground speeds (m/s) that realise ``twist`` (Eq. 5-8).
 
@@ -132,7 +133,9 @@ def inverse_kinematics(
     that size is below 1e-12 (the limiter's standstill).  Divide the speeds by
     the wheel radius for the drive joints' angular speed (Eq. 7).
     """
-    refs = reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
+    refs: Sequence[float] = (
+        reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
+    )
     angles = []
     speeds = []
     size = math.hypot(twist.vx, twist.vy, twist.omega * robot.length_scale)

@@ -38,8 +38,9 @@ import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import atan2, cos, hypot, sin, sqrt
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, SupportsFloat
 
+from wmr_limit._fields import field_values
 from wmr_limit.errors import LimiterError
 from wmr_limit.kinematics import AT_ICR, STANDSTILL, Twist, unit_to_icr_point
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
@@ -103,6 +104,10 @@ class LimiterOptions:
     tolerance: float = FEASIBILITY_TOLERANCE
     violation_resolution: float = 1e-7
 
+    def __reduce__(self) -> tuple[type[LimiterOptions], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (LimiterOptions, field_values(self))
+
     def validate(self) -> None:
         """Raise :class:`LimiterError` naming the option and the allowed values."""
         if self.window_model not in ("corrected", "paper"):
@@ -131,6 +136,10 @@ class WheelState:
     steer: Sequence[float]
     steer_rate: Sequence[float]
     drive: Sequence[float] | None = None
+
+    def __reduce__(self) -> tuple[type[WheelState], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (WheelState, field_values(self))
 
     @classmethod
     def at_rest(cls, count: int, steer: Sequence[float] | None = None) -> WheelState:
@@ -238,6 +247,14 @@ class Limiter:
         self._reference_point = robot.reference_point
         self._previous: Twist | None = None
 
+    def __reduce__(self) -> tuple[type[Limiter], tuple[Robot, LimiterOptions], Twist | None]:
+        """Pickle and copy as the robot, the options and the previous output (compiled
+        classes have no ``__dict__`` to copy)."""
+        return (Limiter, (self.robot, self.options), self._previous)
+
+    def __setstate__(self, previous: Twist | None) -> None:
+        self._previous = previous
+
     @property
     def previous(self) -> Twist | None:
         """The last command :meth:`step` returned (None after :meth:`reset`)."""
@@ -267,9 +284,19 @@ class Limiter:
         Raises:
             LimiterError: wrong number of wheels in ``state``, or a non-finite value.
         """
-        result = self._limit(desired, state, self._previous)
+        result = self._limit_any(desired, state, self._previous)
         self._previous = result.command
         return result
+
+    def _limit_any(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
+        try:
+            return self._limit(desired, state, previous)
+        except (TypeError, _NotPlainFloatsError):
+            # Not all plain floats (numpy scalars, float32 included): the pure-Python kernel
+            # raises _NotPlainFloatsErrorError, the compiled one a TypeError where it unboxes one.
+            # Both then compute on the values as Python floats (float64), with the same bits.
+            desired, state = plain_inputs(desired, state)
+            return self._limit(desired, state, previous)
 
     # -- internals ---------------------------------------------------------------------------
 
@@ -386,6 +413,8 @@ class Limiter:
             or not math.isfinite(total)
         ):
             self._check_state(state)
+        if type(total) is not float or type(desired[0] + desired[1] + desired[2]) is not float:
+            raise _NotPlainFloatsError  # see _limit_any
         vx_des, vy_des, omega_des = desired
         if not math.isfinite(vx_des + vy_des + omega_des):
             raise LimiterError(f"desired command {tuple(desired)} is not finite")
@@ -749,6 +778,30 @@ def steering_branch(
     return round((0.5 * (lo + hi) - heading) / _PI)
 
 
+class _NotPlainFloatsError(Exception):
+    """An input value is a numpy scalar (or another number type), not a Python float."""
+
+
+def plain_inputs(desired: Twist, state: WheelState) -> tuple[Twist, WheelState]:
+    """``desired`` and ``state`` with every value a Python float (numpy scalars converted).
+
+    :meth:`Limiter.step` computes on these when given numpy scalars (float32 included), so
+    that both kernels compute in float64 and return plain floats.
+    """
+    command: Sequence[SupportsFloat] = desired
+    steer: Sequence[SupportsFloat] = state.steer
+    rate: Sequence[SupportsFloat] = state.steer_rate
+    drive: Sequence[SupportsFloat] | None = state.drive
+    return (
+        Twist(float(command[0]), float(command[1]), float(command[2])),
+        WheelState(
+            tuple([float(v) for v in steer]),
+            tuple([float(v) for v in rate]),
+            None if drive is None else tuple([float(v) for v in drive]),
+        ),
+    )
+
+
 def limit_command(
     robot_or_limiter: Limiter | Robot,
     desired: Twist,
@@ -760,7 +813,7 @@ def limit_command(
     limiter = (
         robot_or_limiter if isinstance(robot_or_limiter, Limiter) else Limiter(robot_or_limiter)
     )
-    return limiter._limit(desired, state, previous)
+    return limiter._limit_any(desired, state, previous)
 
 
 def _least_violating(

@@ -23,6 +23,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from wmr_limit._fields import field_values
+
 __all__ = ["SteeringWindow", "WindowModel", "predict_steering", "steering_window"]
 
 WindowModel = Literal["corrected", "paper"]
@@ -45,6 +47,10 @@ class SteeringWindow:
     rate_lo: float
     rate_hi: float
     base: float
+
+    def __reduce__(self) -> tuple[type[SteeringWindow], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (SteeringWindow, field_values(self))
 
     @property
     def width(self) -> float:

@@ -116,7 +116,7 @@ class Odometer:
     :func:`~wmr_limit.kinematics.odometry`, computed one tick at a time.
     """
 
-    __slots__ = ("_columns", "_period", "pose")
+    __slots__ = ("_columns", "_period", "_robot", "pose")
 
     def __init__(self, robot: Robot) -> None:
         rows = odometry_matrix(robot).tolist()  # 3 x 2N
@@ -127,7 +127,15 @@ class Odometer:
             for i in range(len(robot.wheels))
         )  # fmt: skip
         self._period = robot.period
+        self._robot = robot
         self.pose = Pose(0.0, 0.0, 0.0)
+
+    def __reduce__(self) -> tuple[type[Odometer], tuple[Robot], Pose]:
+        """Pickle and copy as the robot and the pose (compiled classes have no ``__dict__``)."""
+        return (Odometer, (self._robot,), self.pose)
+
+    def __setstate__(self, pose: Pose) -> None:
+        self.pose = Pose(*pose)
 
     def twist(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Twist:
         """The least-squares rigid twist of wheels at ``steer`` (rad) driving at

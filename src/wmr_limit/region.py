@@ -38,6 +38,8 @@ from heapq import heappop, heappush
 from math import sqrt
 from typing import Literal, NamedTuple
 
+from wmr_limit._fields import field_values
+
 __all__ = [
     "FEASIBILITY_TOLERANCE",
     "BorderCircle",
@@ -199,6 +201,10 @@ class BorderCircle:
     e1: Vec3
     e2: Vec3
 
+    def __reduce__(self) -> tuple[type[BorderCircle], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (BorderCircle, field_values(self))
+
     def point(self, t: float) -> Vec3:
         c, s = math.cos(t), math.sin(t)
         e1, e2 = self.e1, self.e2
@@ -238,6 +244,10 @@ class RegionPiece:
     start: float
     end: float
 
+    def __reduce__(self) -> tuple[type[RegionPiece], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (RegionPiece, field_values(self))
+
     @property
     def length(self) -> float:
         return self.end - self.start
@@ -269,6 +279,10 @@ class Region:
     constraints: tuple[WheelConstraint, ...]
     circles: tuple[BorderCircle, ...]
     pieces: tuple[RegionPiece, ...]
+
+    def __reduce__(self) -> tuple[type[Region], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (Region, field_values(self))
 
     @property
     def unconstrained(self) -> bool:

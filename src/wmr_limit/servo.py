@@ -23,9 +23,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
+from wmr_limit._fields import field_values
 from wmr_limit.errors import ConfigError
 from wmr_limit.limiter import WheelState
 from wmr_limit.robot import Robot
+
+# Servo's state between ticks, as pickled: angles, rates, accelerations, speeds, saturation,
+# the delayed set values.
+_ServoMotion = tuple[
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[bool],
+    "tuple[Sequence[float], Sequence[float]] | None",
+]
 
 __all__ = ["Servo", "ServoConfig", "ServoKind"]
 
@@ -46,18 +58,23 @@ class ServoConfig:
     """The actuators' physical behaviour (apart from the limiter's limits).
 
     Attributes:
-        kind: ``"limited"`` (rate and acceleration saturation) or ``"ideal"``.
+        kind: ``"limited"`` (rate and acceleration saturation) or ``"ideal"``, as a
+            :class:`ServoKind` or its string.
         steer_rate: rad/s, the servo's steering rate limit; None: the robot's per-wheel limit.
         steer_accel: rad/s^2; None: the robot's per-wheel limit.
         time_constant: s, first-order lag of the steering loop (0: none).
         delay_ticks: 0 or 1, transport delay of the set values in ticks.
     """
 
-    kind: ServoKind = ServoKind.LIMITED
+    kind: ServoKind | str = ServoKind.LIMITED
     steer_rate: float | None = None
     steer_accel: float | None = None
     time_constant: float = 0.0
     delay_ticks: int = 0
+
+    def __reduce__(self) -> tuple[type[ServoConfig], tuple[object, ...]]:
+        """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
+        return (ServoConfig, field_values(self))
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` unless valid (an unknown ``kind``: ``key="servo.kind"``)."""
@@ -121,6 +138,24 @@ class Servo:
         self.speed = [float(d) * r for d, r in zip(drive, self._radii, strict=True)]
         self.saturated = [False] * n
         self._pending: tuple[Sequence[float], Sequence[float]] | None = None
+
+    def __reduce__(self) -> tuple[type[Servo], tuple[Robot, ServoConfig], _ServoMotion]:
+        """Pickle and copy as the robot, the config and the motion (compiled classes have
+        no ``__dict__`` to copy)."""
+        motion = (
+            list(self.steer),
+            list(self.steer_rate),
+            list(self.steer_accel),
+            list(self.speed),
+            list(self.saturated),
+            self._pending,
+        )
+        return (Servo, (self.robot, self.config), motion)
+
+    def __setstate__(self, motion: _ServoMotion) -> None:
+        steer, rate, accel, speed, saturated, pending = motion
+        self.steer, self.steer_rate, self.steer_accel = list(steer), list(rate), list(accel)
+        self.speed, self.saturated, self._pending = list(speed), list(saturated), pending
 
     @property
     def state(self) -> WheelState:
