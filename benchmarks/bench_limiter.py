@@ -27,11 +27,13 @@ from __future__ import annotations
 import argparse
 import functools
 import gc
+import json
 import math
 import os
 import platform
 import random
 import statistics
+import subprocess
 import sys
 import time
 import warnings
@@ -41,12 +43,14 @@ from typing import Any
 
 import numpy as np
 
+import wmr_limit
 from wmr_limit import Limiter, StepResult, Twist, WheelState, limit_command, paper_robot
 from wmr_limit.region import WheelConstraint, admits_all
 
-TARGET_FEASIBLE_US = 5.0
-TARGET_INFEASIBLE_US = 30.0
-TARGET_RATIO = 30.0
+# Issue 14's targets (issue 2's were 5 us, 30 us and 30x).
+TARGET_FEASIBLE_US = 1.5
+TARGET_INFEASIBLE_US = 5.0
+TARGET_RATIO = 90.0
 
 
 # -- the desired path ------------------------------------------------------------------------
@@ -287,6 +291,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--no-slsqp", action="store_true", help="skip the SLSQP comparison")
     parser.add_argument(
+        "--no-pure",
+        action="store_true",
+        help="do not time the pure-Python kernel beside the compiled one",
+    )
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # the child
+    parser.add_argument(
         "--least-violating",
         type=int,
         default=0,
@@ -295,12 +305,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
+    if args.json:  # the pure-Python child of a compiled run: the two medians only
+        return print_medians_json(args)
     print("wmr-limit limiter benchmark")
     print(
         f"machine: processor={platform.processor() or platform.machine()!r}"
         f" cpu_count={os.cpu_count()} python={platform.python_implementation()}"
         f" {platform.python_version()} ({platform.platform()})"
+        f"; load average {os.getloadavg()[0]:.1f}"
     )
+    print(f"kernel: {wmr_limit.kernel_status().describe()}")
     robot = paper_robot()
     limiter = Limiter(robot)
     print(
@@ -355,6 +369,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if args.least_violating > 0:
         time_least_violating(limiter, args.least_violating, args.seed, args.repeat)
+    if wmr_limit.kernel_status().compiled and not args.no_pure:
+        pure = pure_python_medians(args)
+        print(
+            f"\npure-Python kernel, same problems, this run (WMR_LIMIT_PURE_PYTHON=1):"
+            f"\n  feasible median {pure['feasible']:8.2f} us"
+            f" (compiled {pure['feasible'] / med_feasible:.2f}x faster)"
+            f"\n  infeasible median {pure['infeasible']:6.2f} us"
+            f" (compiled {pure['infeasible'] / med_infeasible:.2f}x faster)"
+        )
 
     ratios: dict[str, float] = {}
     if not args.no_slsqp:
@@ -375,6 +398,44 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"   {verdict(ratio >= TARGET_RATIO)}   (medians)"
         )
     return 0
+
+
+def tick_medians(limiter: Limiter, problems: Sequence[Problem], repeat: int) -> dict[str, float]:
+    """Median us per feasible and per infeasible problem (warmed up, collector off)."""
+    calls = [
+        (p, functools.partial(limit_command, limiter, p.desired, p.state, previous=p.previous))
+        for p in problems
+    ]
+    for _ in range(3):
+        for _p, call in calls:
+            call()
+    times: dict[str, list[float]] = {"feasible": [], "infeasible": []}
+    gc.disable()
+    try:
+        for p, call in calls:
+            if p.result.case == "feasible":
+                times["feasible"].append(time_call(call, repeat))
+            elif p.result.case in ("edge", "vertex", "least_violating"):
+                times["infeasible"].append(time_call(call, repeat))
+    finally:
+        gc.enable()
+    return {kind: statistics.median(ns) / 1e3 for kind, ns in times.items()}
+
+
+def print_medians_json(args: argparse.Namespace) -> int:
+    limiter = Limiter(paper_robot())
+    problems = record_problems(limiter, args.problems, args.seed)
+    print(json.dumps(tick_medians(limiter, problems, args.repeat)))
+    return 0
+
+
+def pure_python_medians(args: argparse.Namespace) -> dict[str, float]:
+    """The same problems timed by a child process on the pure-Python kernel."""
+    env = dict(os.environ, WMR_LIMIT_PURE_PYTHON="1")
+    command = [sys.executable, __file__, "--json", "--problems", str(args.problems)]
+    command += ["--seed", str(args.seed), "--repeat", str(args.repeat)]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
 
 def time_least_violating(limiter: Limiter, count: int, seed: int, repeat: int) -> None:

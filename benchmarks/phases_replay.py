@@ -11,7 +11,9 @@ servos' steps), assembling the trace, statistics, and writing (``trace.csv``,
 ``commands.mcap`` with its ``/wmr/limiter`` diagnostics, the rest).  The wrappers inside the
 loop add about 0.1-0.2 us per call to the loop's time; the whole-replay figure is taken
 without them, in a run of its own.  Prints medians (seconds, and shares of the unwrapped
-replay).  Always exits 0 (a benchmark, not a test).
+replay).  On the compiled kernel the pilot and servo calls are not timed apart (compiled code
+calls them directly); run it with ``WMR_LIMIT_PURE_PYTHON=1`` for those.  Always exits 0 (a
+benchmark, not a test).
 """
 
 from __future__ import annotations
@@ -31,12 +33,15 @@ from typing import Any
 from unittest import mock
 
 sys.path.insert(0, str(Path(__file__).parent))
+import wmr_limit
 from bench_replay import generate, hundred_hz_robot
-from wmr_limit import batch, replay, run
+from wmr_limit import batch, replay, run, ticks
 from wmr_limit.batch import LogRequest
 from wmr_limit.io import writers
 from wmr_limit.replay import ReplayOptions
 from wmr_limit.servo import Servo
+
+COMPILED = wmr_limit.kernel_status().compiled
 
 Totals = defaultdict[str, float]
 
@@ -75,7 +80,6 @@ def phase_timers(totals: Totals) -> Iterator[None]:
     targets: list[tuple[Any, str, str]] = [
         (batch, "collect_samples", "reading"),
         (replay, "run_ticks", "loop"),
-        (replay, "pilot_command", "loop: pilot law"),
         (replay, "assemble_trace", "assembly"),
         (batch, "compute_stats", "statistics"),
         (batch, "write_run", "writing"),
@@ -93,9 +97,13 @@ def phase_timers(totals: Totals) -> Iterator[None]:
                 timed_generator(totals, "writing: diagnostics", run._diagnostics),
             )
         )
-        stack.enter_context(
-            mock.patch.object(Servo, "step", timed(totals, "loop: servos", Servo.step))
-        )
+        if not COMPILED:  # compiled code calls these directly: no wrapper would see the calls
+            original = ticks.pilot_command
+            timed_pilot = timed(totals, "loop: pilot law", original)
+            stack.enter_context(mock.patch.object(ticks, "pilot_command", timed_pilot))
+            stack.enter_context(
+                mock.patch.object(Servo, "step", timed(totals, "loop: servos", Servo.step))
+            )
         yield
 
 
@@ -106,7 +114,8 @@ def main() -> None:
     args = parser.parse_args()
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python"
-        f" {platform.python_version()}; load average {os.getloadavg()[0]:.2f}"
+        f" {platform.python_version()}; load average {os.getloadavg()[0]:.2f};"
+        f" {wmr_limit.kernel_status().describe()}"
     )
     with tempfile.TemporaryDirectory(prefix="wmr-phases-") as folder:
         log = Path(folder) / "log.mcap"
@@ -151,6 +160,9 @@ def main() -> None:
     print(f"the same with the timers: {timed_total:.2f} s; shares below are of that")
     print(f"{'phase (timed runs, medians)':34} {'s':>7} {'share':>7}")
     for name in order:
+        if name not in phases:
+            print(f"{name:34} {'-':>7} {'-':>7}  (not seen inside the compiled loop)")
+            continue
         seconds = statistics.median(phases[name])
         note = "  (inside commands.mcap)" if name == "writing: diagnostics" else ""
         print(f"{name:34} {seconds:7.2f} {seconds / timed_total:7.1%}{note}")

@@ -141,12 +141,11 @@ class Odometer:
         """The least-squares rigid twist of wheels at ``steer`` (rad) driving at
         ``wheel_speed`` (signed ground speeds, m/s)."""
         vx = vy = omega = 0.0
-        cos, sin = math.cos, math.sin
         for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
             self._columns, steer, wheel_speed, strict=True
         ):
-            along = speed * cos(angle)
-            across = speed * sin(angle)
+            along = speed * math.cos(angle)
+            across = speed * math.sin(angle)
             vx += xx * along + xy * across
             vy += yx * along + yy * across
             omega += wx * along + wy * across
@@ -156,20 +155,19 @@ class Odometer:
         """Move the pose by one period with the wheels' twist; returns the new pose."""
         # The body of twist(), inlined: this runs twice per tick of a piloted replay.
         vx = vy = omega = 0.0
-        cos, sin = math.cos, math.sin
         for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
             self._columns, steer, wheel_speed, strict=True
         ):
-            along = speed * cos(angle)
-            across = speed * sin(angle)
+            along = speed * math.cos(angle)
+            across = speed * math.sin(angle)
             vx += xx * along + xy * across
             vy += yx * along + yy * across
             omega += wx * along + wy * across
         x, y, yaw = self.pose
         period = self._period
         heading = yaw + 0.5 * omega * period
-        cos_h = cos(heading)
-        sin_h = sin(heading)
+        cos_h = math.cos(heading)
+        sin_h = math.sin(heading)
         self.pose = Pose(
             x + (vx * cos_h - vy * sin_h) * period,
             y + (vx * sin_h + vy * cos_h) * period,
