@@ -277,3 +277,20 @@ def test_a_pickled_limiter_and_servo_go_on_as_the_originals() -> None:
     assert servo.step(a.steer_set, a.wheel_speed_set) == servo_copy.step(
         b.steer_set, b.wheel_speed_set
     )
+
+
+def test_version_and_run_json_name_the_kernel(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.replay import ReplayOptions
+    from wmr_limit_cli.app import app
+
+    described = wmr_limit.kernel_status().describe()
+    result = CliRunner().invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.stdout == f"wmr-limit {wmr_limit.__version__}, {described}\n"
+    request = LogRequest(ROOT / "sample_logs" / "fig9.csv", ROBOT, ReplayOptions())
+    replay_to_folder(request, tmp_path / "run")
+    run_json = json.loads((tmp_path / "run" / "run.json").read_text(encoding="utf-8"))
+    assert run_json["kernel"] == described

@@ -48,7 +48,7 @@ FLAGS = {
 
 def _print_version(value: bool) -> None:
     if value:
-        typer.echo(f"wmr-limit {wmr_limit.__version__}")
+        typer.echo(f"wmr-limit {wmr_limit.__version__}, {wmr_limit.kernel_status().describe()}")
         raise typer.Exit()
 
 

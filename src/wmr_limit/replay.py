@@ -696,8 +696,8 @@ def run_ticks(
     (its servo odometry, :class:`~wmr_limit.pilot.Odometer`) against the desired path
     (:func:`integrate_path` of ``desired``).
 
-    The loop keeps Python objects out of its body where it can (bound methods, packed
-    arrays); it is the piece a compiled kernel would replace.
+    The loop itself is :func:`wmr_limit.ticks.run_loop`, part of the compiled kernel
+    (:mod:`wmr_limit.kernel`); this prepares its inputs and packs its record into arrays.
     """
     count = desired.shape[0]
     n = len(robot.wheels)

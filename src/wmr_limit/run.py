@@ -60,6 +60,7 @@ from wmr_limit.io.atomic import (
     os_error_message,
 )
 from wmr_limit.io.base import LogReader
+from wmr_limit.kernel import kernel_status
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
 from wmr_limit.region import Region
@@ -492,6 +493,8 @@ def _write_files(
     run_info = {
         "tool": "wmr-limit",
         "version": __version__,
+        # What ran the ticks (limiter_us depends on it; the other values do not).
+        "kernel": kernel_status().describe(),
         "input": {"path": str(log), "format": reader.format, "sha256": input_sha256},
         "command_topic": reader.command_topic,
         "command_type": reader.command_type,
