@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -108,10 +108,10 @@ def icr_to_unit(
     return (my / norm, -mx / norm, 1.0 / norm)
 
 
-AT_ICR = 1e-9
+AT_ICR: Final = 1e-9
 """Wheel speed per unit scaled command size below which a wheel counts as at the ICR."""
 
-STANDSTILL = 1e-12
+STANDSTILL: Final = 1e-12
 """Scaled command size ``|(vx, vy, L omega)|`` (m/s) below which a command counts as zero."""
 
 

@@ -38,7 +38,7 @@ import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import atan2, cos, hypot, sin, sqrt
-from typing import Literal, NamedTuple, SupportsFloat
+from typing import Final, Literal, NamedTuple, SupportsFloat
 
 from wmr_limit._fields import field_values
 from wmr_limit.errors import LimiterError
@@ -83,7 +83,7 @@ Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_viol
 
 SpeedRule = Literal["project", "paper"]
 
-_PI = math.pi
+_PI: Final = math.pi
 
 
 @dataclass(frozen=True, slots=True)

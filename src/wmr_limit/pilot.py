@@ -36,14 +36,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from enum import Enum
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from wmr_limit.kinematics import Twist, odometry_matrix
 from wmr_limit.robot import PilotGains, Robot
 
 __all__ = ["Odometer", "PilotMode", "Pose", "pilot_command"]
 
-_TWO_PI = 2.0 * math.pi
+_TWO_PI: Final = 2.0 * math.pi
 
 
 # str and Enum, not StrEnum: that is Python 3.11+.

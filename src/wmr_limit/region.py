@@ -36,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from heapq import heappop, heappush
 from math import sqrt
-from typing import Literal, NamedTuple
+from typing import Final, Literal, NamedTuple
 
 from wmr_limit._fields import field_values
 
@@ -64,12 +64,12 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 Side = Literal["lo", "hi"]
 
-FEASIBILITY_TOLERANCE = 1e-9
+FEASIBILITY_TOLERANCE: Final = 1e-9
 """Default tolerance (rad, as the sine of an angle) of the admission test."""
 
-_TINY = 1e-12
-_PI = math.pi
-_PARALLEL = 1e-6
+_TINY: Final = 1e-12
+_PI: Final = math.pi
+_PARALLEL: Final = 1e-6
 """Sine of the angle (rad) below which a border counts as along another: the per-circle
 search leaves such problems to the candidate search."""
 
