@@ -336,26 +336,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if mismatches:
         print(f"WARNING: {mismatches} problems did not replay identically")
 
-    # Warm up, then time with the garbage collector off.
-    calls = [
-        (p, functools.partial(limit_command, limiter, p.desired, p.state, previous=p.previous))
-        for p in problems
-    ]
-    for _ in range(3):
-        for _p, call in calls:
-            call()
     overhead = timer_overhead()
+    tick_ns = time_problems(limiter, problems, args.repeat)  # id(problem) -> ns, for SLSQP
     by_case: dict[str, list[float]] = {}
-    tick_ns: dict[int, float] = {}  # id(problem) -> its time, for the SLSQP ratio
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for p, call in calls:
-            tick_ns[id(p)] = time_call(call, args.repeat)
-            by_case.setdefault(p.result.case, []).append(tick_ns[id(p)])
-    finally:
-        if gc_was_enabled:
-            gc.enable()
+    for p in problems:
+        by_case.setdefault(p.result.case, []).append(tick_ns[id(p)])
     feasible_ns = by_case.get("feasible", [])
     infeasible_ns = [t for c in ("edge", "vertex", "least_violating") for t in by_case.get(c, [])]
     print(f"\nper tick, limit_command (timer overhead {overhead:.0f} ns, not subtracted):")
@@ -400,8 +385,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def tick_medians(limiter: Limiter, problems: Sequence[Problem], repeat: int) -> dict[str, float]:
-    """Median us per feasible and per infeasible problem (warmed up, collector off)."""
+def time_problems(limiter: Limiter, problems: Sequence[Problem], repeat: int) -> dict[int, float]:
+    """ns per problem (by id): the median of ``repeat`` calls, after 3 warm-up passes, with
+    the garbage collector off."""
     calls = [
         (p, functools.partial(limit_command, limiter, p.desired, p.state, previous=p.previous))
         for p in problems
@@ -409,17 +395,32 @@ def tick_medians(limiter: Limiter, problems: Sequence[Problem], repeat: int) -> 
     for _ in range(3):
         for _p, call in calls:
             call()
-    times: dict[str, list[float]] = {"feasible": [], "infeasible": []}
+    tick_ns: dict[int, float] = {}
+    gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
         for p, call in calls:
-            if p.result.case == "feasible":
-                times["feasible"].append(time_call(call, repeat))
-            elif p.result.case in ("edge", "vertex", "least_violating"):
-                times["infeasible"].append(time_call(call, repeat))
+            tick_ns[id(p)] = time_call(call, repeat)
     finally:
-        gc.enable()
-    return {kind: statistics.median(ns) / 1e3 for kind, ns in times.items()}
+        if gc_was_enabled:
+            gc.enable()
+    return tick_ns
+
+
+def tick_medians(limiter: Limiter, problems: Sequence[Problem], repeat: int) -> dict[str, float]:
+    """Median us of the feasible and of the infeasible problems."""
+    tick_ns = time_problems(limiter, problems, repeat)
+    infeasible = ("edge", "vertex", "least_violating")
+    return {
+        "feasible": statistics.median(
+            tick_ns[id(p)] for p in problems if p.result.case == "feasible"
+        )
+        / 1e3,
+        "infeasible": statistics.median(
+            tick_ns[id(p)] for p in problems if p.result.case in infeasible
+        )
+        / 1e3,
+    }
 
 
 def print_medians_json(args: argparse.Namespace) -> int:
