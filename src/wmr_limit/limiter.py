@@ -293,7 +293,7 @@ class Limiter:
             return self._limit(desired, state, previous)
         except (TypeError, _NotPlainFloatsError):
             # Not all plain floats (numpy scalars, float32 included): the pure-Python kernel
-            # raises _NotPlainFloatsErrorError, the compiled one a TypeError where it unboxes one.
+            # raises _NotPlainFloatsError, the compiled one a TypeError where it unboxes one.
             # Both then compute on the values as Python floats (float64), with the same bits.
             desired, state = plain_inputs(desired, state)
             return self._limit(desired, state, previous)
