@@ -294,3 +294,19 @@ def test_version_and_run_json_name_the_kernel(tmp_path: Path) -> None:
     replay_to_folder(request, tmp_path / "run")
     run_json = json.loads((tmp_path / "run" / "run.json").read_text(encoding="utf-8"))
     assert run_json["kernel"] == described
+
+
+@needs_build
+def test_a_kernel_built_for_another_python_says_so(tmp_path: Path) -> None:
+    site = _copy_package(tmp_path)
+    for path in (site / "wmr_limit").iterdir():
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            if path.name.endswith(suffix):
+                path.rename(path.with_name(path.name[: -len(suffix)] + ".cpython-39-x86_64.so"))
+                break
+    done = _import_in(site, _env())
+    assert done.returncode == 0, done.stderr
+    compiled, reason, limiter_file, _ = json.loads(done.stdout)
+    assert (compiled, limiter_file.endswith("limiter.py")) == (False, True)
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert reason == f"not built for this Python ({version}; built for another)"

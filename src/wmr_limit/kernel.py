@@ -114,6 +114,9 @@ def _why_not_compiled(directory: Path) -> str:
     except (OSError, ValueError, KeyError, TypeError) as err:
         return f"its build record {directory / _BUILD_INFO} is unreadable ({err})"
     missing = [name for name in KERNEL_MODULES if not _compiled_files(directory, name)]
+    if missing and all(any(directory.glob(f"{name}.*.*")) for name in missing):
+        version = f"{sys.version_info.major}.{sys.version_info.minor}"
+        return f"not built for this Python ({version}; built for another)"
     if missing or importlib.util.find_spec(f"{group}__mypyc") is None:
         return f"not built: {', '.join(missing) or group} missing"
     changed = [
