@@ -644,9 +644,13 @@ class Limiter:
         drives: list[float] = []
         on_wheel = False
         admitted = True
-        for angle, rate, (rmax, step, dx, dy, radius) in zip(
-            state.steer, state.steer_rate, self._pass_constants, strict=True
-        ):
+        steers, rates, constants = state.steer, state.steer_rate, self._pass_constants
+        # Indexed, not zip(strict=True): compiled, a zip is a call into the interpreter; _limit
+        # has checked the lengths.
+        for i in range(self._count):
+            angle = steers[i]
+            rate = rates[i]
+            rmax, step, dx, dy, radius = constants[i]
             # The window (Eq. 11-13), as in _window_bounds.
             rate_lo = rate - step
             if rate_lo < -rmax:
