@@ -343,3 +343,51 @@ def test_an_interrupt_ends_every_worker_at_once(tmp_path: Path, signum: int) -> 
     assert out.split("\n")[0] == "interrupted [130, 130]", (out, err)
     assert (tmp_path / "marks" / "unwound 1").exists()
     assert "Traceback" not in err, err
+
+
+SWALLOWED_INTERRUPT = """
+import gc, sys, time, weakref
+from wmr_limit import batch
+
+class Thing:
+    pass
+
+def raise_interrupt(_reference):
+    raise KeyboardInterrupt  # as a Ctrl-C landing inside importlib's weakref callback
+
+def work():
+    thing = Thing()
+    reference = weakref.ref(thing, raise_interrupt)
+    del thing  # the callback runs now; Python can only report what it raises
+    gc.collect()
+    for _ in range(200):
+        time.sleep(0.01)
+    print("went on")
+
+try:
+    if sys.argv[1] == "hooked":
+        with batch.interrupts_not_swallowed():
+            work()
+    else:
+        work()
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+@pytest.mark.parametrize("mode", ["hooked", "plain"])
+def test_an_interrupt_inside_a_callback_is_delivered_again(mode: str) -> None:
+    """A KeyboardInterrupt Python swallows (raised in a weakref callback: importlib runs one
+    at the end of every import) ends the work as any Ctrl-C does, not "ignored"."""
+    done = subprocess.run(
+        [sys.executable, "-c", SWALLOWED_INTERRUPT, mode],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    if mode == "hooked":
+        assert done.stdout == "interrupted\n", done.stdout + done.stderr
+        assert done.stderr == ""
+    else:  # what Python does without the hook: the Ctrl-C is lost
+        assert done.stdout == "went on\n"
+        assert "Exception ignored" in done.stderr

@@ -811,7 +811,8 @@ def sample(out: opt.SampleOut = Path("sample_logs")) -> None:
 def main() -> None:
     """Console-script entry point."""
     try:
-        app()
+        with batch.interrupts_not_swallowed():
+            app()
     except SystemExit as done:
         if done.code not in (EXIT_INTERRUPTED, EXIT_BROKEN_PIPE):
             raise

@@ -39,6 +39,7 @@ front end may show its own spelling (the CLI: ``--force``, ``--out``).
 
 from __future__ import annotations
 
+import _thread
 import dataclasses
 import errno
 import glob
@@ -95,6 +96,7 @@ __all__ = [
     "find_logs",
     "find_runs_or_logs",
     "input_paths",
+    "interrupts_not_swallowed",
     "is_run_folder",
     "load_or_replay_stats",
     "open_request",
@@ -891,6 +893,36 @@ def _attempt(work: Callable[[A], T], item: A) -> T | WmrLimitError:
         return work(item)
     except WmrLimitError as err:
         return err
+
+
+@contextmanager
+def interrupts_not_swallowed() -> Iterator[None]:
+    """Inside the block, an interrupt that Python swallows is delivered again.
+
+    A KeyboardInterrupt raised while the interpreter runs a callback it cannot propagate from
+    (a weakref callback, such as the one importlib runs when an import finishes) is
+    "ignored": Python prints "Exception ignored in ..." with a traceback and goes on, and
+    the Ctrl-C is lost.  This hook trips SIGINT again a millisecond later instead, which
+    Python handles at its next check, outside that callback: the work unwinds as from any
+    other Ctrl-C.  For the main process of the command line (worker processes ignore SIGINT).
+    """
+    previous = sys.unraisablehook
+
+    def hook(unraisable: sys.UnraisableHookArgs) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            # From another thread, a moment later: raised here, in the hook, it would be
+            # swallowed again (Python checks for signals after each call it makes).
+            again = threading.Timer(0.001, _thread.interrupt_main, args=(signal.SIGINT,))
+            again.daemon = True
+            again.start()
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
 
 
 @contextmanager
