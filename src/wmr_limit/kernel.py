@@ -77,11 +77,13 @@ class KernelStatus:
 
 
 class _SourceFinder(importlib.abc.MetaPathFinder):
-    """Finds the kernel's modules as ``.py`` source, ahead of their compiled twins."""
+    """Finds the kernel's modules as ``.py`` source, ahead of their compiled twins; it also
+    keeps the decision (:func:`kernel_status` reads it, so the sources are hashed once)."""
 
-    def __init__(self, directory: Path, names: Sequence[str]) -> None:
+    def __init__(self, directory: Path, names: Sequence[str], status: KernelStatus) -> None:
         self._directory = directory
         self._names = {f"{_PACKAGE}.{name}": name for name in names}
+        self.status = status
 
     def find_spec(
         self,
@@ -135,17 +137,18 @@ def select_kernel() -> KernelStatus:
     Must run before any of :data:`KERNEL_MODULES` is imported; a second call returns the
     first one's decision.
     """
-    installed = next((f for f in sys.meta_path if isinstance(f, _SourceFinder)), None)
-    if installed is not None or any(f"{_PACKAGE}.{name}" in sys.modules for name in KERNEL_MODULES):
+    if _installed_finder() is not None or any(
+        f"{_PACKAGE}.{name}" in sys.modules for name in KERNEL_MODULES
+    ):
         return kernel_status()
     directory = Path(__file__).parent
     requested = os.environ.get(PURE_PYTHON_VARIABLE, "") == "1"
     reason = f"{PURE_PYTHON_VARIABLE}=1" if requested else _why_not_compiled(directory)
     if not reason:
         return KernelStatus(compiled=True)
+    status = KernelStatus(compiled=False, reason=reason, requested=requested)
     present = [name for name in KERNEL_MODULES if _compiled_files(directory, name)]
-    if present:
-        sys.meta_path.insert(0, _SourceFinder(directory, present))
+    sys.meta_path.insert(0, _SourceFinder(directory, present, status))
     if not requested:
         fix = (
             "rebuild it: pip install -e ."
@@ -158,17 +161,18 @@ def select_kernel() -> KernelStatus:
             KernelWarning,
             stacklevel=3,
         )
-    return KernelStatus(compiled=False, reason=reason, requested=requested)
+    return status
+
+
+def _installed_finder() -> _SourceFinder | None:
+    return next((f for f in sys.meta_path if isinstance(f, _SourceFinder)), None)
 
 
 def kernel_status() -> KernelStatus:
     """Which kernel this process runs (after ``import wmr_limit``)."""
-    module = sys.modules.get(f"{_PACKAGE}.limiter")
-    if module is None:
+    finder = _installed_finder()
+    if finder is not None:
+        return finder.status
+    if f"{_PACKAGE}.limiter" not in sys.modules:
         raise RuntimeError("kernel_status() before the kernel's modules were imported")
-    compiled = not str(getattr(module, "__file__", "")).endswith(".py")
-    if compiled:
-        return KernelStatus(compiled=True)
-    requested = os.environ.get(PURE_PYTHON_VARIABLE, "") == "1"
-    reason = f"{PURE_PYTHON_VARIABLE}=1" if requested else _why_not_compiled(Path(__file__).parent)
-    return KernelStatus(compiled=False, reason=reason or "chosen at import", requested=requested)
+    return KernelStatus(compiled=True)
