@@ -33,7 +33,6 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import signal
 import stat
@@ -241,38 +240,52 @@ def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
 def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
     """The ``/wmr/limiter`` message of every tick, as JSON bytes.
 
-    Formatted directly (``repr`` of a finite float is valid JSON; non-finite ones become
-    null): ``json.dumps`` per tick was a tenth of a long replay's time.
+    Formatted directly, a whole column at a time: every float by ``repr`` (valid JSON for
+    a finite float; a non-finite one becomes null), then each tick's message by one
+    %-template.  (``json.dumps`` per tick was a tenth of a long replay's time; formatting
+    value by value with a Python function per float, half of the writing of commands.mcap,
+    issue 14.)  tests/test_run_diagnostics.py holds the message, value by value, against
+    ``json.dumps`` of the same dict.
     """
     trace = result.trace
-    names = json.dumps(list(trace.wheel_names))
-    wheel_arrays = [trace.steer_lo.tolist(), trace.steer_hi.tolist(), trace.steer_set.tolist()]
-    scalars = [
-        trace.t.tolist(),
-        trace.icr_distance.tolist(),
-        trace.violation.tolist(),
-        trace.limiter_us.tolist(),
-    ]
-    feasible = trace.feasible.tolist()
-    modified = trace.modified.tolist()
-    cases = [json.dumps(str(c)) for c in trace.case.tolist()]
+    wheels = len(trace.wheel_names)
+    template = (
+        '{"t":%s,"feasible":%s,"modified":%s,"case":%s,"icr_distance":%s,"violation":%s,'
+        '"limiter_us":%s,"wheels":'
+        + json.dumps(list(trace.wheel_names)).replace("%", "%%")
+        + ',"steer_lo":[%s],"steer_hi":[%s],"steer_set":[%s]}'
+    )
+    flags = ("false", "true")
+    columns = (
+        _json_numbers(trace.t),
+        [flags[f] for f in trace.feasible.tolist()],
+        [flags[m] for m in trace.modified.tolist()],
+        [json.dumps(str(c)) for c in trace.case.tolist()],
+        _json_numbers(trace.icr_distance),
+        _json_numbers(trace.violation),
+        _json_numbers(trace.limiter_us),
+        *(
+            _json_rows(_json_numbers(values), wheels)
+            for values in (trace.steer_lo, trace.steer_hi, trace.steer_set)
+        ),
+    )
+    for fields in zip(*columns, strict=True):
+        yield (template % fields).encode()
 
-    def number(x: float) -> str:
-        return repr(x) if math.isfinite(x) else "null"
 
-    def numbers(xs: list[float]) -> str:
-        return "[" + ",".join(map(number, xs)) + "]"
+def _json_numbers(values: np.ndarray) -> list[str]:
+    """Each value of ``values`` (flattened, row by row) as JSON: its ``repr``, or ``null``
+    where it is not finite."""
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    texts = list(map(repr, flat.tolist()))
+    for i in np.flatnonzero(~np.isfinite(flat)).tolist():
+        texts[i] = "null"
+    return texts
 
-    for k in range(result.ticks):
-        t, distance, violation, micros = (s[k] for s in scalars)
-        lo, hi, steer_set = (w[k] for w in wheel_arrays)
-        yield (
-            f'{{"t":{number(t)},"feasible":{"true" if feasible[k] else "false"},'
-            f'"modified":{"true" if modified[k] else "false"},"case":{cases[k]},'
-            f'"icr_distance":{number(distance)},"violation":{number(violation)},'
-            f'"limiter_us":{number(micros)},"wheels":{names},"steer_lo":{numbers(lo)},'
-            f'"steer_hi":{numbers(hi)},"steer_set":{numbers(steer_set)}}}'
-        ).encode()
+
+def _json_rows(texts: list[str], width: int) -> list[str]:
+    """``texts`` of ``width`` values a row, each row's joined by commas."""
+    return [",".join(texts[i : i + width]) for i in range(0, len(texts), width)]
 
 
 def write_run(

@@ -38,6 +38,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from wmr_limit.io import _cdr
+from wmr_limit.io._mcap_out import ChunkedMcapWriter, McapChannel, McapSchema
 from wmr_limit.io._msgdefs import (
     CHASSIS_COMMAND,
     CHASSIS_COMMAND_SCHEMA,
@@ -365,34 +366,36 @@ def write_commands_mcap(
         stamps = [_nanoseconds(x) for x in t.tolist()]
     command = _CommandFormat.of(encoding, message_type)
     pending = _Diagnostics(diagnostics, len(stamps))
-    with _mcap_output(path, chunk_size=chunk_size, compression=compression, profile="") as writer:
-        cmd_channel = command.register(writer, topic)
-        diag_channel = 0
-        if pending.given:
-            diag_channel = writer.register_channel(
-                topic=DIAGNOSTICS_TOPIC,
-                message_encoding="json",
-                schema_id=_json_schema(writer, LIMITER_DIAGNOSTICS, LIMITER_DIAGNOSTICS_SCHEMA),
-            )
-        encode = command.encode
-        add = writer.add_message
+    definitions: list[McapSchema | McapChannel] = [
+        McapSchema(command.schema_name, command.schema_encoding, command.schema_data),
+        McapChannel(topic, command.message_encoding, 1),
+    ]
+    if pending.given:
+        definitions += [
+            McapSchema(LIMITER_DIAGNOSTICS, "jsonschema", schema_bytes(LIMITER_DIAGNOSTICS_SCHEMA)),
+            McapChannel(DIAGNOSTICS_TOPIC, "json", 2),
+        ]
+    encode = command.encode
+
+    def messages() -> Iterator[tuple[int, int, int, int, bytes]]:
         for k, (stamp, (vx, vy, omega)) in enumerate(zip(stamps, cmd.tolist(), strict=True)):
-            add(
-                cmd_channel,
-                log_time=stamp,
-                data=encode(vx, vy, omega, stamp),
-                publish_time=stamp,
-                sequence=k,
-            )
-            if diag_channel:
-                add(
-                    diag_channel,
-                    log_time=stamp,
-                    data=pending.take(k),
-                    publish_time=stamp,
-                    sequence=k,
-                )
+            yield 1, k, stamp, stamp, encode(vx, vy, omega, stamp)
+            if pending.given:
+                yield 2, k, stamp, stamp, pending.take(k)
+
+    with atomic_path(path) as temporary, temporary.open("wb") as stream:
+        # The bytes of mcap's Writer (tests/io/test_io_mcap_out.py), several times faster.
+        writer = ChunkedMcapWriter(
+            stream,
+            profile="",
+            library=LIBRARY,
+            definitions=definitions,
+            chunk_size=chunk_size,
+            compression=compression,
+        )
+        writer.add_messages(messages())
         pending.finish()
+        writer.finish()
 
 
 @dataclass(frozen=True, slots=True)
@@ -436,16 +439,6 @@ class _CommandFormat:
             "cdr",
             _stamped_twist_cdr if stamped else _plain_twist_cdr,
         )
-
-    def register(self, writer: McapWriter, topic: str) -> int:
-        """Register the schema and the channel of ``topic``; returns the channel id."""
-        schema_id = writer.register_schema(
-            name=self.schema_name, encoding=self.schema_encoding, data=self.schema_data
-        )
-        channel_id: int = writer.register_channel(
-            topic=topic, message_encoding=self.message_encoding, schema_id=schema_id
-        )
-        return channel_id
 
 
 class _Diagnostics:

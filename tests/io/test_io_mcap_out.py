@@ -1,0 +1,240 @@
+"""The bulk MCAP writer against its oracle, ``mcap.writer.Writer``: the same bytes."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap import records
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from wmr_limit.io import writers
+from wmr_limit.io._mcap_out import ChunkedMcapWriter, Compression, McapChannel, McapSchema
+
+_TYPES = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+
+Message = tuple[int, int, int, int, bytes]
+
+
+def mcap_writer_bytes(
+    definitions: list[McapSchema | McapChannel],
+    batches: list[list[Message]],
+    chunk_size: int,
+    compression: Compression,
+) -> bytes:
+    stream = io.BytesIO()
+    writer = McapWriter(
+        stream, chunk_size=chunk_size, compression=_TYPES[compression], enable_crcs=True
+    )
+    writer.start(profile="ros2", library="wmr-limit")
+    for item in definitions:
+        if isinstance(item, McapSchema):
+            writer.register_schema(name=item.name, encoding=item.encoding, data=item.data)
+        else:
+            writer.register_channel(
+                topic=item.topic,
+                message_encoding=item.message_encoding,
+                schema_id=item.schema_id,
+                metadata=dict(item.metadata),
+            )
+    for batch in batches:
+        for channel_id, sequence, log_time, publish_time, data in batch:
+            writer.add_message(
+                channel_id,
+                log_time=log_time,
+                data=data,
+                publish_time=publish_time,
+                sequence=sequence,
+            )
+    writer.finish()  # type: ignore[no-untyped-call]
+    return stream.getvalue()
+
+
+def bulk_bytes(
+    definitions: list[McapSchema | McapChannel],
+    batches: list[list[Message]],
+    chunk_size: int,
+    compression: Compression,
+) -> bytes:
+    stream = io.BytesIO()
+    writer = ChunkedMcapWriter(
+        stream,
+        profile="ros2",
+        library="wmr-limit",
+        definitions=definitions,
+        chunk_size=chunk_size,
+        compression=compression,
+    )
+    for batch in batches:
+        writer.add_messages(iter(batch))
+    writer.finish()
+    return stream.getvalue()
+
+
+SCHEMAS: list[McapSchema | McapChannel] = [
+    McapSchema("geometry_msgs/msg/Twist", "ros2msg", b"Vector3 linear\nVector3 angular\n"),
+    McapSchema("wmr_limit.LimiterDiagnostics", "jsonschema", b'{"type": "object"}'),
+]
+
+File = tuple[list[McapSchema | McapChannel], list[list[Message]], int, Compression]
+
+
+@st.composite
+def files(draw: st.DrawFn) -> File:
+    """Schemas and channels in any order (a channel names an earlier schema or none), then
+    batches of messages on the channels, a chunk size, a compression."""
+    definitions: list[McapSchema | McapChannel] = []
+    schemas = channels = 0
+    for is_schema in draw(st.lists(st.booleans(), min_size=1, max_size=6)):
+        if is_schema:
+            definitions.append(
+                McapSchema(
+                    draw(st.text(max_size=8)),
+                    draw(st.sampled_from(["ros2msg", "jsonschema", ""])),
+                    draw(st.binary(max_size=40)),
+                )
+            )
+            schemas += 1
+        else:
+            definitions.append(
+                McapChannel(
+                    draw(st.text(min_size=1, max_size=12)),
+                    draw(st.sampled_from(["cdr", "json"])),
+                    draw(st.integers(0, schemas)),
+                    draw(st.dictionaries(st.text(max_size=5), st.text(max_size=5), max_size=2)),
+                )
+            )
+            channels += 1
+    if not channels:
+        definitions.append(McapChannel("/only", "json", 0))
+        channels = 1
+    message = st.tuples(
+        st.integers(1, channels),
+        st.integers(0, 2**32 - 1),
+        st.integers(0, 2**64 - 1),
+        st.integers(0, 2**64 - 1),
+        st.binary(max_size=120),
+    )
+    batches = draw(st.lists(st.lists(message, max_size=40), max_size=4))
+    chunk_size = draw(st.integers(0, 1500))
+    compression: Compression = draw(st.sampled_from(["none", "zstd", "lz4"]))
+    return definitions, batches, chunk_size, compression
+
+
+@settings(max_examples=300, deadline=None)
+@given(files())
+def test_bytes_are_mcap_writers(file: File) -> None:
+    definitions, batches, chunk_size, compression = file
+    expected = mcap_writer_bytes(definitions, batches, chunk_size, compression)
+    assert bulk_bytes(definitions, batches, chunk_size, compression) == expected
+
+
+def test_a_long_stream_in_many_chunks_reads_back() -> None:
+    definitions = [
+        SCHEMAS[0],
+        McapChannel("/cmd", "cdr", 1),
+        SCHEMAS[1],
+        McapChannel("/wmr/limiter", "json", 2),
+    ]
+    messages: list[Message] = []
+    for k in range(5000):
+        stamp = 1_000_000_000 + 10_000_000 * k
+        messages.append((1, k, stamp, stamp, bytes([k % 251]) * 48))
+        messages.append((2, k, stamp, stamp, b'{"k":%d}' % k * 20))
+    batches = [messages[:3001], messages[3001:]]
+    expected = mcap_writer_bytes(definitions, batches, 64 * 1024, "zstd")
+    written = bulk_bytes(definitions, batches, 64 * 1024, "zstd")
+    assert written == expected
+    reader = make_reader(io.BytesIO(written))
+    summary = reader.get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == 10_000
+    assert len(summary.chunk_indexes) > 10
+    read = [(m.channel_id, m.sequence, m.log_time, m.data) for _, _, m in reader.iter_messages()]
+    assert read == sorted(((c, s, t, d) for c, s, t, _, d in messages), key=lambda m: (m[2], m[0]))
+
+
+def test_no_messages_writes_no_chunk() -> None:
+    definitions = [*SCHEMAS, McapChannel("/cmd", "cdr", 1)]
+    for compression in ("none", "zstd"):
+        expected = mcap_writer_bytes(definitions, [], 1024, compression)
+        assert bulk_bytes(definitions, [[]], 1024, compression) == expected
+
+
+def test_bad_input_is_refused() -> None:
+    stream = io.BytesIO()
+    with pytest.raises(ValueError, match="no schema 3"):
+        ChunkedMcapWriter(
+            stream, profile="", library="", definitions=[*SCHEMAS, McapChannel("/a", "", 3)]
+        )
+    writer = ChunkedMcapWriter(
+        stream, profile="", library="", definitions=[*SCHEMAS, McapChannel("/a", "", 1)]
+    )
+    with pytest.raises(ValueError, match="no channel 2"):
+        writer.add_messages([(2, 0, 0, 0, b"")])
+    writer.finish()
+    with pytest.raises(ValueError, match="finished already"):
+        writer.finish()
+
+
+@pytest.mark.parametrize(
+    ("encoding", "message_type"),
+    [("ros2", "geometry_msgs/msg/TwistStamped"), ("json", "wmr_limit.ChassisCommand")],
+)
+def test_commands_file_is_what_mcaps_writer_writes(
+    tmp_path: Path, encoding: str, message_type: str
+) -> None:
+    """write_commands_mcap's file, rewritten record by record by mcap's Writer with the
+    options it documents, gives the same bytes."""
+    ticks = 3000
+    stamps = [10_000_000 * k for k in range(ticks)]
+    commands = np.column_stack(
+        [np.sin(np.arange(ticks)), np.cos(np.arange(ticks)), 0.1 * np.arange(ticks)]
+    )
+    diagnostics = [b'{"k":%d,"pad":"%s"}' % (k, b"x" * (k % 97)) for k in range(ticks)]
+    path = tmp_path / "commands.mcap"
+    writers.write_commands_mcap(
+        path,
+        encoding=encoding,
+        topic="/cmd_limited",
+        message_type=message_type,
+        log_times_ns=stamps,
+        commands=commands,
+        diagnostics=diagnostics,
+        chunk_size=64 * 1024,
+    )
+    written = path.read_bytes()
+    again = io.BytesIO()
+    writer = McapWriter(again, chunk_size=64 * 1024, compression=CompressionType.ZSTD)
+    header = None
+    for record in StreamReader(io.BytesIO(written), skip_magic=False).records:
+        if isinstance(record, records.DataEnd):
+            break  # the summary repeats the schemas and channels
+        if isinstance(record, records.Header):
+            header = record
+            writer.start(profile=record.profile, library=record.library)
+        elif isinstance(record, records.Schema):
+            assert writer.register_schema(record.name, record.encoding, record.data) == record.id
+        elif isinstance(record, records.Channel):
+            channel_id = writer.register_channel(
+                record.topic, record.message_encoding, record.schema_id, record.metadata
+            )
+            assert channel_id == record.id
+        elif isinstance(record, records.Message):
+            writer.add_message(
+                record.channel_id,
+                record.log_time,
+                record.data,
+                record.publish_time,
+                record.sequence,
+            )
+    writer.finish()  # type: ignore[no-untyped-call]
+    assert header is not None and header.library == "wmr-limit"
+    assert again.getvalue() == written
