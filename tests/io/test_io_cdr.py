@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -162,3 +163,75 @@ def test_reader_falls_back_for_big_endian_payloads(tmp_path: Path) -> None:
         assert state == WheelSample(
             k * 1e-6, tuple(float(i + k) for i in range(4)), (-4.0, -5.0, -6.0, -7.0)
         )
+
+
+def joint_state_bytes(
+    frame: str, joint_names: list[str], counts: tuple[int, int, int], values: list[float]
+) -> bytes:
+    arrays = [np.array(values[:count], dtype=np.float64) for count in counts]
+    message = TS.types[JS](
+        header=header(frame, 3),
+        name=joint_names,
+        position=arrays[0],
+        velocity=arrays[1],
+        effort=arrays[2],
+    )
+    return bytes(TS.serialize_cdr(message, JS, little_endian=True))
+
+
+def decoded(decode: object, raw: bytes) -> object:
+    """What ``decode`` gives for ``raw``, NaN made comparable; or the kind of error it raises."""
+    try:
+        names, position, velocity = decode(raw)  # type: ignore[operator]
+    except Exception as err:  # corrupt bytes: joint_state's own errors, compared by kind
+        return type(err)
+    return names, [repr(x) for x in position], [repr(x) for x in velocity]
+
+
+layouts = st.tuples(
+    st.sampled_from(["", "base_link", "é"]),
+    st.lists(st.sampled_from(["a", "bb", "ccc", ""]), max_size=4),
+    st.tuples(*[st.integers(0, 4)] * 3),
+)
+
+
+@given(
+    pool=st.lists(layouts, min_size=1, max_size=3),
+    stream=st.lists(
+        st.tuples(st.integers(0, 2), st.lists(floats, min_size=4, max_size=4), st.integers(-1, 60)),
+        max_size=12,
+    ),
+)
+def test_joint_state_decoder_is_joint_state(
+    pool: list[tuple[str, list[str], tuple[int, int, int]]],
+    stream: list[tuple[int, list[float], int]],
+) -> None:
+    """The layout-keeping decoder of one channel gives what joint_state gives, message by
+    message, on streams that repeat, change and truncate layouts (-1: the whole message)."""
+    decoder = _cdr.JointStateDecoder()
+    for choice, values, cut in stream:
+        frame, joint_names, counts = pool[choice % len(pool)]
+        raw = joint_state_bytes(frame, joint_names, counts, values)
+        if cut >= 0:
+            raw = raw[:cut]
+        assert decoded(decoder, raw) == decoded(_cdr.joint_state, raw)
+
+
+def test_joint_state_decoder_tells_layouts_of_one_size_apart() -> None:
+    """Messages of one size whose array lengths differ (e.g. four positions and no velocities,
+    then none and four): each read as what it is, in any order."""
+    names4 = ["a", "b", "c", "d"]
+    values = [1.0, 2.0, 3.0, 4.0]
+    by_size: dict[int, list[tuple[int, int, int]]] = {}
+    for counts in itertools.product(range(5), repeat=3):
+        raw = joint_state_bytes("", names4, counts, values)
+        by_size.setdefault(len(raw), []).append(counts)
+    groups = [group for group in by_size.values() if len({c[:2] for c in group}) > 1]
+    assert any(len({c[0] for c in group}) > 1 for group in groups)  # the head tells them apart
+    assert any(len({c[1] for c in group if c[0] == 4}) > 1 for group in groups)  # the count
+    decoder = _cdr.JointStateDecoder()
+    for group in groups:
+        for counts in [*group, *reversed(group), *group]:
+            raw = joint_state_bytes("", names4, counts, values)
+            position, velocity = (tuple(values[:n]) for n in counts[:2])
+            assert decoder(raw) == _cdr.joint_state(raw) == (tuple(names4), position, velocity)

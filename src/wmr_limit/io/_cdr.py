@@ -32,9 +32,11 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 __all__ = [
     "LITTLE_ENDIAN_CDR",
+    "JointStateDecoder",
     "encode_joint_state",
     "encode_twist",
     "encode_twist_stamped",
@@ -145,6 +147,83 @@ def joint_state(
     data: bytes,
 ) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
     """(name, position, velocity) of a little-endian CDR JointState (effort is not read)."""
+    layout = _joint_state_layout(data)
+    return layout.names, *layout.arrays(data)
+
+
+class JointStateDecoder:
+    """:func:`joint_state` for the messages of one channel, faster where they repeat a layout.
+
+    A JointState stream usually sends the same joints in every message: the same frame id,
+    names and array lengths, so the same bytes up to the position values and the floats at
+    the same offsets.  The decoder keeps the layout of the last message it parsed; a message
+    of the same size whose bytes agree from the frame id's length up to the position count,
+    and whose velocity count agrees, has that layout, and its floats are read by one
+    ``struct`` call.  Anything else is parsed by :func:`joint_state` (and its layout kept).
+    tests/io/test_io_cdr.py holds it against :func:`joint_state` on random streams.
+    """
+
+    __slots__ = ("_head", "_layout", "_size")
+
+    def __init__(self) -> None:
+        self._layout: _JointStateLayout | None = None
+        self._head = b""
+        self._size = -1
+
+    def __call__(self, data: bytes) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
+        layout = self._layout
+        if (
+            layout is not None
+            and len(data) == self._size
+            and data[_FRAME_LENGTH_AT : layout.head_end] == self._head
+            and _U32.unpack_from(data, layout.velocity_count_at)[0] == layout.velocity_count
+        ):
+            return layout.names, *layout.arrays(data)
+        layout = _joint_state_layout(data)
+        self._layout = layout
+        self._head = data[_FRAME_LENGTH_AT : layout.head_end]
+        self._size = len(data)
+        return layout.names, *layout.arrays(data)
+
+
+_FRAME_LENGTH_AT = _ORIGIN + _SEC_NANOSEC.size
+
+
+@dataclass(frozen=True, slots=True)
+class _JointStateLayout:
+    """Where one JointState message keeps its values (byte offsets from the payload's start).
+
+    ``head_end`` is the end of the position count: the bytes before it (from the frame id's
+    length) fix the names and every offset below.
+    """
+
+    names: tuple[str, ...]
+    head_end: int
+    position_at: int
+    position_count: int
+    velocity_count_at: int
+    velocity_at: int
+    velocity_count: int
+    values: (
+        struct.Struct
+    )  # positions, the bytes between, velocities; from position_at or velocity_at
+
+    def arrays(self, data: bytes) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(position, velocity) of a message of this layout."""
+        split = self.position_count
+        if split and self.velocity_count:
+            values = self.values.unpack_from(data, self.position_at)
+            return values[:split], values[split:]
+        if split:
+            return self.values.unpack_from(data, self.position_at), ()
+        if self.velocity_count:
+            return (), self.values.unpack_from(data, self.velocity_at)
+        return (), ()
+
+
+def _joint_state_layout(data: bytes) -> _JointStateLayout:
+    """Parse a little-endian CDR JointState up to its velocities (struct.error or ValueError
+    for bytes that are not one)."""
     u32 = _U32.unpack_from
     position = _ORIGIN + _STAMP_AND_FRAME.size + _STAMP_AND_FRAME.unpack_from(data, _ORIGIN)[2]
     position += -(position - _ORIGIN) % 4
@@ -163,18 +242,37 @@ def joint_state(
         else:
             names.append("")
         position += length
-    arrays: list[tuple[float, ...]] = []
+    counts: list[int] = []
+    count_offsets: list[int] = []
+    value_offsets: list[int] = []
     for _ in range(2):
         position += -(position - _ORIGIN) % 4
+        count_offsets.append(position)
         (count,) = u32(data, position)
+        counts.append(count)
         position += 4
         if count:
             position += -(position - _ORIGIN) % 8
-            arrays.append(struct.unpack_from(f"<{count}d", data, position))
-            position += 8 * count
-        else:
-            arrays.append(())
-    return tuple(names), arrays[0], arrays[1]
+        value_offsets.append(position)
+        position += 8 * count
+    (position_count, velocity_count), (position_at, velocity_at) = counts, value_offsets
+    if len(data) < position:
+        raise struct.error(f"a JointState of {len(data)} bytes ends inside its arrays")
+    if position_count and velocity_count:
+        gap = velocity_at - (position_at + 8 * position_count)
+        values = struct.Struct(f"<{position_count}d{gap}x{velocity_count}d")
+    else:
+        values = struct.Struct(f"<{position_count or velocity_count}d")
+    return _JointStateLayout(
+        tuple(names),
+        count_offsets[0] + 4,
+        position_at,
+        position_count,
+        count_offsets[1],
+        velocity_at,
+        velocity_count,
+        values,
+    )
 
 
 # -- encoding ---------------------------------------------------------------------------------

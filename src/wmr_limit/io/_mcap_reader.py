@@ -550,11 +550,13 @@ def _command_problem(vx: float, vy: float, omega: float) -> str | None:
 
 def _state_problem(steer: Sequence[float], drive: Sequence[float]) -> str | None:
     """Why decoded wheel values cannot be used (NaN is "no value" and passes), or None."""
+    if not (
+        any(abs(v) > MAX_ABS_STEER for v in steer) or any(abs(v) > MAX_ABS_SPEED for v in drive)
+    ):
+        return None  # the usual case, in one pass: an infinite value is over the bound too
     if any(math.isinf(v) for v in steer) or any(math.isinf(v) for v in drive):
         return "infinite wheel value"
-    if any(abs(v) > MAX_ABS_STEER for v in steer) or any(abs(v) > MAX_ABS_SPEED for v in drive):
-        return _ABSURD_STATE
-    return None
+    return _ABSURD_STATE
 
 
 class _SamplePass:

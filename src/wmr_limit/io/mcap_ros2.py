@@ -93,14 +93,15 @@ class FastDecoders:
     Attributes:
         twist: payload -> (linear.x, linear.y, angular.z) of a Twist.
         twist_stamped: the same of a TwistStamped.
-        joint_state: payload -> (name, position, velocity) of a JointState.
+        joint_state: a new decoder of payload -> (name, position, velocity) of a JointState,
+            for the messages of one channel (it may keep what they share, their layout).
         applies: whether a payload is in the form they read (e.g. little-endian CDR); others
             go to the generic decoder.
     """
 
     twist: CommandDecoder
     twist_stamped: CommandDecoder
-    joint_state: JointArrays
+    joint_state: Callable[[], JointArrays]
     applies: Callable[[bytes], bool]
 
 
@@ -109,7 +110,7 @@ def _little_endian_cdr(data: bytes) -> bool:
 
 
 #: The decoders of :mod:`wmr_limit.io._cdr`, for plain little-endian CDR.
-CDR_FAST = FastDecoders(_cdr.twist, _cdr.twist_stamped, _cdr.joint_state, _little_endian_cdr)
+CDR_FAST = FastDecoders(_cdr.twist, _cdr.twist_stamped, _cdr.JointStateDecoder, _little_endian_cdr)
 
 
 class McapRos2Reader(McapReaderBase):
@@ -292,7 +293,7 @@ class McapRos2Reader(McapReaderBase):
     ) -> StateDecoder:
         generic = self._generic_joint_arrays(file_index, channel, schema)
         fast = self._fast_decoders(channel, schema)
-        arrays = generic if fast is None else _checked(fast.joint_state, generic, fast.applies)
+        arrays = generic if fast is None else _checked(fast.joint_state(), generic, fast.applies)
         steer_joints = self._steer_joints
         drive_joints = self._drive_joints
         cache: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}

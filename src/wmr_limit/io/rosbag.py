@@ -64,8 +64,12 @@ def _always(data: bytes) -> bool:
     return True
 
 
+def _ros1_joint_state() -> JointArrays:
+    return _ros1.joint_state
+
+
 #: The struct decoders of :mod:`wmr_limit.io._ros1` (every ROS 1 payload is in their form).
-ROS1_FAST = FastDecoders(_ros1.twist, _ros1.twist_stamped, _ros1.joint_state, _always)
+ROS1_FAST = FastDecoders(_ros1.twist, _ros1.twist_stamped, _ros1_joint_state, _always)
 
 
 class _RosbagsReader(McapRos2Reader):
