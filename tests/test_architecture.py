@@ -35,7 +35,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
 THIRD_PARTY: dict[str, set[str]] = {
     "base": {"numpy", "tomli", "tomllib"},  # tomllib: not stdlib on 3.10 (see _compat)
     "core": {"numpy", "tomli"},
-    "io": {"numpy", "mcap", "mcap_ros2", "rosbags", "tomli", "yaml"},
+    "io": {"numpy", "mcap", "mcap_ros2", "rosbags", "tomli", "yaml", "zstandard", "lz4"},
     "engine": {"numpy"},
     "outputs": {"numpy", "pandas", "mcap", "tomli"},
     "plotting": {"numpy", "pandas", "matplotlib"},
