@@ -76,3 +76,21 @@ def test_bad_servo_config_is_rejected() -> None:
         Servo(ROBOT, ServoConfig(delay_ticks=3))
     with pytest.raises(ConfigError, match="time constant"):
         Servo(ROBOT, ServoConfig(time_constant=-1.0))
+
+
+@pytest.mark.parametrize(
+    "config",
+    [ServoConfig(), ServoConfig(kind="ideal", delay_ticks=1), ServoConfig(time_constant=0.05)],
+    ids=["limited", "ideal-delayed", "lagged"],
+)
+def test_advance_moves_as_step_does(config: ServoConfig) -> None:
+    """advance() is step() without the returned state: the same motion, tick by tick."""
+    stepped, advanced = Servo(ROBOT, config), Servo(ROBOT, config)
+    for k in range(40):
+        steer_set = tuple(math.sin(0.3 * k + i) * 2.0 for i in range(4))
+        speed_set = tuple(math.cos(0.2 * k - i) * 3.0 for i in range(4))
+        state = stepped.step(steer_set, speed_set)
+        assert advanced.advance(steer_set, speed_set) is None
+        assert advanced.state == state == stepped.state
+        assert advanced.saturated == stepped.saturated
+        assert advanced.steer_accel == stepped.steer_accel

@@ -160,10 +160,11 @@ class Servo:
     @property
     def state(self) -> WheelState:
         """The current state, as the limiter takes it (drive in rad/s)."""
+        speed, radii = self.speed, self._radii
         return WheelState(
             tuple(self.steer),
             tuple(self.steer_rate),
-            tuple(s / r for s, r in zip(self.speed, self._radii, strict=True)),
+            tuple([speed[i] / radii[i] for i in range(len(radii))]),
         )
 
     def step(self, steer_set: Sequence[float], wheel_speed_set: Sequence[float]) -> WheelState:
@@ -172,6 +173,12 @@ class Servo:
         Returns the new state; :attr:`saturated` tells which steering servos could not reach
         their target this tick.
         """
+        self.advance(steer_set, wheel_speed_set)
+        return self.state
+
+    def advance(self, steer_set: Sequence[float], wheel_speed_set: Sequence[float]) -> None:
+        """:meth:`step` without building the new state (read :attr:`steer`, :attr:`speed`
+        and the others; the replay's unlimited pipeline never needs it as a WheelState)."""
         if self.config.delay_ticks:
             pending, self._pending = self._pending, (steer_set, wheel_speed_set)
             if pending is None:
@@ -228,4 +235,3 @@ class Servo:
                 if speed_max is not None:
                     target = min(max(target, -speed_max), speed_max)
             speeds[i] = float(target)
-        return self.state

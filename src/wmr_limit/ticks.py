@@ -130,12 +130,15 @@ def run_loop(
         started = perf()
         result = step(command, state)
         elapsed = perf() - started
-        sim_state = servo_lim.step(result.steer_set, result.wheel_speed_set)
+        if log_states is None:
+            sim_state = servo_lim.step(result.steer_set, result.wheel_speed_set)
+        else:
+            servo_lim.advance(result.steer_set, result.wheel_speed_set)
         saturated_lim += any(servo_lim.saturated)
         # Unlimited pipeline.
         steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
         reference_des = steer_des
-        servo_unl.step(steer_des, speed_des)
+        servo_unl.advance(steer_des, speed_des)
         saturated_unl += any(servo_unl.saturated)
         if reference_path is not None:
             odometer_lim.advance(servo_lim.steer, servo_lim.speed)
