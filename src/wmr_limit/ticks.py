@@ -12,6 +12,9 @@ from __future__ import annotations
 import time
 from array import array
 from collections.abc import Callable, Sequence
+from typing import Final
+
+import numpy as np
 
 from wmr_limit.kinematics import Twist, inverse_kinematics
 from wmr_limit.limiter import StepResult, WheelState
@@ -83,7 +86,10 @@ def run_loop(
     """
     count = len(desired_rows)
     record = LoopRecord()
-    out = record.series
+    # Each tick's values go to plain lists first (appending a float object is a pointer
+    # copy; ``array.append`` parses each value anew, an eighth of a compiled tick), and into
+    # the packed series every _BLOCK ticks.
+    out: dict[str, list[float]] = {name: [] for name in record.series}
     servo_lim = Servo(robot, servo_config, initial)
     servo_unl = Servo(robot, servo_config, initial)
     put_vx, put_vy, put_omega = out["vx"].append, out["vy"].append, out["omega"].append
@@ -172,8 +178,24 @@ def run_loop(
         put_speed_unl(servo_unl.speed)
         if progress is not None and k % report_every == 0:
             progress(k, count)
+        if k % _BLOCK == _BLOCK - 1:
+            _pack(out, record.series)
+    _pack(out, record.series)
     if progress is not None:
         progress(count, count)
     record.saturated_limited = saturated_lim
     record.saturated_unlimited = saturated_unl
     return record
+
+
+#: Ticks between moves of the buffered values into the packed series (about 2 MB of float
+#: objects a thousand ticks, piloted, four wheels).
+_BLOCK: Final = 2048
+
+
+def _pack(buffers: dict[str, list[float]], series: dict[str, array[float]]) -> None:
+    """Move every buffered value to the end of its packed series (the same doubles)."""
+    for name, values in buffers.items():
+        if values:
+            series[name].frombytes(np.array(values, dtype=np.float64).tobytes())
+            values.clear()
