@@ -197,5 +197,6 @@ def _pack(buffers: dict[str, list[float]], series: dict[str, array[float]]) -> N
     """Move every buffered value to the end of its packed series (the same doubles)."""
     for name, values in buffers.items():
         if values:
-            series[name].frombytes(np.array(values, dtype=np.float64).tobytes())
+            packed = np.fromiter(values, dtype=np.float64, count=len(values))
+            series[name].frombytes(packed.tobytes())
             values.clear()
