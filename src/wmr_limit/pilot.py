@@ -107,6 +107,14 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
     return Twist(vx + correction_x, vy + correction_y, omega + turn)
 
 
+def _check_wheels(count: int, steer: Sequence[float], wheel_speed: Sequence[float]) -> None:
+    if len(steer) != count or len(wheel_speed) != count:
+        raise ValueError(
+            f"the robot has {count} wheels; got {len(steer)} steering angles and"
+            f" {len(wheel_speed)} wheel speeds"
+        )
+
+
 class Odometer:
     """One pipeline's dead reckoning: its pose from its wheels, tick by tick.
 
@@ -119,9 +127,10 @@ class Odometer:
     __slots__ = ("_columns", "_period", "_robot", "pose")
 
     def __init__(self, robot: Robot) -> None:
-        rows = odometry_matrix(robot).tolist()  # 3 x 2N
-        # Per wheel, the coefficients of its (v_x, v_y) in vx, vy and omega.
-        self._columns = tuple(
+        rows: list[list[float]] = odometry_matrix(robot).tolist()  # 3 x 2N
+        # Per wheel, the coefficients of its (v_x, v_y) in vx, vy and omega (typed: compiled,
+        # arithmetic on values of unknown type goes through the interpreter).
+        self._columns: tuple[tuple[float, float, float, float, float, float], ...] = tuple(
             (rows[0][2 * i], rows[0][2 * i + 1], rows[1][2 * i], rows[1][2 * i + 1],
              rows[2][2 * i], rows[2][2 * i + 1])
             for i in range(len(robot.wheels))
@@ -140,10 +149,13 @@ class Odometer:
     def twist(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Twist:
         """The least-squares rigid twist of wheels at ``steer`` (rad) driving at
         ``wheel_speed`` (signed ground speeds, m/s)."""
+        columns = self._columns
+        _check_wheels(len(columns), steer, wheel_speed)
         vx = vy = omega = 0.0
-        for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
-            self._columns, steer, wheel_speed, strict=True
-        ):
+        for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
+            xx, xy, yx, yy, wx, wy = columns[i]
+            angle = steer[i]
+            speed = wheel_speed[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
             vx += xx * along + xy * across
@@ -154,10 +166,13 @@ class Odometer:
     def advance(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Pose:
         """Move the pose by one period with the wheels' twist; returns the new pose."""
         # The body of twist(), inlined: this runs twice per tick of a piloted replay.
+        columns = self._columns
+        _check_wheels(len(columns), steer, wheel_speed)
         vx = vy = omega = 0.0
-        for (xx, xy, yx, yy, wx, wy), angle, speed in zip(
-            self._columns, steer, wheel_speed, strict=True
-        ):
+        for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
+            xx, xy, yx, yy, wx, wy = columns[i]
+            angle = steer[i]
+            speed = wheel_speed[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
             vx += xx * along + xy * across
