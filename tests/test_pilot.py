@@ -272,3 +272,15 @@ def test_the_open_loop_replay_is_version_0_1_byte_for_byte(
     for key, value in old.items():
         if key not in redefined:
             assert actual["stats"][key] == value, key
+
+
+@pytest.mark.parametrize("steer, speed", [((0.0,) * 3, (1.0,) * 4), ((0.0,) * 4, (1.0,) * 5)])
+def test_odometer_refuses_wheel_values_of_another_robot(
+    steer: tuple[float, ...], speed: tuple[float, ...]
+) -> None:
+    odometer = Odometer(ROBOT)
+    with pytest.raises(ValueError, match="the robot has 4 wheels"):
+        odometer.advance(steer, speed)
+    with pytest.raises(ValueError, match="the robot has 4 wheels"):
+        odometer.twist(steer, speed)
+    assert odometer.pose == Pose(0.0, 0.0, 0.0)  # unmoved
