@@ -13,7 +13,8 @@ for the ratio.  The garbage collector is off, address randomisation too where ``
 exists.  Needs valgrind; about a minute a kernel.  A report, not a test: it always exits 0.
 
 Measured with it on 2026-12-23 (issue 14), ``--pure``: 181,430 instructions a piloted tick
-compiled against 249,105 pure Python (1.37x fewer); docs/performance.md has what was tried.
+compiled against 249,105 pure Python (1.37x fewer); after the changes it measured, 129,105
+compiled (docs/performance.md, issue 14's third part, lists them and what was tried).
 """
 
 from __future__ import annotations
