@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from wmr_limit import ticks
 from wmr_limit.limiter import WheelState
 from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import ReplayOptions, TickRecord, run_ticks
@@ -16,7 +17,7 @@ from wmr_limit.samples import fig9_log
 
 ROBOT = paper_robot()
 COMMANDS, _ = fig9_log(ROBOT)
-BLOCK = 2048  # ticks.py's _BLOCK; the lengths below straddle one and two of them
+BLOCK = 2048  # ticks.py's _BLOCK (test_block_is_the_loops); the lengths straddle its edges
 LONG = 2 * BLOCK + 17
 
 
@@ -73,3 +74,7 @@ def test_the_last_block_holds_the_last_commands() -> None:
     passing = tail[np.asarray(long.feasible)[tail]]
     assert passing.size > 0
     np.testing.assert_array_equal(command[passing], wanted[passing])
+
+
+def test_block_is_the_loops() -> None:
+    assert BLOCK == ticks._BLOCK

@@ -188,8 +188,9 @@ def run_loop(
     return record
 
 
-#: Ticks between moves of the buffered values into the packed series (about 2 MB of float
-#: objects a thousand ticks, piloted, four wheels).
+#: Ticks between moves of the buffered values into the packed series (a buffered value costs
+#: a pointer and at most a float object, 32 bytes: at most 4.5 MB a thousand piloted ticks
+#: of four wheels).
 _BLOCK: Final = 2048
 
 
