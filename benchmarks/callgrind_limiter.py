@@ -17,18 +17,17 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import pickle
-import platform
-import re
 import shutil
-import subprocess
 import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from wmr_limit import Limiter, Twist, WheelState, paper_robot
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _callgrind import instructions
 
 Plain = tuple[
     tuple[float, float, float],
@@ -81,29 +80,7 @@ def child(path: str, kind: str, passes: int) -> None:
 
 
 def count(path: str, kind: str, passes: int) -> int:
-    env = dict(os.environ, PYTHONHASHSEED="0")
-    run = subprocess.run(
-        [
-            *(["setarch", platform.machine(), "-R"] if shutil.which("setarch") else []),
-            "valgrind",
-            "--tool=callgrind",
-            "--callgrind-out-file=/dev/null",
-            sys.executable,
-            __file__,
-            "--child",
-            path,
-            kind,
-            str(passes),
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
-    )
-    found = re.search(r"Collected : (\d+)", run.stderr)
-    if run.returncode != 0 or found is None:
-        raise SystemExit(f"valgrind failed ({run.returncode}): {run.stderr[-500:]}")
-    return int(found.group(1))
+    return instructions(__file__, ["--child", path, kind, str(passes)])
 
 
 def main(argv: Sequence[str] | None = None) -> int:

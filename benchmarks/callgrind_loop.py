@@ -23,12 +23,13 @@ import argparse
 import gc
 import os
 import platform
-import re
 import shutil
-import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _callgrind import instructions
 
 
 def child(ticks: int, pilot: str, passes: int) -> None:
@@ -53,31 +54,9 @@ def child(ticks: int, pilot: str, passes: int) -> None:
 
 def count(ticks: int, pilot: str, passes: int, pure: bool) -> int:
     env = {k: v for k, v in os.environ.items() if k != "WMR_LIMIT_PURE_PYTHON"}
-    env["PYTHONHASHSEED"] = "0"
     if pure:
         env["WMR_LIMIT_PURE_PYTHON"] = "1"
-    run = subprocess.run(
-        [
-            *(["setarch", platform.machine(), "-R"] if shutil.which("setarch") else []),
-            "valgrind",
-            "--tool=callgrind",
-            "--callgrind-out-file=/dev/null",
-            sys.executable,
-            __file__,
-            "--child",
-            str(ticks),
-            pilot,
-            str(passes),
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        check=False,
-    )
-    found = re.search(r"Collected : (\d+)", run.stderr)
-    if run.returncode != 0 or found is None:
-        raise SystemExit(f"valgrind failed ({run.returncode}): {run.stderr[-500:]}")
-    return int(found.group(1))
+    return instructions(__file__, ["--child", str(ticks), pilot, str(passes)], env)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
