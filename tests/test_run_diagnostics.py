@@ -9,9 +9,11 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from wmr_limit import run
 from wmr_limit.replay import ReplayResult, replay
 from wmr_limit.robot import paper_robot
 from wmr_limit.run import _diagnostics
@@ -86,3 +88,11 @@ def test_any_values_are_json_dumps(data: st.DataObject) -> None:
     result = dataclasses.replace(FIG9, trace=trace)
     assert result.ticks == ticks
     assert list(_diagnostics(result)) == reference(result)
+
+
+@pytest.mark.parametrize("block", [1, 7, FIG9.ticks - 1, FIG9.ticks, FIG9.ticks + 1])
+def test_the_blocks_join_up(block: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Formatted a block of ticks at a time: the same messages whatever the block length,
+    none lost or repeated at a block's edge."""
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", block)
+    assert list(_diagnostics(FIG9)) == reference(FIG9)

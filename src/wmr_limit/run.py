@@ -42,10 +42,9 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import pandas as pd
 
 from wmr_limit import __version__
 from wmr_limit._compat import tomllib
@@ -67,6 +66,9 @@ from wmr_limit.replay import ReplayOptions, ReplayResult
 from wmr_limit.robot import Robot, parse_robot, robot_to_toml
 from wmr_limit.stats import LogStats
 from wmr_limit.trace import FloatArray, Trace, trace_columns
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "OPTIONAL_OUTPUT_FILES",
@@ -237,6 +239,10 @@ def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
             out.write(csv_rows([c[start : start + chunk] for c in columns], formats))
 
 
+_DIAGNOSTICS_BLOCK = 4096
+"""Ticks of ``/wmr/limiter`` messages formatted at a time (about 4 MB of text)."""
+
+
 def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
     """The ``/wmr/limiter`` message of every tick, as JSON bytes.
 
@@ -245,7 +251,8 @@ def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
     %-template.  (``json.dumps`` per tick was a tenth of a long replay's time; formatting
     value by value with a Python function per float, half of the writing of commands.mcap,
     issue 14.)  tests/test_run_diagnostics.py holds the message, value by value, against
-    ``json.dumps`` of the same dict.
+    ``json.dumps`` of the same dict.  Formatted :data:`_DIAGNOSTICS_BLOCK` ticks at a time: a
+    whole one-hour log's columns as text held about 350 MB at once.
     """
     trace = result.trace
     wheels = len(trace.wheel_names)
@@ -256,21 +263,21 @@ def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
         + ',"steer_lo":[%s],"steer_hi":[%s],"steer_set":[%s]}'
     )
     flags = ("false", "true")
-    columns = (
-        _json_numbers(trace.t),
-        [flags[f] for f in trace.feasible.tolist()],
-        [flags[m] for m in trace.modified.tolist()],
-        [json.dumps(str(c)) for c in trace.case.tolist()],
-        _json_numbers(trace.icr_distance),
-        _json_numbers(trace.violation),
-        _json_numbers(trace.limiter_us),
-        *(
-            _json_rows(_json_numbers(values), wheels)
-            for values in (trace.steer_lo, trace.steer_hi, trace.steer_set)
-        ),
-    )
-    for fields in zip(*columns, strict=True):
-        yield (template % fields).encode()
+    wheel_columns = (trace.steer_lo, trace.steer_hi, trace.steer_set)
+    for start in range(0, trace.ticks, _DIAGNOSTICS_BLOCK):
+        part = slice(start, start + _DIAGNOSTICS_BLOCK)
+        columns = (
+            _json_numbers(trace.t[part]),
+            [flags[f] for f in trace.feasible[part].tolist()],
+            [flags[m] for m in trace.modified[part].tolist()],
+            [json.dumps(str(c)) for c in trace.case[part].tolist()],
+            _json_numbers(trace.icr_distance[part]),
+            _json_numbers(trace.violation[part]),
+            _json_numbers(trace.limiter_us[part]),
+            *(_json_rows(_json_numbers(values[part]), wheels) for values in wheel_columns),
+        )
+        for fields in zip(*columns, strict=True):
+            yield (template % fields).encode()
 
 
 def _json_numbers(values: np.ndarray) -> list[str]:
@@ -554,6 +561,8 @@ class RunFolder:
 
     def trace(self) -> Trace:
         """The trace, read from ``trace.csv`` (on demand: it can be large)."""
+        import pandas as pd  # here: a replay never needs it, and it costs 70 MB of memory
+
         path = self.path / "trace.csv"
         try:
             frame = pd.read_csv(path)
@@ -611,6 +620,8 @@ def load_run(path: Path) -> RunFolder:
 
 def trace_frame(trace: Trace) -> pd.DataFrame:
     """The trace as a DataFrame, columns in file order (as ``trace.csv`` holds them)."""
+    import pandas as pd  # see RunFolder.trace
+
     frame: pd.DataFrame = pd.DataFrame(dict(trace.columns()))
     return frame
 

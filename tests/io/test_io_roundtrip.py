@@ -260,6 +260,35 @@ def test_write_commands_mcap(tmp_path: Path, encoding: str, message_type: str) -
     assert [m.log_time for _, _, m in rows] == [round(t * 1e9) for t in times]
 
 
+@pytest.mark.parametrize("block", [1, 7, 119, 120, 121])
+def test_write_commands_mcap_blocks_join_up(
+    tmp_path: Path, block: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rows go out a block at a time: every command and diagnostic once, in order, at its
+    tick's log time, whatever the block length (120 ticks)."""
+    monkeypatch.setattr(writers, "_ROW_BLOCK", block)
+    times, commands = _outputs()
+    path = tmp_path / "commands.mcap"
+    writers.write_commands_mcap(
+        path,
+        encoding="json",
+        topic="/wmr/cmd_limited",
+        message_type="wmr_limit.ChassisCommand",
+        times=times,
+        commands=commands,
+        diagnostics=_diagnostics(len(times)),
+    )
+    expected = [
+        CommandSample(float(t), *map(float, c)) for t, c in zip(times, commands, strict=True)
+    ]
+    with McapJsonReader(path, ROBOT, cmd_topic="/wmr/cmd_limited") as reader:
+        assert_samples_equal(reader.samples(), expected)
+    with path.open("rb") as handle:
+        messages = [m for _, _, m in make_reader(handle).iter_messages(topics=["/wmr/limiter"])]
+    assert [json.loads(m.data)["count"] for m in messages] == list(range(len(times)))
+    assert [m.log_time for m in messages] == [round(t * 1e9) for t in times]
+
+
 def test_write_commands_mcap_checks(tmp_path: Path) -> None:
     times, commands = _outputs(5)
     path = tmp_path / "c.mcap"

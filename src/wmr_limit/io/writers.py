@@ -87,7 +87,8 @@ _COMPRESSION = {
 }
 _NANOSECONDS = 1_000_000_000
 _JSON_SEPARATORS = (",", ":")
-_CSV_BLOCK = 4096
+_ROW_BLOCK = 4096
+"""Rows turned into Python values and text at a time by the writers (memory stays bounded)."""
 
 
 # -- input logs -------------------------------------------------------------------------------
@@ -138,7 +139,7 @@ def write_log_csv(
                 cells += [_cell(v) for v in (*state.steer, *state.drive)]
                 j += 1
             rows.append(",".join(cells))
-            if len(rows) >= _CSV_BLOCK:
+            if len(rows) >= _ROW_BLOCK:
                 out.write("\n".join(rows) + "\n")
                 rows.clear()
         if rows:
@@ -302,9 +303,9 @@ def write_commands_csv(path: Path | str, times: npt.ArrayLike, commands: npt.Arr
     t, cmd = _as_columns(times, commands)
     with atomic_path(path) as temporary, temporary.open("w", encoding="utf-8", newline="") as out:
         out.write("t,vx,vy,omega\n")
-        for start in range(0, len(t), _CSV_BLOCK):
-            block_t = t[start : start + _CSV_BLOCK].tolist()
-            block = cmd[start : start + _CSV_BLOCK].tolist()
+        for start in range(0, len(t), _ROW_BLOCK):
+            block_t = t[start : start + _ROW_BLOCK].tolist()
+            block = cmd[start : start + _ROW_BLOCK].tolist()
             out.write(
                 "".join(
                     f"{ti!r},{vx!r},{vy!r},{omega!r}\n"
@@ -378,10 +379,16 @@ def write_commands_mcap(
     encode = command.encode
 
     def messages() -> Iterator[tuple[int, int, int, int, bytes]]:
-        for k, (stamp, (vx, vy, omega)) in enumerate(zip(stamps, cmd.tolist(), strict=True)):
-            yield 1, k, stamp, stamp, encode(vx, vy, omega, stamp)
-            if pending.given:
-                yield 2, k, stamp, stamp, pending.take(k)
+        # A block of rows at a time: a one-hour log's rows as Python floats are 58 MB.
+        for start in range(0, len(stamps), _ROW_BLOCK):
+            rows = cmd[start : start + _ROW_BLOCK].tolist()
+            end = start + len(rows)
+            for k, stamp, (vx, vy, omega) in zip(
+                range(start, end), stamps[start:end], rows, strict=True
+            ):
+                yield 1, k, stamp, stamp, encode(vx, vy, omega, stamp)
+                if pending.given:
+                    yield 2, k, stamp, stamp, pending.take(k)
 
     with atomic_path(path) as temporary, temporary.open("wb") as stream:
         # The bytes of mcap's Writer (tests/io/test_io_mcap_out.py), several times faster.
