@@ -27,10 +27,9 @@ from mcap.reader import make_reader
 
 import wmr_limit
 from wmr_limit.batch import LogRequest, replay_to_folder
-from wmr_limit.limiter import WheelState
 from wmr_limit.methods import METHODS
 from wmr_limit.pilot import PilotMode
-from wmr_limit.replay import ReplayOptions, StateSource, TickRecord, run_ticks
+from wmr_limit.replay import MeasuredStates, ReplayOptions, StateSource, TickRecord, run_ticks
 from wmr_limit.robot import paper_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +72,7 @@ def folder_digest(folder: Path) -> dict[str, str]:
     return digest
 
 
-def random_path(seed: int) -> tuple[np.ndarray, list[WheelState]]:
+def random_path(seed: int) -> tuple[np.ndarray, MeasuredStates]:
     """Desired commands (ticks, 3) and measured wheel states: smooth stretches, steps,
     spikes and reversals."""
     rng = np.random.default_rng(seed)
@@ -84,13 +83,8 @@ def random_path(seed: int) -> tuple[np.ndarray, list[WheelState]]:
     desired = base + smooth + spikes
     desired[rng.random(TICKS) < 0.02] = 0.0  # stops
     steer = np.cumsum(rng.normal(0.0, 0.02, size=(TICKS, 4)), axis=0)
-    rate = np.vstack([np.zeros((1, 4)), np.diff(steer, axis=0) / ROBOT.period])
     drive = rng.normal(0.0, 5.0, size=(TICKS, 4))
-    states = [
-        WheelState(tuple(s), tuple(r), tuple(d))
-        for s, r, d in zip(steer.tolist(), rate.tolist(), drive.tolist(), strict=True)
-    ]
-    return desired, states
+    return desired, MeasuredStates(steer, drive, gap_ticks=0)
 
 
 def record_digest(record: TickRecord) -> str:
@@ -122,7 +116,7 @@ def main(out: Path, scratch: Path) -> None:
             for pilot in PilotMode:
                 for log_states in (None, states):
                     options = ReplayOptions(method=method, pilot=pilot)
-                    record = run_ticks(ROBOT, options, desired, states[0], log_states)
+                    record = run_ticks(ROBOT, options, desired, states.initial(), log_states)
                     source = "sim" if log_states is None else "log"
                     key = f"random {seed} {method} {pilot.value} {source}"
                     digests[key] = record_digest(record)

@@ -1,5 +1,5 @@
 """The per-tick loop (wmr_limit.ticks) over long replays: every value of every tick kept,
-in order, across the blocks it buffers them in."""
+in order, across the blocks of ticks it is given and packs (replay._LOOP_BLOCK)."""
 
 from __future__ import annotations
 
@@ -8,16 +8,19 @@ import dataclasses
 import numpy as np
 import pytest
 
-from wmr_limit import ticks
+from wmr_limit import replay
 from wmr_limit.limiter import WheelState
+from wmr_limit.limits import steering_window
 from wmr_limit.pilot import PilotMode
-from wmr_limit.replay import ReplayOptions, TickRecord, run_ticks
+from wmr_limit.replay import MeasuredStates, ReplayOptions, StateSource, TickRecord, run_ticks
 from wmr_limit.robot import paper_robot
 from wmr_limit.samples import fig9_log
+from wmr_limit.servo import ServoConfig
+from wmr_limit.ticks import run_loop
 
 ROBOT = paper_robot()
 COMMANDS, _ = fig9_log(ROBOT)
-BLOCK = 2048  # ticks.py's _BLOCK (test_block_is_the_loops); the lengths straddle its edges
+BLOCK = 2048  # replay._LOOP_BLOCK (test_block_is_the_loops); the lengths straddle its edges
 LONG = 2 * BLOCK + 17
 
 
@@ -26,8 +29,19 @@ def desired(ticks: int) -> np.ndarray:
     return np.resize(rows, (ticks, 3))  # the sample drive, again and again
 
 
-def loop(ticks: int, pilot: PilotMode) -> TickRecord:
-    options = ReplayOptions(pilot=pilot)
+def measured(ticks: int) -> MeasuredStates:
+    """Wheel states for ``log`` mode: a random walk of the steering, random drive speeds."""
+    rng = np.random.default_rng(7)
+    steer = np.cumsum(rng.normal(0.0, 0.02, size=(LONG, 4)), axis=0)
+    drive = rng.normal(0.0, 5.0, size=(LONG, 4))
+    return MeasuredStates(steer[:ticks].copy(), drive[:ticks].copy(), gap_ticks=0)
+
+
+def loop(ticks: int, pilot: PilotMode, source: StateSource = StateSource.SIM) -> TickRecord:
+    options = ReplayOptions(pilot=pilot, state_source=source)
+    if source == StateSource.LOG:
+        states = measured(ticks)
+        return run_ticks(ROBOT, options, desired(ticks), states.initial(), states)
     return run_ticks(ROBOT, options, desired(ticks), WheelState.at_rest(4), None)
 
 
@@ -40,19 +54,29 @@ def series(record: TickRecord) -> dict[str, np.ndarray]:
     }
 
 
-@pytest.fixture(scope="module", params=[PilotMode.TRACK, PilotMode.NONE], ids=str)
-def long_run(request: pytest.FixtureRequest) -> tuple[PilotMode, TickRecord]:
-    return request.param, loop(LONG, request.param)
+@pytest.fixture(
+    scope="module",
+    params=[
+        (PilotMode.TRACK, StateSource.SIM),
+        (PilotMode.NONE, StateSource.SIM),
+        (PilotMode.TRACK, StateSource.LOG),
+    ],
+    ids=lambda p: f"{p[0]}-{p[1]}",
+)
+def long_run(request: pytest.FixtureRequest) -> tuple[PilotMode, StateSource, TickRecord]:
+    pilot, source = request.param
+    return pilot, source, loop(LONG, pilot, source)
 
 
 @pytest.mark.parametrize("ticks", [1, BLOCK - 1, BLOCK, BLOCK + 1, LONG - 1])
 def test_a_shorter_replay_is_the_start_of_a_longer_one(
-    long_run: tuple[PilotMode, TickRecord], ticks: int
+    long_run: tuple[PilotMode, StateSource, TickRecord], ticks: int
 ) -> None:
-    """The loop is causal, so a replay of the first ``ticks`` commands is, value for value,
-    the start of the long replay: a value lost, repeated or moved at a block's edge shows."""
-    pilot, long = long_run
-    short = loop(ticks, pilot)
+    """The loop is causal, so a replay of the first ``ticks`` commands (and, in ``log``
+    mode, states) is, value for value, the start of the long replay: a value, a pose or a
+    state lost, repeated or moved at a block's edge shows."""
+    pilot, source, long = long_run
+    short = loop(ticks, pilot, source)
     long_series, short_series = series(long), series(short)
     assert long_series.keys() == short_series.keys()
     assert len(long_series) == (22 if pilot == PilotMode.TRACK else 18)  # every series
@@ -77,4 +101,44 @@ def test_the_last_block_holds_the_last_commands() -> None:
 
 
 def test_block_is_the_loops() -> None:
-    assert BLOCK == ticks._BLOCK
+    assert BLOCK == replay._LOOP_BLOCK
+
+
+def test_log_mode_sees_each_ticks_state() -> None:
+    """In ``log`` mode the limiter sees the measured state of its own tick, in every block:
+    each tick's steering windows are Eq. 11-13 of that tick's measured angle and rate
+    (Eq. 10), a state moved by a tick at a block's edge shows."""
+    states = measured(LONG)
+    options = ReplayOptions(state_source=StateSource.LOG)
+    record = run_ticks(ROBOT, options, desired(LONG), states.initial(), states)
+    rates = states.rates(ROBOT.period)
+    windows = [
+        [
+            steering_window(
+                float(states.steer[k, i]),
+                float(rates[k, i]),
+                period=ROBOT.period,
+                max_rate=wheel.limits.steer_rate,
+                max_accel=wheel.limits.steer_accel,
+            )
+            for i, wheel in enumerate(ROBOT.wheels)
+        ]
+        for k in range(LONG)
+    ]
+    lo = np.array([[w.lo for w in row] for row in windows])
+    hi = np.array([[w.hi for w in row] for row in windows])
+    # The limiter computes Eq. 13 in its own order of operations: equal to a few ulps.
+    np.testing.assert_allclose(record.steer_lo, lo, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(record.steer_hi, hi, rtol=0, atol=1e-12)
+
+
+def test_the_blocks_must_hold_every_tick() -> None:
+    rows = desired(10).tolist()
+    blocks = [(rows[:4], None, None), (rows[4:], None, None)]
+    limiter = replay.make_limiter("paper", ROBOT)
+    config = ServoConfig()
+    initial = WheelState.at_rest(4)
+    record = run_loop(ROBOT, limiter.step, config, blocks, 10, initial)
+    assert len(record.cases) == 10
+    with pytest.raises(ValueError, match="the blocks hold 10 ticks, not 11"):
+        run_loop(ROBOT, limiter.step, config, blocks, 11, initial)

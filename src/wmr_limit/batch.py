@@ -621,9 +621,16 @@ def replay_log(
     """Replay an opened log and compute its statistics (no files written); the reader's
     warnings come first in the result's and the statistics' warnings."""
     source = str(reader.path)
-    data = collect_samples(reader.samples(), robot, source)  # a whole pass: start_ns is known
+    # One expression, so that no name here holds the samples while the loop runs (the replay
+    # lets go of them once they are on the grid: 37 MB for an hour at 100 Hz).  Arguments are
+    # evaluated in order: start_ns is read after collect_samples's whole pass.
     result = replay(
-        data, robot, options, source=source, progress=progress, start_ns=reader.start_ns
+        collect_samples(reader.samples(), robot, source),
+        robot,
+        options,
+        source=source,
+        progress=progress,
+        start_ns=reader.start_ns,
     )
     result.warnings[:0] = reader.warnings
     stats = compute_stats(result)

@@ -37,7 +37,7 @@ import math
 import os
 import sys
 from array import array
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -54,7 +54,7 @@ from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
 from wmr_limit.pilot import PilotMode, Pose
 from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
-from wmr_limit.ticks import LOOP_WHEEL_SERIES, run_loop
+from wmr_limit.ticks import LOOP_WHEEL_SERIES, LoopBlock, run_loop
 from wmr_limit.trace import Trace
 
 __all__ = [
@@ -446,6 +446,7 @@ def replay(
         if isinstance(samples, CollectedSamples)
         else collect_samples(samples, robot, source)
     )
+    del samples  # only ``data`` holds them, until they are on the grid
     _require_samples(data, options, source)
     if start_ns is None:
         origin = _earliest(data)
@@ -457,17 +458,14 @@ def replay(
     ticks = grid.times
     desired, stale = hold_commands(data, ticks, options.command_timeout)
     measured = hold_states(data, ticks, options.state_timeout)
-    log_states = (
-        _wheel_states(measured, robot.period)
-        if options.state_source == "log" and measured is not None
-        else None
-    )
+    sample_warnings = data.warnings
+    del data
     record = run_ticks(
         robot,
         options,
         desired,
         measured.initial() if measured is not None else WheelState.at_rest(len(robot.wheels)),
-        log_states,
+        measured if options.state_source == "log" else None,
         progress,
     )
     trace = assemble_trace(robot, ticks, desired, measured, record)
@@ -479,7 +477,7 @@ def replay(
         cases={case: record.cases.count(case) for case in sorted(set(record.cases))},
         flags=dict(sorted(record.flags.items())),
     )
-    warnings = [*data.warnings, *_count_warnings(counts, options)]
+    warnings = [*sample_warnings, *_count_warnings(counts, options)]
     return ReplayResult(robot, options, robot.period, start_ns, grid.first, trace, counts, warnings)
 
 
@@ -665,17 +663,18 @@ def hold_states(data: CollectedSamples, ticks: FloatArray, timeout: float) -> Me
     )
 
 
-def _wheel_states(measured: MeasuredStates, period: float) -> list[WheelState]:
-    """The limiter's input in ``log`` mode: the measured states, rates by Eq. 10."""
+def _wheel_states(steer: FloatArray, rates: FloatArray, drive: FloatArray) -> list[WheelState]:
+    """The limiter's input in ``log`` mode, one per row: measured angles (rad), steering
+    rates (rad/s, Eq. 10) and drive speeds (rad/s)."""
     return [
         WheelState(tuple(a), tuple(r), tuple(d))
-        for a, r, d in zip(
-            measured.steer.tolist(),
-            measured.rates(period).tolist(),
-            measured.drive.tolist(),
-            strict=True,
-        )
+        for a, r, d in zip(steer.tolist(), rates.tolist(), drive.tolist(), strict=True)
     ]
+
+
+_LOOP_BLOCK = 2048
+"""Ticks handed to the loop at a time, as Python objects (its rows, poses and wheel states,
+and its buffered values: at most 10 MB a block of a four-wheel robot)."""
 
 
 def run_ticks(
@@ -683,21 +682,22 @@ def run_ticks(
     options: ReplayOptions,
     desired: FloatArray,
     initial: WheelState,
-    log_states: Sequence[WheelState] | None,
+    log_states: MeasuredStates | None,
     progress: ProgressCallback | None = None,
 ) -> TickRecord:
     """The per-tick loop: both pipelines, tick by tick (the replay's hot path).
 
-    Limited: the command -> limiter (seeing ``log_states[k]`` in ``log`` mode, else the
-    limited servo's state) -> servo.  Unlimited: the command -> inverse kinematics (branch
-    nearest the previous set values, Eq. 8) -> servo.  Both servos start at ``initial``.
-    The command is ``desired[k]`` (``pilot="none"``), or each pipeline's pilot command
-    (``pilot="track"``): ``desired[k]`` as feedforward and feedback on that pipeline's pose
-    (its servo odometry, :class:`~wmr_limit.pilot.Odometer`) against the desired path
-    (:func:`integrate_path` of ``desired``).
+    Limited: the command -> limiter (seeing ``log_states`` in ``log`` mode, the measured
+    states with rates by Eq. 10, else the limited servo's state) -> servo.  Unlimited: the
+    command -> inverse kinematics (branch nearest the previous set values, Eq. 8) -> servo.
+    Both servos start at ``initial``.  The command is ``desired[k]`` (``pilot="none"``), or
+    each pipeline's pilot command (``pilot="track"``): ``desired[k]`` as feedforward and
+    feedback on that pipeline's pose (its servo odometry, :class:`~wmr_limit.pilot.Odometer`)
+    against the desired path (:func:`integrate_path` of ``desired``).
 
     The loop itself is :func:`wmr_limit.ticks.run_loop`, part of the compiled kernel
-    (:mod:`wmr_limit.kernel`); this prepares its inputs and packs its record into arrays.
+    (:mod:`wmr_limit.kernel`); this hands it its inputs :data:`_LOOP_BLOCK` ticks at a time
+    and packs its record into arrays.
     """
     count = desired.shape[0]
     n = len(robot.wheels)
@@ -705,38 +705,37 @@ def run_ticks(
         options.method, robot, options=options.limiter, axis_limits=options.axis_limits
     )
     piloted = options.pilot == PilotMode.TRACK
-    reference_path = (
-        [
-            Pose(*pose)
-            for pose in zip(
-                *(a.tolist() for a in integrate_path(desired, robot.period)), strict=True
+    path = integrate_path(desired, robot.period) if piloted else None
+    rates = log_states.rates(robot.period) if log_states is not None else None
+
+    def blocks() -> Iterator[LoopBlock]:
+        for start in range(0, count, _LOOP_BLOCK):
+            part = slice(start, start + _LOOP_BLOCK)
+            poses = (
+                [Pose(*pose) for pose in zip(*(a[part].tolist() for a in path), strict=True)]
+                if path is not None
+                else None
             )
-        ]
-        if piloted
-        else None
-    )
-    loop = run_loop(
-        robot,
-        limiter.step,
-        options.servo,
-        desired.tolist(),
-        initial,
-        log_states,
-        reference_path,
-        progress,
-    )
+            states = (
+                _wheel_states(log_states.steer[part], rates[part], log_states.drive[part])
+                if log_states is not None and rates is not None
+                else None
+            )
+            yield desired[part].tolist(), states, poses
+
+    loop = run_loop(robot, limiter.step, options.servo, blocks(), count, initial, progress)
     out = loop.series
 
     def scalar(name: str) -> FloatArray:
-        return np.frombuffer(out[name], dtype=np.float64)
+        return out[name]
 
     def wheels(name: str) -> FloatArray:
-        return np.frombuffer(out[name], dtype=np.float64).reshape(count, n)
+        return out[name].reshape(count, n)
 
     def triples(name: str) -> FloatArray | None:
         if not piloted:
             return None
-        return np.frombuffer(out[name], dtype=np.float64).reshape(count, 3)
+        return out[name].reshape(count, 3)
 
     return TickRecord(
         command=np.column_stack([scalar("vx"), scalar("vy"), scalar("omega")]),

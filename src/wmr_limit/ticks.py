@@ -10,11 +10,10 @@ inputs and turns its :class:`LoopRecord` into the replay's record.
 from __future__ import annotations
 
 import time
-from array import array
-from collections.abc import Callable, Sequence
-from typing import Final
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from wmr_limit.kinematics import Twist, inverse_kinematics
 from wmr_limit.limiter import StepResult, WheelState
@@ -35,27 +34,41 @@ LOOP_SERIES = ("vx", "vy", "omega", "distance", "violation", "limiter_us", *LOOP
 PILOT_SERIES = ("pilot", "pilot_unl", "pose", "pose_unl")
 
 
-class LoopRecord:
-    """What :func:`run_loop` produced: packed float series and the per-tick labels.
+#: One block of :func:`run_loop`'s ticks: the desired rows, the limiter's wheel states (or
+#: None) and the desired path (or None), one entry a tick each.
+LoopBlock = tuple[Sequence[Sequence[float]], Sequence[WheelState] | None, Sequence[Pose] | None]
 
-    ``series`` maps each name of :data:`LOOP_SERIES` (and, piloted, :data:`PILOT_SERIES`) to
-    its values in tick order (per wheel: tick-major).
+
+class LoopRecord:
+    """What :func:`run_loop` produced: float series and the per-tick labels.
+
+    ``series`` maps each name of :data:`LOOP_SERIES` (and :data:`PILOT_SERIES`) to its
+    values in tick order (per wheel: tick-major), ``ticks x width`` doubles; a pilot's
+    series are empty when the loop ran without one.
     """
 
     __slots__ = (
         "cases",
         "feasible",
+        "filled",
         "flags",
         "modified",
         "saturated_limited",
         "saturated_unlimited",
         "series",
+        "widths",
     )
 
-    def __init__(self) -> None:
-        self.series: dict[str, array[float]] = {
-            name: array("d") for name in (*LOOP_SERIES, *PILOT_SERIES)
+    def __init__(self, count: int, wheels: int) -> None:
+        self.widths: dict[str, int] = {name: 1 for name in LOOP_SERIES[:6]}
+        self.widths.update({name: wheels for name in LOOP_WHEEL_SERIES})
+        self.widths.update({name: 3 for name in PILOT_SERIES})
+        # Allocated whole once (pages a series never writes, a pilot's without one, cost
+        # no memory) and filled block by block: no growing, no copies.
+        self.series: dict[str, npt.NDArray[np.float64]] = {
+            name: np.empty(count * width, dtype=np.float64) for name, width in self.widths.items()
         }
+        self.filled: dict[str, int] = dict.fromkeys(self.widths, 0)
         self.feasible: list[bool] = []
         self.modified: list[bool] = []
         self.cases: list[str] = []
@@ -63,32 +76,57 @@ class LoopRecord:
         self.saturated_limited = 0
         self.saturated_unlimited = 0
 
+    def put(self, name: str, values: list[float]) -> None:
+        """Write ``values`` after the values already in series ``name``."""
+        start = self.filled[name]
+        self.series[name][start : start + len(values)] = values
+        self.filled[name] = start + len(values)
+
+    def close(self, count: int) -> None:
+        """Check that each series holds ``count`` ticks (a pilot's: all or none)."""
+        for name, width in self.widths.items():
+            filled = self.filled[name]
+            if filled == 0 and name in PILOT_SERIES:
+                self.series[name] = self.series[name][:0]
+            elif filled != count * width:
+                raise ValueError(
+                    f"series {name!r} holds {filled} values, not {count * width}: give every"
+                    " block a reference path, or none"
+                )
+
 
 def run_loop(
     robot: Robot,
     step: Callable[[Twist, WheelState], StepResult],
     servo_config: ServoConfig,
-    desired_rows: Sequence[Sequence[float]],
+    blocks: Iterable[LoopBlock],
+    count: int,
     initial: WheelState,
-    log_states: Sequence[WheelState] | None,
-    reference_path: Sequence[Pose] | None,
     progress: Callable[[int, int], None] | None = None,
 ) -> LoopRecord:
-    """Both pipelines over every tick of ``desired_rows`` (vx m/s, vy m/s, omega rad/s).
+    """Both pipelines over ``count`` ticks, given a block of ticks at a time.
+
+    Each block is ``(desired_rows, log_states, reference_path)``: the ticks' commands (rows
+    of vx m/s, vy m/s, omega rad/s), the wheel states the limiter sees (None: the limited
+    servo's own), and the desired path (one pose per tick; None: no pilot).  A block's
+    values are packed into the record's series at its end, so a block's Python objects are
+    all the loop holds at once (an hour's rows, poses and states as objects are 100 MB in
+    ``sim`` mode, 330 MB in ``log`` mode).  The blocks' lengths add up to ``count``.
 
     Limited: the command -> ``step`` (a limiter's, seeing ``log_states[k]`` when given,
     else the limited servo's state) -> servo.  Unlimited: the command -> inverse kinematics
     (branch nearest the previous set values, Eq. 8) -> servo.  Both servos start at
-    ``initial``.  With ``reference_path`` (the desired path, one pose per tick) each
-    pipeline's command is its pilot's (:func:`~wmr_limit.pilot.pilot_command`) on its own
-    odometry; without it the command is the row itself.  ``limiter_us`` is the wall time of
-    each ``step`` call (us).
+    ``initial``.  With ``reference_path`` each pipeline's command is its pilot's
+    (:func:`~wmr_limit.pilot.pilot_command`) on its own odometry; without it the command is
+    the row itself.  ``limiter_us`` is the wall time of each ``step`` call (us).
+
+    Raises:
+        ValueError: the blocks hold more or fewer than ``count`` ticks.
     """
-    count = len(desired_rows)
-    record = LoopRecord()
+    record = LoopRecord(count, len(robot.wheels))
     # Each tick's values go to plain lists first (appending a float object is a pointer
     # copy; ``array.append`` parses each value anew, an eighth of a compiled tick), and into
-    # the packed series every _BLOCK ticks.
+    # the packed series at the end of each block.
     out: dict[str, list[float]] = {name: [] for name in record.series}
     servo_lim = Servo(robot, servo_config, initial)
     servo_unl = Servo(robot, servo_config, initial)
@@ -118,69 +156,75 @@ def run_loop(
     sim_state = servo_lim.state
     gains = robot.pilot
     odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
-    for k in range(count):
-        row = desired_rows[k]
-        command = Twist(row[0], row[1], row[2])
-        command_unl = command
-        if reference_path is not None:
-            reference = reference_path[k]
-            pose, pose_unl = odometer_lim.pose, odometer_unl.pose
-            command = pilot_command(reference, command, pose, gains)
-            command_unl = pilot_command(reference, command_unl, pose_unl, gains)
-            put_pilot(command)
-            put_pilot_unl(command_unl)
-            put_pose(pose)
-            put_pose_unl(pose_unl)
-        # Limited pipeline.
-        state = log_states[k] if log_states is not None else sim_state
-        started = perf()
-        result = step(command, state)
-        elapsed = perf() - started
-        if log_states is None:
-            sim_state = servo_lim.step(result.steer_set, result.wheel_speed_set)
-        else:
-            servo_lim.advance(result.steer_set, result.wheel_speed_set)
-        saturated_lim += any(servo_lim.saturated)
-        # Unlimited pipeline.
-        steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
-        reference_des = steer_des
-        servo_unl.advance(steer_des, speed_des)
-        saturated_unl += any(servo_unl.saturated)
-        if reference_path is not None:
-            odometer_lim.advance(servo_lim.steer, servo_lim.speed)
-            odometer_unl.advance(servo_unl.steer, servo_unl.speed)
-        # Record.
-        opt = result.command
-        put_vx(opt.vx)
-        put_vy(opt.vy)
-        put_omega(opt.omega)
-        put_distance(result.distance)
-        put_violation(result.violation)
-        put_us(elapsed / 1000.0)
-        feasible.append(result.feasible)
-        modified.append(result.modified)
-        cases.append(result.case)
-        for flag in result.flags:
-            flags_seen[flag] = flags_seen.get(flag, 0) + 1
-        put_des(steer_des)
-        put_set(result.steer_set)
-        bounds = result.window_bounds
-        put_lo([b[0] for b in bounds])
-        put_hi([b[1] for b in bounds])
-        put_steer(servo_lim.steer)
-        put_rate(servo_lim.steer_rate)
-        put_accel(servo_lim.steer_accel)
-        put_drive_set(result.drive_set)
-        put_speed(servo_lim.speed)
-        put_unl(servo_unl.steer)
-        put_rate_unl(servo_unl.steer_rate)
-        put_accel_unl(servo_unl.steer_accel)
-        put_speed_unl(servo_unl.speed)
-        if progress is not None and k % report_every == 0:
-            progress(k, count)
-        if k % _BLOCK == _BLOCK - 1:
-            _pack(out, record.series)
-    _pack(out, record.series)
+    k = 0
+    for desired_rows, log_states, reference_path in blocks:
+        for i in range(len(desired_rows)):
+            row = desired_rows[i]
+            command = Twist(row[0], row[1], row[2])
+            command_unl = command
+            if reference_path is not None:
+                reference = reference_path[i]
+                pose, pose_unl = odometer_lim.pose, odometer_unl.pose
+                command = pilot_command(reference, command, pose, gains)
+                command_unl = pilot_command(reference, command_unl, pose_unl, gains)
+                put_pilot(command)
+                put_pilot_unl(command_unl)
+                put_pose(pose)
+                put_pose_unl(pose_unl)
+            # Limited pipeline.
+            state = log_states[i] if log_states is not None else sim_state
+            started = perf()
+            result = step(command, state)
+            elapsed = perf() - started
+            if log_states is None:
+                sim_state = servo_lim.step(result.steer_set, result.wheel_speed_set)
+            else:
+                servo_lim.advance(result.steer_set, result.wheel_speed_set)
+            saturated_lim += any(servo_lim.saturated)
+            # Unlimited pipeline.
+            steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
+            reference_des = steer_des
+            servo_unl.advance(steer_des, speed_des)
+            saturated_unl += any(servo_unl.saturated)
+            if reference_path is not None:
+                odometer_lim.advance(servo_lim.steer, servo_lim.speed)
+                odometer_unl.advance(servo_unl.steer, servo_unl.speed)
+            # Record.
+            opt = result.command
+            put_vx(opt.vx)
+            put_vy(opt.vy)
+            put_omega(opt.omega)
+            put_distance(result.distance)
+            put_violation(result.violation)
+            put_us(elapsed / 1000.0)
+            feasible.append(result.feasible)
+            modified.append(result.modified)
+            cases.append(result.case)
+            for flag in result.flags:
+                flags_seen[flag] = flags_seen.get(flag, 0) + 1
+            put_des(steer_des)
+            put_set(result.steer_set)
+            bounds = result.window_bounds
+            put_lo([b[0] for b in bounds])
+            put_hi([b[1] for b in bounds])
+            put_steer(servo_lim.steer)
+            put_rate(servo_lim.steer_rate)
+            put_accel(servo_lim.steer_accel)
+            put_drive_set(result.drive_set)
+            put_speed(servo_lim.speed)
+            put_unl(servo_unl.steer)
+            put_rate_unl(servo_unl.steer_rate)
+            put_accel_unl(servo_unl.steer_accel)
+            put_speed_unl(servo_unl.speed)
+            if progress is not None and k % report_every == 0:
+                progress(k, count)
+            k += 1
+        if k > count:
+            break
+        _pack(out, record)
+    if k != count:
+        raise ValueError(f"the blocks hold {k} ticks, not {count}")
+    record.close(count)
     if progress is not None:
         progress(count, count)
     record.saturated_limited = saturated_lim
@@ -188,16 +232,9 @@ def run_loop(
     return record
 
 
-#: Ticks between moves of the buffered values into the packed series (a buffered value costs
-#: a pointer and at most a float object, 32 bytes: at most 4.5 MB a thousand piloted ticks
-#: of four wheels).
-_BLOCK: Final = 2048
-
-
-def _pack(buffers: dict[str, list[float]], series: dict[str, array[float]]) -> None:
-    """Move every buffered value to the end of its packed series (the same doubles)."""
+def _pack(buffers: dict[str, list[float]], record: LoopRecord) -> None:
+    """Move every buffered value to the end of its series in ``record`` (the same doubles)."""
     for name, values in buffers.items():
         if values:
-            packed = np.fromiter(values, dtype=np.float64, count=len(values))
-            series[name].frombytes(packed.tobytes())
+            record.put(name, values)
             values.clear()
