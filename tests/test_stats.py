@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from wmr_limit import stats as stats_module
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.limits import steering_window
 from wmr_limit.methods import Method
@@ -96,6 +97,24 @@ def test_log_mode_violations_match_the_window_oracle(method: Method) -> None:
     assert stats["steer_rate_max"]["limited"] == pytest.approx(limited_rate, rel=1e-9)
     if method == Method.NONE:
         assert limited > 0  # what it sends breaks the windows: the figure can fail
+
+
+@pytest.mark.parametrize("block", [1, 7, 579, 580, 581])
+def test_log_mode_figures_do_not_depend_on_the_check_block(
+    block: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The window check runs some rows at a time (580 ticks here): the statistics are the
+    same whatever the block, and still those of the scalar oracle."""
+    result = sample_replay(StateSource.LOG, PilotMode.NONE)
+    assert result.ticks == 580
+    whole = compute_stats(result)
+    monkeypatch.setattr(stats_module, "_CHECK_BLOCK", block)
+    blocked = compute_stats(result)
+    assert blocked == whole
+    desired, _ = window_oracle(result, "steer_des", any_branch=True)
+    limited, _ = window_oracle(result, "steer_set", any_branch=False)
+    assert blocked["violations"] == {"desired": desired, "limited": limited}
+    assert desired > 0
 
 
 def test_sim_mode_keeps_the_set_value_sequence_figure() -> None:

@@ -225,21 +225,60 @@ class _WindowCheck:
         rate_limits = np.array([w.limits.steer_rate for w in robot.wheels])
         steps = np.array([w.limits.steer_accel for w in robot.wheels]) * period
         measured_rates = measured_steering_rates(measured, period)
-        rate_lo = np.maximum(measured_rates - steps, -rate_limits)
-        rate_hi = np.minimum(measured_rates + steps, rate_limits)
-        braking = rate_lo > rate_hi  # a measured over-speed: the one angle of hard braking
-        brake = np.where(measured_rates > 0, measured_rates - steps, measured_rates + steps)
-        rate_lo = np.where(braking, brake, rate_lo)
-        rate_hi = np.where(braking, brake, rate_hi)
-        lo = measured + rate_lo * period
-        hi = measured + rate_hi * period
-        if any_branch:
-            angles = _nearest_branch(angles, lo, hi, measured)
-        outside = np.maximum(np.maximum(lo - angles, angles - hi), 0.0)
-        self.over = outside > VIOLATION_TOLERANCE * period
-        self.rates = (angles - measured) / period
-        self.accels = (self.rates - measured_rates) / period
-        self.over_speed = np.abs(measured_rates) > rate_limits + VIOLATION_TOLERANCE
+        # Row by row arithmetic, _CHECK_BLOCK rows at a time: the temporaries of a whole
+        # one-hour log (the branch search's are three times the trace's columns) were 170 MB.
+        parts = [
+            _window_rows(
+                angles[part],
+                measured[part],
+                measured_rates[part],
+                rate_limits,
+                steps,
+                period,
+                any_branch=any_branch,
+            )
+            for part in (
+                slice(start, start + _CHECK_BLOCK)
+                for start in range(0, max(angles.shape[0], 1), _CHECK_BLOCK)
+            )
+        ]
+        self.over, self.rates, self.accels, self.over_speed = (
+            np.concatenate(column) for column in zip(*parts, strict=True)
+        )
+
+
+_CHECK_BLOCK = 65536
+"""Rows of :class:`_WindowCheck` computed at a time."""
+
+
+def _window_rows(
+    angles: FloatArray,
+    measured: FloatArray,
+    measured_rates: FloatArray,
+    rate_limits: FloatArray,
+    steps: FloatArray,
+    period: float,
+    *,
+    any_branch: bool,
+) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, NDArray[np.bool_]]:
+    """:class:`_WindowCheck`'s ``over``, ``rates``, ``accels`` and ``over_speed`` of some
+    rows."""
+    rate_lo = np.maximum(measured_rates - steps, -rate_limits)
+    rate_hi = np.minimum(measured_rates + steps, rate_limits)
+    braking = rate_lo > rate_hi  # a measured over-speed: the one angle of hard braking
+    brake = np.where(measured_rates > 0, measured_rates - steps, measured_rates + steps)
+    rate_lo = np.where(braking, brake, rate_lo)
+    rate_hi = np.where(braking, brake, rate_hi)
+    lo = measured + rate_lo * period
+    hi = measured + rate_hi * period
+    if any_branch:
+        angles = _nearest_branch(angles, lo, hi, measured)
+    outside = np.maximum(np.maximum(lo - angles, angles - hi), 0.0)
+    over = outside > VIOLATION_TOLERANCE * period
+    rates = (angles - measured) / period
+    accels = (rates - measured_rates) / period
+    over_speed = np.abs(measured_rates) > rate_limits + VIOLATION_TOLERANCE
+    return over, rates, accels, over_speed
 
 
 def measured_steering_rates(measured: FloatArray, period: float) -> FloatArray:
