@@ -156,3 +156,26 @@ def test_the_cli_reaches_the_library_only_through_public_names() -> None:
                 assert not any(p.startswith("_") for p in imported.split(".")[1:]), (
                     f"{path.name}:{line} imports the private module {imported}"
                 )
+
+
+def test_a_replay_imports_neither_pandas_nor_matplotlib(tmp_path: Path) -> None:
+    """``replay`` and ``stats`` never need them, and importing pandas alone costs a replay
+    70 MB of memory (issue 14's 500 MB): they stay imported where a trace is read back or
+    drawn."""
+    import subprocess
+
+    code = (
+        "import sys\n"
+        "from typer.testing import CliRunner\n"
+        "from wmr_limit_cli.app import app\n"
+        f"log = {str(ROOT / 'sample_logs' / 'fig9_ros2.mcap')!r}\n"
+        f"out = {str(tmp_path / 'run')!r}\n"
+        "for args in (['replay', log, '--out', out], ['stats', log], ['stats', out]):\n"
+        "    result = CliRunner().invoke(app, args)\n"
+        "    assert result.exit_code == 0, (args, result.output)\n"
+        "print(sorted(m for m in ('pandas', 'matplotlib', 'scipy') if m in sys.modules))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path
+    )
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr
