@@ -10,16 +10,21 @@ from numpy.testing import assert_allclose
 
 from strategies import robots, twists
 from wmr_limit.kinematics import (
+    AT_ICR,
+    STANDSTILL,
     Twist,
+    WheelGeometry,
     icr_point,
     icr_to_unit,
     inverse_kinematics,
+    make_twist,
     nearest_equivalent_angle,
     odometry,
     twist_to_unit,
     unit_to_icr_point,
+    wheel_velocity,
 )
-from wmr_limit.robot import paper_robot
+from wmr_limit.robot import Robot, paper_robot
 
 
 def test_ik_straight_ahead() -> None:
@@ -114,3 +119,43 @@ def test_inverse_kinematics_of_huge_and_tiny_twists() -> None:
     assert all(math.isfinite(a) for a in angles) and all(abs(s) > 1e154 for s in speeds)
     noise = 0.3 - 0.1 - 0.1 - 0.1  # -2.8e-17: below the limiter's standstill (1e-12)
     assert inverse_kinematics(robot, Twist(0.0, noise, 0.0), (0.3,) * 4) == ((0.3,) * 4, (0.0,) * 4)
+
+
+def _reference_inverse_kinematics(
+    robot: Robot, twist: Twist, refs: tuple[float, ...]
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Eq. 5-8 wheel by wheel from the robot itself (wheel_velocity): the slow reference."""
+    size = math.hypot(twist.vx, twist.vy, twist.omega * robot.length_scale)
+    angles, speeds = [], []
+    for i in range(len(robot.wheels)):
+        vx, vy = wheel_velocity(robot, twist, i)
+        speed = math.hypot(vx, vy)
+        if size < STANDSTILL or speed < AT_ICR * size:
+            angles.append(refs[i])
+            speeds.append(0.0)
+            continue
+        heading = math.atan2(vy, vx)
+        angle = nearest_equivalent_angle(heading, refs[i])
+        angles.append(angle)
+        speeds.append(speed if math.cos(angle - heading) > 0 else -speed)
+    return tuple(angles), tuple(speeds)
+
+
+@given(robots(), twists, st.data())
+def test_wheel_geometry_is_the_robots_inverse_kinematics_bit_for_bit(
+    robot: Robot, twist: Twist, data: st.DataObject
+) -> None:
+    """The per-tick form reads the lever arms once: the same bits as Eq. 5 from the robot."""
+    refs = tuple(
+        data.draw(
+            st.lists(st.floats(-7.0, 7.0), min_size=len(robot.wheels), max_size=len(robot.wheels))
+        )
+    )
+    expected = _reference_inverse_kinematics(robot, twist, refs)
+    assert WheelGeometry(robot).inverse_kinematics(twist, refs) == expected
+    assert inverse_kinematics(robot, twist, refs) == expected
+
+
+def test_make_twist_is_a_twist() -> None:
+    made = make_twist((1.0, -2.0, 0.5))
+    assert type(made) is Twist and made == Twist(1.0, -2.0, 0.5) and made.omega == 0.5

@@ -552,3 +552,21 @@ def test_replay_with_fast_actuators_turns_no_faster_than_the_unlimited_pipeline(
     drive_set = result.trace.drive_set
     assert np.all(np.sign(drive_set) == np.sign(drive_set[-1]))
     assert np.all(result.trace.violation == 0.0)
+
+
+def test_wheel_state_keeps_the_dataclass_behaviour() -> None:
+    """Its ``__init__`` is written out (the generated one is slow when compiled): arguments by
+    position and keyword, the default, frozen fields, equality, hashing, replace."""
+    import dataclasses
+
+    state = WheelState((0.1, 0.2), (0.0, 0.5))
+    assert state == WheelState(steer=(0.1, 0.2), steer_rate=(0.0, 0.5), drive=None)
+    assert hash(state) == hash(WheelState((0.1, 0.2), (0.0, 0.5), None))
+    assert state.drive is None and state != WheelState((0.1, 0.2), (0.0, 0.5), (1.0, 1.0))
+    assert [f.name for f in dataclasses.fields(state)] == ["steer", "steer_rate", "drive"]
+    assert dataclasses.replace(state, drive=(2.0, 3.0)).drive == (2.0, 3.0)
+    assert repr(state) == "WheelState(steer=(0.1, 0.2), steer_rate=(0.0, 0.5), drive=None)"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.steer = (0.0, 0.0)  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        WheelState((0.1, 0.2))  # type: ignore[call-arg]

@@ -15,8 +15,9 @@ same ICR, driven in opposite directions.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Final, NamedTuple
 
 import numpy as np
@@ -28,9 +29,11 @@ __all__ = [
     "AT_ICR",
     "STANDSTILL",
     "Twist",
+    "WheelGeometry",
     "icr_point",
     "icr_to_unit",
     "inverse_kinematics",
+    "make_twist",
     "nearest_equivalent_angle",
     "odometry",
     "odometry_matrix",
@@ -53,6 +56,14 @@ class Twist(NamedTuple):
     def speed(self) -> float:
         """Translational speed at the reference point, m/s (paper Eq. 29)."""
         return math.hypot(self.vx, self.vy)
+
+
+make_twist: Final[Callable[[tuple[float, float, float]], Twist]] = functools.partial(
+    tuple.__new__, Twist
+)
+"""``Twist`` from the tuple ``(vx, vy, omega)``: equal to ``Twist(vx, vy, omega)``, without
+the NamedTuple's ``__new__``, a Python function even when compiled (a few thousand
+instructions a call; the replay's loop builds several Twists and Poses a tick)."""
 
 
 def wheel_velocity(robot: Robot, twist: Twist, index: int) -> tuple[float, float]:
@@ -133,26 +144,53 @@ def inverse_kinematics(
     that size is below 1e-12 (the limiter's standstill).  Divide the speeds by
     the wheel radius for the drive joints' angular speed (Eq. 7).
     """
-    refs: Sequence[float] = (
-        reference_angles if reference_angles is not None else (0.0,) * len(robot.wheels)
-    )
-    angles = []
-    speeds = []
-    size = math.hypot(twist.vx, twist.vy, twist.omega * robot.length_scale)
-    at_icr = AT_ICR * size
-    standstill = size < STANDSTILL
-    for index in range(len(robot.wheels)):
-        vx, vy = wheel_velocity(robot, twist, index)
-        speed = math.hypot(vx, vy)
-        if standstill or speed < at_icr:
-            angles.append(refs[index])
-            speeds.append(0.0)
-            continue
-        heading = math.atan2(vy, vx)
-        angle = nearest_equivalent_angle(heading, refs[index])
-        angles.append(angle)
-        speeds.append(speed if math.cos(angle - heading) > 0 else -speed)
-    return tuple(angles), tuple(speeds)
+    return WheelGeometry(robot).inverse_kinematics(twist, reference_angles)
+
+
+class WheelGeometry:
+    """A robot's wheel offsets from its reference point (m) and its length scale L (m), read
+    once: :meth:`inverse_kinematics` is :func:`inverse_kinematics` for that robot without
+    reading the robot again (the replay's loop calls it every tick, and on the compiled
+    kernel every attribute of the uncompiled :class:`~wmr_limit.robot.Robot` is a lookup
+    through the interpreter)."""
+
+    __slots__ = ("length_scale", "offsets")
+
+    def __init__(self, robot: Robot) -> None:
+        px, py = robot.reference_point
+        #: Per wheel ``(y - py, x - px)``: Eq. 5's lever arms, as :func:`wheel_velocity`.
+        self.offsets: tuple[tuple[float, float], ...] = tuple(
+            (float(wheel.position[1] - py), float(wheel.position[0] - px)) for wheel in robot.wheels
+        )
+        self.length_scale: float = float(robot.length_scale)
+
+    def inverse_kinematics(
+        self, twist: Twist, reference_angles: Sequence[float] | None = None
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """See :func:`inverse_kinematics`."""
+        offsets = self.offsets
+        count = len(offsets)
+        refs: Sequence[float] = reference_angles if reference_angles is not None else (0.0,) * count
+        angles = []
+        speeds = []
+        twist_vx, twist_vy, omega = twist
+        size = math.hypot(twist_vx, twist_vy, omega * self.length_scale)
+        at_icr = AT_ICR * size
+        standstill = size < STANDSTILL
+        for index in range(count):
+            arm_y, arm_x = offsets[index]
+            vx = twist_vx - omega * arm_y  # Eq. 5, as wheel_velocity
+            vy = twist_vy + omega * arm_x
+            speed = math.hypot(vx, vy)
+            if standstill or speed < at_icr:
+                angles.append(refs[index])
+                speeds.append(0.0)
+                continue
+            heading = math.atan2(vy, vx)
+            angle = nearest_equivalent_angle(heading, refs[index])
+            angles.append(angle)
+            speeds.append(speed if math.cos(angle - heading) > 0 else -speed)
+        return tuple(angles), tuple(speeds)
 
 
 def _rigid_matrix(robot: Robot) -> FloatArray:

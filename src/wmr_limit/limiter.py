@@ -42,7 +42,7 @@ from typing import Final, Literal, NamedTuple, SupportsFloat
 
 from wmr_limit._fields import field_values
 from wmr_limit.errors import LimiterError
-from wmr_limit.kinematics import AT_ICR, STANDSTILL, Twist, unit_to_icr_point
+from wmr_limit.kinematics import AT_ICR, STANDSTILL, Twist, make_twist, unit_to_icr_point
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
@@ -122,7 +122,7 @@ class LimiterOptions:
                 raise LimiterError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, init=False)
 class WheelState:
     """The state of every wheel at the current tick, in the robot's wheel order.
 
@@ -136,6 +136,18 @@ class WheelState:
     steer: Sequence[float]
     steer_rate: Sequence[float]
     drive: Sequence[float] | None = None
+
+    def __init__(
+        self,
+        steer: Sequence[float],
+        steer_rate: Sequence[float],
+        drive: Sequence[float] | None = None,
+    ) -> None:
+        # Written out: the dataclass's own __init__ is generated Python code even when the
+        # class is compiled, and the loop builds a state a tick.
+        object.__setattr__(self, "steer", steer)
+        object.__setattr__(self, "steer_rate", steer_rate)
+        object.__setattr__(self, "drive", drive)
 
     def __reduce__(self) -> tuple[type[WheelState], tuple[object, ...]]:
         """Pickle and copy by the fields (see :mod:`wmr_limit._fields`)."""
@@ -546,7 +558,7 @@ class Limiter:
             command = desired
         else:
             omega = magnitude * chosen[2] / scale
-            command = _new_twist((magnitude * chosen[0], magnitude * chosen[1], omega))
+            command = make_twist((magnitude * chosen[0], magnitude * chosen[1], omega))
             if omega * omega_des < 0:
                 flags.append("through_infinity")
         wheel_speeds = tuple(map(magnitude.__mul__, gains))  # gain * magnitude, no frame
@@ -725,9 +737,6 @@ class Limiter:
                 intervals.append(("wheel_accel", min(a, b), max(a, b)))
         return intervals
 
-
-_new_twist: Callable[[tuple[float, float, float]], Twist] = functools.partial(tuple.__new__, Twist)
-"""``Twist`` from a tuple, without the Python-level ``__new__`` (the hot path)."""
 
 _new_result: Callable[[tuple[object, ...]], StepResult] = functools.partial(
     tuple.__new__, StepResult

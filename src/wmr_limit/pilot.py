@@ -33,15 +33,16 @@ over one period, with the heading at the period's midpoint (as
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from enum import Enum
 from typing import Final, NamedTuple
 
-from wmr_limit.kinematics import Twist, odometry_matrix
+from wmr_limit.kinematics import Twist, make_twist, odometry_matrix
 from wmr_limit.robot import PilotGains, Robot
 
-__all__ = ["Odometer", "PilotMode", "Pose", "pilot_command"]
+__all__ = ["Odometer", "PilotMode", "Pose", "make_pose", "pilot_command"]
 
 _TWO_PI: Final = 2.0 * math.pi
 
@@ -64,6 +65,13 @@ class Pose(NamedTuple):
     x: float
     y: float
     yaw: float
+
+
+make_pose: Final[Callable[[tuple[float, float, float]], Pose]] = functools.partial(
+    tuple.__new__, Pose
+)
+"""``Pose`` from the tuple ``(x, y, yaw)``, equal to ``Pose(x, y, yaw)``; see
+:data:`~wmr_limit.kinematics.make_twist`."""
 
 
 def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotGains) -> Twist:
@@ -104,7 +112,7 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
     turn = gains.kyaw * heading_error
     bound = gains.max_yaw_correction
     turn = -bound if turn < -bound else bound if turn > bound else turn
-    return Twist(vx + correction_x, vy + correction_y, omega + turn)
+    return make_twist((vx + correction_x, vy + correction_y, omega + turn))
 
 
 def _check_wheels(count: int, steer: Sequence[float], wheel_speed: Sequence[float]) -> None:
@@ -183,9 +191,11 @@ class Odometer:
         heading = yaw + 0.5 * omega * period
         cos_h = math.cos(heading)
         sin_h = math.sin(heading)
-        self.pose = Pose(
-            x + (vx * cos_h - vy * sin_h) * period,
-            y + (vx * sin_h + vy * cos_h) * period,
-            yaw + omega * period,
+        self.pose = make_pose(
+            (
+                x + (vx * cos_h - vy * sin_h) * period,
+                y + (vx * sin_h + vy * cos_h) * period,
+                yaw + omega * period,
+            )
         )
         return self.pose

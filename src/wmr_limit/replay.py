@@ -51,7 +51,7 @@ from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.kinematics import odometry
 from wmr_limit.limiter import LimiterOptions, WheelState
 from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
-from wmr_limit.pilot import PilotMode, Pose
+from wmr_limit.pilot import PilotMode, make_pose
 from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
 from wmr_limit.ticks import LOOP_WHEEL_SERIES, LoopBlock, run_loop
@@ -712,7 +712,7 @@ def run_ticks(
         for start in range(0, count, _LOOP_BLOCK):
             part = slice(start, start + _LOOP_BLOCK)
             poses = (
-                [Pose(*pose) for pose in zip(*(a[part].tolist() for a in path), strict=True)]
+                list(map(make_pose, zip(*(a[part].tolist() for a in path), strict=True)))
                 if path is not None
                 else None
             )

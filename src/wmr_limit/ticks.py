@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from wmr_limit.kinematics import Twist, inverse_kinematics
+from wmr_limit.kinematics import Twist, WheelGeometry, make_twist
 from wmr_limit.limiter import StepResult, WheelState
 from wmr_limit.pilot import Odometer, Pose, pilot_command
 from wmr_limit.robot import Robot
@@ -160,11 +160,12 @@ def run_loop(
     sim_state = servo_lim.state
     gains = robot.pilot
     odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
+    geometry = WheelGeometry(robot)
     k = 0
     for desired_rows, log_states, reference_path in blocks:
         for i in range(len(desired_rows)):
             row = desired_rows[i]
-            command = Twist(row[0], row[1], row[2])
+            command = make_twist((row[0], row[1], row[2]))
             command_unl = command
             if reference_path is not None:
                 reference = reference_path[i]
@@ -186,7 +187,7 @@ def run_loop(
                 servo_lim.advance(result.steer_set, result.wheel_speed_set)
             saturated_lim += any(servo_lim.saturated)
             # Unlimited pipeline.
-            steer_des, speed_des = inverse_kinematics(robot, command_unl, reference_des)
+            steer_des, speed_des = geometry.inverse_kinematics(command_unl, reference_des)
             reference_des = steer_des
             servo_unl.advance(steer_des, speed_des)
             saturated_unl += any(servo_unl.saturated)
