@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
+from math import atan2, hypot
 from typing import Final, NamedTuple
 
 import numpy as np
@@ -55,7 +56,7 @@ class Twist(NamedTuple):
     @property
     def speed(self) -> float:
         """Translational speed at the reference point, m/s (paper Eq. 29)."""
-        return math.hypot(self.vx, self.vy)
+        return hypot(self.vx, self.vy)
 
 
 make_twist: Final[Callable[[tuple[float, float, float]], Twist]] = functools.partial(
@@ -174,19 +175,19 @@ class WheelGeometry:
         angles = []
         speeds = []
         twist_vx, twist_vy, omega = twist
-        size = math.hypot(twist_vx, twist_vy, omega * self.length_scale)
+        size = hypot(twist_vx, twist_vy, omega * self.length_scale)
         at_icr = AT_ICR * size
         standstill = size < STANDSTILL
         for index in range(count):
             arm_y, arm_x = offsets[index]
             vx = twist_vx - omega * arm_y  # Eq. 5, as wheel_velocity
             vy = twist_vy + omega * arm_x
-            speed = math.hypot(vx, vy)
+            speed = hypot(vx, vy)
             if standstill or speed < at_icr:
                 angles.append(refs[index])
                 speeds.append(0.0)
                 continue
-            heading = math.atan2(vy, vx)
+            heading = atan2(vy, vx)
             angle = nearest_equivalent_angle(heading, refs[index])
             angles.append(angle)
             speeds.append(speed if math.cos(angle - heading) > 0 else -speed)

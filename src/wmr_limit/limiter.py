@@ -37,7 +37,7 @@ import math
 import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from math import atan2, cos, hypot, sin, sqrt
+from math import acos, atan2, cos, hypot, isfinite, sin, sqrt
 from typing import Final, Literal, NamedTuple, SupportsFloat
 
 from wmr_limit._fields import field_values
@@ -118,7 +118,7 @@ class LimiterOptions:
             raise LimiterError(f"speed_rule must be 'project' or 'paper', got {self.speed_rule!r}")
         for name in ("spin_margin", "tolerance", "violation_resolution"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
+            if not (isfinite(value) and value >= 0):
                 raise LimiterError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
@@ -324,7 +324,7 @@ class Limiter:
                     f" '{self.robot.name}' has {n} wheels ({', '.join(self.robot.wheel_names)})"
                 )
             for i, v in enumerate(values):
-                if not math.isfinite(v):
+                if not isfinite(v):
                     raise LimiterError(
                         f"wheel state '{name}' of wheel '{self.robot.wheels[i].name}' is {v!r};"
                         " every value must be finite"
@@ -422,13 +422,13 @@ class Limiter:
             len(state.steer) != n
             or len(state.steer_rate) != n
             or (drive is not None and len(drive) != n)
-            or not math.isfinite(total)
+            or not isfinite(total)
         ):
             self._check_state(state)
         if type(total) is not float or type(desired[0] + desired[1] + desired[2]) is not float:
             raise _NotPlainFloatsError  # see _limit_any
         vx_des, vy_des, omega_des = desired
-        if not math.isfinite(vx_des + vy_des + omega_des):
+        if not isfinite(vx_des + vy_des + omega_des):
             raise LimiterError(f"desired command {tuple(desired)} is not finite")
         options = self.options
         scale = self._scale
@@ -505,7 +505,7 @@ class Limiter:
                 chosen, distance, case = found
             else:
                 chosen, violation = _least_violating(self._constraints(bounds), target, options)
-                distance = math.acos(
+                distance = acos(
                     min(
                         1.0,
                         abs(chosen[0] * target[0] + chosen[1] * target[1] + chosen[2] * target[2]),
@@ -522,10 +522,10 @@ class Limiter:
             wanted = size
         elif (
             options.speed_rule == "paper"
-            and math.hypot(vx_des, vy_des) > STANDSTILL
-            and math.hypot(chosen[0], chosen[1]) > 1e-9
+            and hypot(vx_des, vy_des) > STANDSTILL
+            and hypot(chosen[0], chosen[1]) > 1e-9
         ):
-            wanted = math.hypot(vx_des, vy_des) / math.hypot(chosen[0], chosen[1])
+            wanted = hypot(vx_des, vy_des) / hypot(chosen[0], chosen[1])
         else:
             wanted = vx_des * chosen[0] + vy_des * chosen[1] + wz * chosen[2]
         intervals = self._wheel_intervals(gains, drive) if self._has_wheel_bounds else []
@@ -776,13 +776,13 @@ def steering_branch(
         # Out of reach (the wheel must move on, or cannot get there this tick): the first
         # branch past the near edge, if that one is inside.
         steps = (low - nearest) / _PI
-        if math.isfinite(steps):
+        if isfinite(steps):
             up = turns + math.ceil(steps)
             if heading + _PI * up <= high:
                 return up
     elif nearest > high:
         steps = (nearest - high) / _PI
-        if math.isfinite(steps):
+        if isfinite(steps):
             down = turns - math.ceil(steps)
             if heading + _PI * down >= low:
                 return down

@@ -37,6 +37,7 @@ import functools
 import math
 from collections.abc import Callable, Sequence
 from enum import Enum
+from math import hypot, remainder
 from typing import Final, NamedTuple
 
 from wmr_limit.kinematics import Twist, make_twist, odometry_matrix
@@ -90,7 +91,7 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
     """
     x_ref, y_ref, yaw_ref = reference
     x, y, yaw = pose
-    heading_error = math.remainder(yaw_ref - yaw, _TWO_PI)
+    heading_error = remainder(yaw_ref - yaw, _TWO_PI)
     dx = x_ref - x
     dy = y_ref - y
     cos_yaw = math.cos(yaw)
@@ -104,7 +105,7 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
         vx, vy = cos_e * vx - sin_e * vy, sin_e * vx + cos_e * vy
     correction_x = gains.kx * error_x
     correction_y = gains.ky * error_y
-    size = math.hypot(correction_x, correction_y)
+    size = hypot(correction_x, correction_y)
     if size > gains.max_correction:
         shrink = gains.max_correction / size
         correction_x *= shrink

@@ -35,7 +35,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from heapq import heappop, heappush
-from math import sqrt
+from math import acos, atan2, hypot, sqrt
 from typing import Final, Literal, NamedTuple
 
 from wmr_limit._fields import field_values
@@ -160,7 +160,7 @@ def _admits(wheels: Sequence[WheelTuple], u: Vec3, tolerance: float) -> bool:
             continue  # inside the double wedge: admitted whatever the slack
         # Within about 1e-12 of the wheel (the singular point) its heading is rounding noise
         # and any steering angle serves; hence the absolute part of the slack.
-        slack = tolerance * math.hypot(vx, vy) + _TINY
+        slack = tolerance * hypot(vx, vy) + _TINY
         if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
             return False
     return True
@@ -173,9 +173,9 @@ def wheel_violation(c: WheelConstraint, u: Vec3) -> float:
         return 0.0
     vx = u[0] - u[2] * c.dy
     vy = u[1] + u[2] * c.dx
-    if math.hypot(vx, vy) < _TINY:
+    if hypot(vx, vy) < _TINY:
         return 0.0
-    offset = (math.atan2(vy, vx) - c.lo) % math.pi
+    offset = (atan2(vy, vx) - c.lo) % math.pi
     if offset <= width:
         return 0.0
     return min(offset - width, math.pi - offset)
@@ -212,7 +212,7 @@ class BorderCircle:
 
     def parameter(self, u: Vec3) -> float:
         """The parameter t in [0, pi) of the point of this circle nearest ``u`` (or ``-u``)."""
-        return math.atan2(_dot(u, self.e2), _dot(u, self.e1)) % math.pi
+        return atan2(_dot(u, self.e2), _dot(u, self.e1)) % math.pi
 
 
 def border_circles(constraints: Sequence[WheelConstraint]) -> tuple[BorderCircle, ...]:
@@ -224,7 +224,7 @@ def border_circles(constraints: Sequence[WheelConstraint]) -> tuple[BorderCircle
         sides: tuple[Side, Side] = ("lo", "hi")
         for side in sides:
             normal = c.normal(side)
-            planar = math.hypot(normal[0], normal[1])
+            planar = hypot(normal[0], normal[1])
             e1 = (-normal[1] / planar, normal[0] / planar, 0.0)
             e2 = _cross(normal, e1)
             circles.append(BorderCircle(index, side, normal, e1, e2))
@@ -315,7 +315,7 @@ class Region:
         if best is None:
             return None
         point = best[0] if _dot(best[0], u) >= 0 else (-best[0][0], -best[0][1], -best[0][2])
-        return point, math.acos(min(1.0, best[1]))
+        return point, acos(min(1.0, best[1]))
 
 
 def _crossing(circle: BorderCircle, normal: Vec3) -> float | None:
@@ -324,7 +324,7 @@ def _crossing(circle: BorderCircle, normal: Vec3) -> float | None:
     b = _dot(normal, circle.e2)
     if abs(a) < _TINY and abs(b) < _TINY:
         return None
-    return math.atan2(-a, b) % math.pi
+    return atan2(-a, b) % math.pi
 
 
 def _wedge_product(c: WheelConstraint, u: Vec3) -> float:
@@ -578,7 +578,7 @@ def _nearest_by_candidates(
                 if u0 * tx + u1 * ty + u2 * tw < 0:
                     u0, u1, u2 = -u0, -u1, -u2
                 kind: Literal["edge", "vertex"] = "vertex" if vertex else "edge"
-                return (u0, u1, u2), math.acos(min(1.0, cosine)), kind
+                return (u0, u1, u2), acos(min(1.0, cosine)), kind
         if not vertex:
             for o0, o1, o2 in seen:
                 # The crossing of the two circles: the normalised cross product n x other.
@@ -792,4 +792,4 @@ def closest_from_borders(
         u0, u1, u2 = -u0, -u1, -u2
     if not _admits(wheels, (u0, u1, u2), tolerance):
         return _nearest_by_candidates(wheels, normals, along, target, tolerance)
-    return (u0, u1, u2), math.acos(min(1.0, cosine)), kind
+    return (u0, u1, u2), acos(min(1.0, cosine)), kind
