@@ -11,7 +11,7 @@ import pytest
 from wmr_limit import replay
 from wmr_limit.limiter import WheelState
 from wmr_limit.limits import steering_window
-from wmr_limit.pilot import PilotMode
+from wmr_limit.pilot import PilotMode, Pose
 from wmr_limit.replay import MeasuredStates, ReplayOptions, StateSource, TickRecord, run_ticks
 from wmr_limit.robot import paper_robot
 from wmr_limit.samples import fig9_log
@@ -142,3 +142,8 @@ def test_the_blocks_must_hold_every_tick() -> None:
     assert len(record.cases) == 10
     with pytest.raises(ValueError, match="the blocks hold 10 ticks, not 11"):
         run_loop(ROBOT, limiter.step, config, blocks, 11, initial)
+    with pytest.raises(ValueError, match="the blocks hold 10 ticks, not 9"):
+        run_loop(ROBOT, limiter.step, config, blocks, 9, initial)
+    half_piloted = [(rows[:4], None, [Pose(0.0, 0.0, 0.0)] * 4), (rows[4:], None, None)]
+    with pytest.raises(ValueError, match="give every block a reference path, or none"):
+        run_loop(ROBOT, limiter.step, config, half_piloted, 10, initial)
