@@ -20,6 +20,7 @@ from wmr_limit.kinematics import (
     make_twist,
     nearest_equivalent_angle,
     odometry,
+    round_half_even,
     twist_to_unit,
     unit_to_icr_point,
     wheel_velocity,
@@ -159,3 +160,41 @@ def test_wheel_geometry_is_the_robots_inverse_kinematics_bit_for_bit(
 def test_make_twist_is_a_twist() -> None:
     made = make_twist((1.0, -2.0, 0.5))
     assert type(made) is Twist and made == Twist(1.0, -2.0, 0.5) and made.omega == 0.5
+
+
+def _edge_floats() -> list[float]:
+    """Halves, the floats next to them, small negatives, huge and tiny values."""
+    values = [0.0, -0.0, 5e-324, -5e-324, 2.0**52, 2.0**53, -(2.0**53) - 2.0, 1e300, -1e300]
+    for k in range(-6, 7):
+        for half in (k + 0.5, k - 0.5, float(k)):
+            values += [half, math.nextafter(half, math.inf), math.nextafter(half, -math.inf)]
+    values += [-0.49999999999999994, -0.5000000000000001, 0.49999999999999994, -1e-300]
+    return values
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False) | st.sampled_from(_edge_floats()))
+def test_round_half_even_is_round(x: float) -> None:
+    """The C-arithmetic rounding the kernel uses is Python's round, value and type."""
+    got = round_half_even(x)
+    assert got == round(x) and type(got) is int, (x, got, round(x))
+
+
+def test_round_half_even_refuses_what_round_refuses() -> None:
+    for x, error in ((math.inf, OverflowError), (-math.inf, OverflowError), (math.nan, ValueError)):
+        with pytest.raises(error):
+            round(x)
+        with pytest.raises(error):
+            round_half_even(x)
+
+
+def test_round_half_even_on_many_floats() -> None:
+    """200,000 floats: any bit pattern that is finite, and values near the halves in +-8."""
+    rng = np.random.default_rng(14)
+    bits = rng.integers(0, 2**63, size=100_000, dtype=np.uint64) * np.uint64(2)
+    bits |= rng.integers(0, 2, size=100_000, dtype=np.uint64)
+    anywhere = bits.view(np.float64)
+    near_halves = np.round(rng.uniform(-8, 8, 100_000) * 2) / 2 + rng.choice(
+        [0.0, 1e-16, -1e-16, 2e-16, -2e-16, 1e-300], 100_000
+    )
+    for x in np.concatenate([anywhere[np.isfinite(anywhere)], near_halves]).tolist():
+        assert round_half_even(x) == round(x), x

@@ -38,6 +38,7 @@ __all__ = [
     "nearest_equivalent_angle",
     "odometry",
     "odometry_matrix",
+    "round_half_even",
     "twist_to_unit",
     "unit_to_icr_point",
     "wheel_velocity",
@@ -127,9 +128,26 @@ STANDSTILL: Final = 1e-12
 """Scaled command size ``|(vx, vy, L omega)|`` (m/s) below which a command counts as zero."""
 
 
+def round_half_even(x: float) -> int:
+    """``round(x)``: the integer nearest ``x``, ties to even; OverflowError for an infinite
+    ``x``, ValueError for NaN, as ``round``.
+
+    In float arithmetic mypyc compiles to C (``round`` is an interpreter call from compiled
+    code, about 600 instructions; the loop rounds eight times a tick).  Exact: ``x -
+    floor(x)`` is exact for every finite ``x`` but those in (-0.5, 0), where ``x + 1`` can
+    round only onto 0.5 from above when ``x`` is the float next to -0.5, and the tie rule
+    then gives 0, as ``round`` does.  tests/test_kinematics.py checks it against ``round``.
+    """
+    low = math.floor(x)
+    rest = x - low
+    if rest > 0.5 or (rest == 0.5 and low & 1):
+        return low + 1
+    return low
+
+
 def nearest_equivalent_angle(angle: float, reference: float) -> float:
     """Of ``angle + k pi`` the one nearest ``reference`` (Eq. 8: a wheel drives both ways)."""
-    return angle + math.pi * round((reference - angle) / math.pi)
+    return angle + math.pi * round_half_even((reference - angle) / math.pi)
 
 
 def inverse_kinematics(

@@ -42,7 +42,14 @@ from typing import Final, Literal, NamedTuple, SupportsFloat
 
 from wmr_limit._fields import field_values
 from wmr_limit.errors import LimiterError
-from wmr_limit.kinematics import AT_ICR, STANDSTILL, Twist, make_twist, unit_to_icr_point
+from wmr_limit.kinematics import (
+    AT_ICR,
+    STANDSTILL,
+    Twist,
+    make_twist,
+    round_half_even,
+    unit_to_icr_point,
+)
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
@@ -621,7 +628,7 @@ class Limiter:
                         return None
             # steering_branch, inlined for its common case: the branch nearest the current
             # angle lies in the window.
-            turns = round((base - heading) / _PI)
+            turns = round_half_even((base - heading) / _PI)
             nearest = heading + _PI * turns
             if nearest < lo or nearest > hi:
                 if nearest < lo - slack or nearest > hi + slack:
@@ -696,7 +703,7 @@ class Limiter:
                 if width + tolerance < offset < _PI - tolerance:
                     admitted = False
                     continue
-            turns = round((base - heading) / _PI)
+            turns = round_half_even((base - heading) / _PI)
             nearest = heading + _PI * turns
             if nearest < lo or nearest > hi:
                 if nearest < lo - slack or nearest > hi + slack:
@@ -769,7 +776,7 @@ def steering_branch(
     actuators) can hold two, and a wheel turning by pi per tick keeps its centre a half turn
     ahead, so that rule turned it by pi again on every tick, flipping the drive sign.
     """
-    turns = round((angle - heading) / _PI)
+    turns = round_half_even((angle - heading) / _PI)
     nearest = heading + _PI * turns
     low, high = lo - slack, hi + slack
     if nearest < low:
@@ -788,7 +795,7 @@ def steering_branch(
                 return down
     else:
         return turns
-    return round((0.5 * (lo + hi) - heading) / _PI)
+    return round_half_even((0.5 * (lo + hi) - heading) / _PI)
 
 
 class _NotPlainFloatsError(Exception):
