@@ -26,7 +26,7 @@ import pytest
 
 import wmr_limit
 from wmr_limit import kernel
-from wmr_limit.kinematics import Twist
+from wmr_limit.kinematics import Twist, WheelGeometry
 from wmr_limit.limiter import Limiter, LimiterOptions, WheelState, limit_command
 from wmr_limit.pilot import Odometer
 from wmr_limit.robot import paper_robot
@@ -233,6 +233,7 @@ def _kernel_objects() -> list[object]:
         servo,
         ServoConfig(kind="ideal", steer_rate=2.0),
         odometer,
+        WheelGeometry(ROBOT),
     ]
 
 
@@ -248,6 +249,9 @@ def _same(a: object, b: object) -> None:
     elif isinstance(a, Odometer):
         assert isinstance(b, Odometer)
         assert a.pose == b.pose
+    elif isinstance(a, WheelGeometry):
+        assert isinstance(b, WheelGeometry)
+        assert (a.offsets, a.length_scale) == (b.offsets, b.length_scale)
     else:
         assert a == b
 

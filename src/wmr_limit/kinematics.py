@@ -173,15 +173,20 @@ class WheelGeometry:
     kernel every attribute of the uncompiled :class:`~wmr_limit.robot.Robot` is a lookup
     through the interpreter)."""
 
-    __slots__ = ("length_scale", "offsets")
+    __slots__ = ("_robot", "length_scale", "offsets")
 
     def __init__(self, robot: Robot) -> None:
+        self._robot = robot
         px, py = robot.reference_point
         #: Per wheel ``(y - py, x - px)``: Eq. 5's lever arms, as :func:`wheel_velocity`.
         self.offsets: tuple[tuple[float, float], ...] = tuple(
             (float(wheel.position[1] - py), float(wheel.position[0] - px)) for wheel in robot.wheels
         )
         self.length_scale: float = float(robot.length_scale)
+
+    def __reduce__(self) -> tuple[type[WheelGeometry], tuple[Robot]]:
+        """Pickle and copy as the robot (compiled instances cannot be set after they are made)."""
+        return (WheelGeometry, (self._robot,))
 
     def inverse_kinematics(
         self, twist: Twist, reference_angles: Sequence[float] | None = None
