@@ -579,11 +579,12 @@ def tick_grid(
     return TickGrid(first_tick, steps * period)
 
 
-_BYTES_PER_TICK = 1200
-_BYTES_PER_WHEEL_TICK = 520
-"""The peak memory of a replay and the writing of its run folder, per tick, measured (peak
-RSS over ticks, --period 0.0005 on the 29 s sample): 2.9 kB with 4 wheels in sim mode,
-3.1 kB in log mode, 4.7 kB with 8 wheels; rounded up."""
+_BYTES_PER_TICK = 500
+_BYTES_PER_WHEEL_TICK = 250
+"""The peak memory of a replay and the writing of its run folder, per tick, measured (the
+growth of peak RSS over the imports, 20 minutes at 100 Hz, 118,896 ticks, 2026-12-24, issue
+14's memory work): 1,196 B with 4 wheels in sim mode, 1,255 B in log mode, 1,758 / 2,210 B
+with 8 wheels; 500 + 250 a wheel is 10-20 % above each (before that work: 2.9-4.7 kB)."""
 
 
 def replay_memory(ticks: int, wheels: int) -> int:
