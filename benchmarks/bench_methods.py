@@ -50,6 +50,9 @@ def timing(problems_count: int) -> None:
     problems = record_problems(Limiter(robot), problems_count, seed=2026)
     print(f"1. time per tick on {len(problems)} recorded problems (median of 5 calls each)")
     infeasible = [p for p in problems if not p.result.feasible and p.result.desired_icr is not None]
+    if not infeasible:
+        print(f"   none of the {len(problems)} is infeasible, nothing to time (use more)")
+        return
     chosen = {id(p) for p in infeasible}
     medians: dict[str, tuple[float, float]] = {}
     for method in METHODS:

@@ -15,6 +15,10 @@ problems), it times, as the median over problems of the median of ``--repeat`` c
   the normals skipped as well: the whole minus these is what the search and the normals
   cost inside a tick, where the rest of the tick's code runs between them (more than on
   their own: the standalone figures repeat one call on warm caches and branch history).
+  These two rows patch the limiter module's ``closest_from_borders`` and the instance's
+  ``_borders``, which compiled code does not look up: they are measured on the pure-Python
+  kernel only (``WMR_LIMIT_PURE_PYTHON=1``) and left out, with a line saying so, on the
+  compiled one (``callgrind_limiter.py`` counts a compiled tick).
 
 A report for deciding where to work; it uses private functions and always exits 0.
 """
@@ -33,6 +37,7 @@ from typing import Any
 
 import wmr_limit.limiter as limiter_module
 from wmr_limit import Limiter, paper_robot
+from wmr_limit.kernel import kernel_status
 from wmr_limit.region import closest_from_borders
 
 Vec3 = tuple[float, float, float]
@@ -65,15 +70,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         target = (vx / size, vy / size, wz / size)
         bounds = limiter._windows_and_steering(p.state, target, tolerance, size)[0]
         prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
-    real_nearest = limiter_module._nearest
+    real_search = limiter_module.closest_from_borders
+    patchable = not kernel_status().compiled
 
     def look_up(answer: object | None, skip_normals: bool = False) -> None:
         """Patch the tick's search to return ``answer`` (None: restore it), and its border
         normals to be skipped."""
+        if not patchable:
+            return
         if answer is None:
-            limiter_module._nearest = real_nearest
+            limiter_module.closest_from_borders = real_search
         else:
-            limiter_module._nearest = lambda w, n, a, t, tol: answer
+            limiter_module.closest_from_borders = lambda w, n, a, t, tol: answer  # type: ignore[assignment]
         if skip_normals:
             limiter._borders = lambda b, t: ((), (), ())  # type: ignore[method-assign]
         else:
@@ -88,8 +96,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "whole tick, answer looked up",
         "whole tick, answer looked up, no normals",
     )
+    if not patchable:
+        names = names[:5]
     samples: dict[str, list[float]] = {name: [] for name in names}
-    print("wmr-limit infeasible tick breakdown (paper robot)")
+    print(f"wmr-limit infeasible tick breakdown (paper robot, {kernel_status().describe()})")
     print(f"problems: {len(prepared)} infeasible of {args.problems}; repeat={args.repeat}")
     # Problem by problem, every part in turn: a burst of load on the host hits all parts.
     gc.disable()
@@ -118,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 (whole, answer, False),
                 (whole, answer, True),
             )
-            for name, (call, patched, skip) in zip(names, calls, strict=True):
+            for name, (call, patched, skip) in zip(names, calls[: len(names)], strict=True):
                 look_up(patched, skip)
                 samples[name].append(bench_limiter.time_call(call, args.repeat))
     finally:
@@ -127,10 +137,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures = {name: statistics.median(values) / 1e3 for name, values in samples.items()}
     for name in names:
         print(f"  {name:<40} {figures[name]:7.2f} us")
-    inside = figures["whole tick"] - figures["whole tick, answer looked up"]
-    normals = figures["whole tick, answer looked up"] - figures[names[-1]]
-    print(f"  {'=> search inside a tick':<40} {inside:7.2f} us")
-    print(f"  {'=> normals inside a tick':<40} {normals:7.2f} us")
+    if patchable:
+        inside = figures["whole tick"] - figures["whole tick, answer looked up"]
+        normals = figures["whole tick, answer looked up"] - figures[names[-1]]
+        print(f"  {'=> search inside a tick':<40} {inside:7.2f} us")
+        print(f"  {'=> normals inside a tick':<40} {normals:7.2f} us")
+    else:
+        print(
+            "  (the search and normals inside a tick: compiled code cannot be patched;"
+            " run with WMR_LIMIT_PURE_PYTHON=1 for them)"
+        )
     circles = len(search[2]) if prepared else 0
     print(
         f"border circles per tick: {circles}; with the foot nearer than the answer (the search"
