@@ -28,8 +28,8 @@ import wmr_limit
 from wmr_limit import kernel
 from wmr_limit.kinematics import Twist, WheelGeometry
 from wmr_limit.limiter import Limiter, LimiterOptions, WheelState, limit_command
-from wmr_limit.pilot import Odometer
-from wmr_limit.robot import paper_robot
+from wmr_limit.pilot import Odometer, PilotLaw, Pose
+from wmr_limit.robot import PilotGains, paper_robot
 from wmr_limit.servo import Servo, ServoConfig, ServoKind
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -234,6 +234,7 @@ def _kernel_objects() -> list[object]:
         ServoConfig(kind="ideal", steer_rate=2.0),
         odometer,
         WheelGeometry(ROBOT),
+        PilotLaw(PilotGains(kx=3.0, ky=2.5, kyaw=1.5, max_correction=0.5)),
     ]
 
 
@@ -252,6 +253,13 @@ def _same(a: object, b: object) -> None:
     elif isinstance(a, WheelGeometry):
         assert isinstance(b, WheelGeometry)
         assert (a.offsets, a.length_scale) == (b.offsets, b.length_scale)
+    elif isinstance(a, PilotLaw):
+        assert isinstance(b, PilotLaw)
+        pose, reference = Pose(0.1, -0.2, 0.3), Pose(0.5, 0.1, -0.2)
+        assert a.gains == b.gains
+        assert a.command(reference, Twist(1.0, 0.2, 0.1), pose) == b.command(
+            reference, Twist(1.0, 0.2, 0.1), pose
+        )
     else:
         assert a == b
 

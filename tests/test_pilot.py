@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 from wmr_limit.batch import LogRequest, replay_to_folder
 from wmr_limit.io.base import CommandSample
 from wmr_limit.kinematics import Twist, odometry
-from wmr_limit.pilot import Odometer, PilotMode, Pose, pilot_command
+from wmr_limit.pilot import Odometer, PilotLaw, PilotMode, Pose, pilot_command
 from wmr_limit.replay import ReplayOptions, integrate_path, replay
 from wmr_limit.robot import PilotGains, paper_robot
 from wmr_limit.samples import fig9_log
@@ -78,6 +78,17 @@ def test_the_pilots_command_is_finite_and_its_corrections_bounded(
     correction = math.hypot(command.vx - forward[0], command.vy - forward[1])
     assert correction <= k.max_correction * (1 + 1e-9) + 1e-12
     assert abs(command.omega - feed.omega) <= k.max_yaw_correction * (1 + 1e-9) + 1e-12
+
+
+@given(poses, twists, poses)
+def test_the_loops_pilot_law_takes_whole_number_gains_as_the_floats_they_are(
+    reference: Pose, feed: Twist, pose: Pose
+) -> None:
+    """PilotLaw (what the loop runs) reads the gains once, as floats: gains given as ints
+    (a hand-written robot file) give the bits of the same gains as floats."""
+    as_ints = PilotLaw(PilotGains(kx=4, ky=3, kyaw=2, max_correction=1, max_yaw_correction=2))
+    as_floats = PilotLaw(PilotGains(4.0, 3.0, 2.0, 1.0, 2.0))
+    assert as_ints.command(reference, feed, pose) == as_floats.command(reference, feed, pose)
 
 
 def test_the_feedback_is_proportional_in_the_robot_frame() -> None:

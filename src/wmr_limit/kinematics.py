@@ -18,13 +18,17 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
-from math import atan2, hypot
 from typing import Final, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from wmr_limit.robot import Robot
+
+# Final: compiled, a module-level Final is a C static, where a name imported from math is
+# looked up in the module's dict at every call (sqrt, sin and cos compile to C either way).
+atan2: Final = math.atan2
+hypot: Final = math.hypot
 
 __all__ = [
     "AT_ICR",

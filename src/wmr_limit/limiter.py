@@ -37,7 +37,7 @@ import math
 import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from math import acos, atan2, cos, hypot, isfinite, sin, sqrt
+from math import cos, sin, sqrt
 from typing import Final, Literal, NamedTuple, SupportsFloat
 
 from wmr_limit._fields import field_values
@@ -63,6 +63,13 @@ from wmr_limit.region import (
     region_fast,
 )
 from wmr_limit.robot import Robot
+
+# Final: compiled, a module-level Final is a C static, where a name imported from math is
+# looked up in the module's dict at every call (sqrt, sin and cos compile to C either way).
+acos: Final = math.acos
+atan2: Final = math.atan2
+hypot: Final = math.hypot
+isfinite: Final = math.isfinite
 
 __all__ = [
     "Case",
@@ -397,9 +404,14 @@ class Limiter:
         wheels: list[WheelTuple] = []
         normals: list[Vec3] = []
         along: list[float] = []
-        for (dx, dy), b in zip(self._offsets, bounds, strict=True):
-            lo = b[0] - slack
-            hi = b[1] + slack
+        offsets = self._offsets
+        # Indexed: compiled, zip(strict=True) is a call into the interpreter.
+        if len(bounds) != len(offsets):
+            raise ValueError(f"{len(bounds)} windows for {len(offsets)} wheels")
+        for i in range(len(offsets)):
+            dx, dy = offsets[i]
+            lo = bounds[i][0] - slack
+            hi = bounds[i][1] + slack
             if hi - lo >= _PI:
                 continue  # admits every ICR
             c_lo, s_lo, c_hi, s_hi = cos(lo), sin(lo), cos(hi), sin(hi)
@@ -610,7 +622,13 @@ class Limiter:
         steer_set = []
         gains = []
         on_wheel = False
-        for (dx, dy), (lo, hi, rate_lo, rate_hi, base) in zip(self._offsets, bounds, strict=True):
+        offsets = self._offsets
+        # Indexed: compiled, zip(strict=True) is a call into the interpreter.
+        if len(bounds) != len(offsets):
+            raise ValueError(f"{len(bounds)} windows for {len(offsets)} wheels")
+        for i in range(len(offsets)):
+            dx, dy = offsets[i]
+            lo, hi, rate_lo, rate_hi, base = bounds[i]
             vx = ux - uw * dy
             vy = uy + uw * dx
             gain = hypot(vx, vy)
@@ -745,7 +763,7 @@ class Limiter:
         return intervals
 
 
-_new_result: Callable[[tuple[object, ...]], StepResult] = functools.partial(
+_new_result: Final[Callable[[tuple[object, ...]], StepResult]] = functools.partial(
     tuple.__new__, StepResult
 )
 """``StepResult`` from a tuple of its fields, without the Python-level ``__new__``."""

@@ -37,13 +37,17 @@ import functools
 import math
 from collections.abc import Callable, Sequence
 from enum import Enum
-from math import hypot, remainder
 from typing import Final, NamedTuple
 
 from wmr_limit.kinematics import Twist, make_twist, odometry_matrix
 from wmr_limit.robot import PilotGains, Robot
 
-__all__ = ["Odometer", "PilotMode", "Pose", "make_pose", "pilot_command"]
+# Final: compiled, a module-level Final is a C static, where a name imported from math is
+# looked up in the module's dict at every call (sqrt, sin and cos compile to C either way).
+hypot: Final = math.hypot
+remainder: Final = math.remainder
+
+__all__ = ["Odometer", "PilotLaw", "PilotMode", "Pose", "make_pose", "pilot_command"]
 
 _TWO_PI: Final = 2.0 * math.pi
 
@@ -89,31 +93,54 @@ def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotG
         corrections bounded (module docstring); the reference twist itself when the error
         is zero.
     """
-    x_ref, y_ref, yaw_ref = reference
-    x, y, yaw = pose
-    heading_error = remainder(yaw_ref - yaw, _TWO_PI)
-    dx = x_ref - x
-    dy = y_ref - y
-    cos_yaw = math.cos(yaw)
-    sin_yaw = math.sin(yaw)
-    error_x = cos_yaw * dx + sin_yaw * dy
-    error_y = cos_yaw * dy - sin_yaw * dx
-    vx, vy, omega = feedforward
-    if heading_error != 0.0:
-        cos_e = math.cos(heading_error)
-        sin_e = math.sin(heading_error)
-        vx, vy = cos_e * vx - sin_e * vy, sin_e * vx + cos_e * vy
-    correction_x = gains.kx * error_x
-    correction_y = gains.ky * error_y
-    size = hypot(correction_x, correction_y)
-    if size > gains.max_correction:
-        shrink = gains.max_correction / size
-        correction_x *= shrink
-        correction_y *= shrink
-    turn = gains.kyaw * heading_error
-    bound = gains.max_yaw_correction
-    turn = -bound if turn < -bound else bound if turn > bound else turn
-    return make_twist((vx + correction_x, vy + correction_y, omega + turn))
+    return PilotLaw(gains).command(reference, feedforward, pose)
+
+
+class PilotLaw:
+    """:func:`pilot_command` with its gains read once, for the per-tick loop: the same
+    expressions, so the same bits.  (Compiled, the gains are C doubles here; read from the
+    uncompiled :class:`~wmr_limit.robot.PilotGains` at every call they were a tenth of a
+    piloted tick's pilot work.)"""
+
+    def __init__(self, gains: PilotGains) -> None:
+        self.gains = gains
+        self.kx = float(gains.kx)
+        self.ky = float(gains.ky)
+        self.kyaw = float(gains.kyaw)
+        self.max_correction = float(gains.max_correction)
+        self.max_yaw_correction = float(gains.max_yaw_correction)
+
+    def __reduce__(self) -> tuple[type[PilotLaw], tuple[PilotGains]]:
+        """Pickle and copy by the gains (a compiled instance has no ``__dict__``)."""
+        return (PilotLaw, (self.gains,))
+
+    def command(self, reference: Pose, feedforward: Twist, pose: Pose) -> Twist:
+        """See :func:`pilot_command`."""
+        x_ref, y_ref, yaw_ref = reference
+        x, y, yaw = pose
+        heading_error = remainder(yaw_ref - yaw, _TWO_PI)
+        dx = x_ref - x
+        dy = y_ref - y
+        cos_yaw = math.cos(yaw)
+        sin_yaw = math.sin(yaw)
+        error_x = cos_yaw * dx + sin_yaw * dy
+        error_y = cos_yaw * dy - sin_yaw * dx
+        vx, vy, omega = feedforward
+        if heading_error != 0.0:
+            cos_e = math.cos(heading_error)
+            sin_e = math.sin(heading_error)
+            vx, vy = cos_e * vx - sin_e * vy, sin_e * vx + cos_e * vy
+        correction_x = self.kx * error_x
+        correction_y = self.ky * error_y
+        size = hypot(correction_x, correction_y)
+        if size > self.max_correction:
+            shrink = self.max_correction / size
+            correction_x *= shrink
+            correction_y *= shrink
+        turn = self.kyaw * heading_error
+        bound = self.max_yaw_correction
+        turn = -bound if turn < -bound else bound if turn > bound else turn
+        return make_twist((vx + correction_x, vy + correction_y, omega + turn))
 
 
 def _check_wheels(count: int, steer: Sequence[float], wheel_speed: Sequence[float]) -> None:

@@ -35,10 +35,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from heapq import heappop, heappush
-from math import acos, atan2, hypot, sqrt
+from math import sqrt
 from typing import Final, Literal, NamedTuple
 
 from wmr_limit._fields import field_values
+
+# Final: compiled, a module-level Final is a C static, where a name imported from math is
+# looked up in the module's dict at every call (sqrt, sin and cos compile to C either way).
+acos: Final = math.acos
+atan2: Final = math.atan2
+hypot: Final = math.hypot
 
 __all__ = [
     "FEASIBILITY_TOLERANCE",

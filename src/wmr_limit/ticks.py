@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from wmr_limit.kinematics import Twist, WheelGeometry, make_twist
 from wmr_limit.limiter import StepResult, WheelState
-from wmr_limit.pilot import Odometer, Pose, pilot_command
+from wmr_limit.pilot import Odometer, PilotLaw, Pose
 from wmr_limit.robot import Robot
 from wmr_limit.servo import Servo, ServoConfig
 
@@ -131,8 +131,9 @@ def run_loop(
     else the limited servo's state) -> servo.  Unlimited: the command -> inverse kinematics
     (branch nearest the previous set values, Eq. 8) -> servo.  Both servos start at
     ``initial``.  With ``reference_path`` each pipeline's command is its pilot's
-    (:func:`~wmr_limit.pilot.pilot_command`) on its own odometry; without it the command is
-    the row itself.  ``limiter_us`` is the wall time of each ``step`` call (us).
+    (:func:`~wmr_limit.pilot.pilot_command`, as :class:`~wmr_limit.pilot.PilotLaw`) on its
+    own odometry; without it the command is the row itself.  ``limiter_us`` is the wall
+    time of each ``step`` call (us).
 
     Raises:
         ValueError: the blocks hold more or fewer than ``count`` ticks.
@@ -168,7 +169,7 @@ def run_loop(
     perf = time.perf_counter_ns
     report_every = 5000
     sim_state = servo_lim.state
-    gains = robot.pilot
+    pilot_law = PilotLaw(robot.pilot)
     odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
     geometry = WheelGeometry(robot)
     k = 0
@@ -180,8 +181,8 @@ def run_loop(
             if reference_path is not None:
                 reference = reference_path[i]
                 pose, pose_unl = odometer_lim.pose, odometer_unl.pose
-                command = pilot_command(reference, command, pose, gains)
-                command_unl = pilot_command(reference, command_unl, pose_unl, gains)
+                command = pilot_law.command(reference, command, pose)
+                command_unl = pilot_law.command(reference, command_unl, pose_unl)
                 put_pilot(command)
                 put_pilot_unl(command_unl)
                 put_pose(pose)
