@@ -651,10 +651,23 @@ def closest_from_borders(
     """
     # -- setup: circles nearest first, normals paired by wheel --------------------------
     tx, ty, tw = target
-    count = len(normals)
-    offsets = [abs(a) for a in along]
-    order = sorted(range(count), key=offsets.__getitem__)
-    pairs = [(k, normals[k], normals[k + 1]) for k in range(0, count, 2)]
+    # Lists, indexed below: compiled, indexing a Sequence is a generic call.
+    unit_normals: list[Vec3] = list(normals)
+    sines: list[float] = list(along)
+    count = len(unit_normals)
+    offsets = [abs(a) for a in sines]
+    # The circles by |along|, an insertion sort (stable, as sorted() is): compiled, sorted()
+    # with a key calls back into the interpreter for every circle.
+    order: list[int] = []
+    for k in range(count):
+        key = offsets[k]
+        j = k
+        order.append(k)
+        while j > 0 and offsets[order[j - 1]] > key:
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = k
+    pairs = [(k, unit_normals[k], unit_normals[k + 1]) for k in range(0, count, 2)]
     inf = math.inf
     best_cos = 0.0
     best_circle = -1  # the circle of the best point so far
@@ -668,8 +681,8 @@ def closest_from_borders(
         cos_i = sqrt(square)
         if cos_i <= best_cos:
             break
-        n0, n1, n2 = normals[index]
-        a = along[index]
+        n0, n1, n2 = unit_normals[index]
+        a = sines[index]
         m0 = n1 * tw - n2 * ty  # n_i x t
         m1 = n2 * tx - n0 * tw
         m2 = n0 * ty - n1 * tx
@@ -774,15 +787,15 @@ def closest_from_borders(
     # The point itself, as the candidate search forms it: the projection onto the circle or
     # the normalised cross product of the two normals.  Ill-conditioned crossings (nearly
     # parallel borders, or a quarter turn away) are checked by the admission test.
-    n0, n1, n2 = normals[best_circle]
+    n0, n1, n2 = unit_normals[best_circle]
     kind: Literal["edge", "vertex"]
     if best_other < 0:
-        a = along[best_circle]
+        a = sines[best_circle]
         u0, u1, u2 = tx - a * n0, ty - a * n1, tw - a * n2
         cosine = best_cos
         kind = "edge"
     else:
-        o0, o1, o2 = normals[best_other]
+        o0, o1, o2 = unit_normals[best_other]
         u0 = n1 * o2 - n2 * o1
         u1 = n2 * o0 - n0 * o2
         u2 = n0 * o1 - n1 * o0
