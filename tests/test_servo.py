@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import pytest
 
@@ -94,3 +95,26 @@ def test_advance_moves_as_step_does(config: ServoConfig) -> None:
         assert advanced.state == state == stepped.state
         assert advanced.saturated == stepped.saturated
         assert advanced.steer_accel == stepped.steer_accel
+
+
+@pytest.mark.parametrize(
+    "config",
+    [ServoConfig(), ServoConfig(kind="ideal"), ServoConfig(delay_ticks=1, time_constant=0.05)],
+    ids=["limited", "ideal", "delayed-lagged"],
+)
+@pytest.mark.parametrize("given_as", [tuple, list])
+def test_any_saturated_is_any_of_saturated(config: ServoConfig, given_as: type) -> None:
+    """The loop counts saturated ticks by ``any_saturated``: it is ``any(saturated)`` after
+    every step (set values as tuples or lists), after a pickle, and both kinds of tick
+    occur here."""
+    servo = Servo(ROBOT, config)
+    seen = set()
+    for k in range(60):
+        steer_set = given_as(math.sin(0.4 * k + i) * (3.0 if k % 7 else 0.01) for i in range(4))
+        speed_set = given_as(math.cos(0.2 * k - i) * 3.0 for i in range(4))
+        servo.advance(steer_set, speed_set)
+        assert servo.any_saturated is any(servo.saturated)
+        seen.add(servo.any_saturated)
+        again = pickle.loads(pickle.dumps(servo))
+        assert again.any_saturated is servo.any_saturated
+    assert seen == ({False} if config.kind == "ideal" else {False, True})

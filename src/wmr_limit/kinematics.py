@@ -198,7 +198,10 @@ class WheelGeometry:
         """See :func:`inverse_kinematics`."""
         offsets = self.offsets
         count = len(offsets)
-        refs: Sequence[float] = reference_angles if reference_angles is not None else (0.0,) * count
+        # A tuple (no copy of a tuple): compiled, indexing a Sequence is a generic call.
+        refs: tuple[float, ...] = (
+            tuple(reference_angles) if reference_angles is not None else (0.0,) * count
+        )
         angles = []
         speeds = []
         twist_vx, twist_vy, omega = twist

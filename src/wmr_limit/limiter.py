@@ -681,7 +681,10 @@ class Limiter:
         drives: list[float] = []
         on_wheel = False
         admitted = True
-        steers, rates, constants = state.steer, state.steer_rate, self._pass_constants
+        # Tuples (no copy of a tuple): compiled, indexing a Sequence is a generic call.
+        steers: tuple[float, ...] = tuple(state.steer)
+        rates: tuple[float, ...] = tuple(state.steer_rate)
+        constants = self._pass_constants
         # Indexed, not zip(strict=True): compiled, a zip is a call into the interpreter; _limit
         # has checked the lengths.
         for i in range(self._count):

@@ -187,11 +187,14 @@ class Odometer:
         ``wheel_speed`` (signed ground speeds, m/s)."""
         columns = self._columns
         _check_wheels(len(columns), steer, wheel_speed)
+        # As lists (the servos' own are): compiled, indexing a Sequence is a generic call.
+        angles: list[float] = steer if isinstance(steer, list) else list(steer)
+        speeds: list[float] = wheel_speed if isinstance(wheel_speed, list) else list(wheel_speed)
         vx = vy = omega = 0.0
         for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
             xx, xy, yx, yy, wx, wy = columns[i]
-            angle = steer[i]
-            speed = wheel_speed[i]
+            angle = angles[i]
+            speed = speeds[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
             vx += xx * along + xy * across
@@ -204,11 +207,14 @@ class Odometer:
         # The body of twist(), inlined: this runs twice per tick of a piloted replay.
         columns = self._columns
         _check_wheels(len(columns), steer, wheel_speed)
+        # As lists (the servos' own are): compiled, indexing a Sequence is a generic call.
+        angles: list[float] = steer if isinstance(steer, list) else list(steer)
+        speeds: list[float] = wheel_speed if isinstance(wheel_speed, list) else list(wheel_speed)
         vx = vy = omega = 0.0
         for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
             xx, xy, yx, yy, wx, wy = columns[i]
-            angle = steer[i]
-            speed = wheel_speed[i]
+            angle = angles[i]
+            speed = speeds[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
             vx += xx * along + xy * across

@@ -137,6 +137,8 @@ class Servo:
         drive = start.drive if start.drive is not None else (0.0,) * n
         self.speed = [float(d) * r for d, r in zip(drive, self._radii, strict=True)]
         self.saturated = [False] * n
+        #: Whether some steering servo saturated in the last step: ``any(saturated)``.
+        self.any_saturated = False
         self._pending: tuple[Sequence[float], Sequence[float]] | None = None
 
     def __reduce__(self) -> tuple[type[Servo], tuple[Robot, ServoConfig], _ServoMotion]:
@@ -156,6 +158,7 @@ class Servo:
         steer, rate, accel, speed, saturated, pending = motion
         self.steer, self.steer_rate, self.steer_accel = list(steer), list(rate), list(accel)
         self.speed, self.saturated, self._pending = list(speed), list(saturated), pending
+        self.any_saturated = any(self.saturated)
 
     @property
     def state(self) -> WheelState:
@@ -193,7 +196,11 @@ class Servo:
             self.steer_accel,
             self.saturated,
         )
-        for i, target in enumerate(steer_set):
+        any_saturated = False
+        # A tuple (no copy of a tuple): compiled, iterating a Sequence is generic.
+        targets: tuple[float, ...] = tuple(steer_set)
+        for i in range(len(targets)):
+            target = targets[i]
             angle = steer[i]
             rate = rates[i]
             if lag != 1.0:
@@ -221,11 +228,15 @@ class Servo:
                     )
                     new_rate = min(max(chase, low), high)
                     saturated[i] = True
+                    any_saturated = True
                 steer[i] = angle + new_rate * period
             accels[i] = (new_rate - rate) / period
             rates[i] = new_rate
+        self.any_saturated = any_saturated
         speeds = self.speed
-        for i, target in enumerate(wheel_speed_set):
+        speed_targets: tuple[float, ...] = tuple(wheel_speed_set)
+        for i in range(len(speed_targets)):
+            target = speed_targets[i]
             if not ideal:
                 speed_step = self._speed_step[i]
                 if speed_step is not None:

@@ -196,12 +196,12 @@ def run_loop(
                 sim_state = servo_lim.step(result.steer_set, result.wheel_speed_set)
             else:
                 servo_lim.advance(result.steer_set, result.wheel_speed_set)
-            saturated_lim += any(servo_lim.saturated)
+            saturated_lim += servo_lim.any_saturated
             # Unlimited pipeline.
             steer_des, speed_des = geometry.inverse_kinematics(command_unl, reference_des)
             reference_des = steer_des
             servo_unl.advance(steer_des, speed_des)
-            saturated_unl += any(servo_unl.saturated)
+            saturated_unl += servo_unl.any_saturated
             if reference_path is not None:
                 odometer_lim.advance(servo_lim.steer, servo_lim.speed)
                 odometer_unl.advance(servo_unl.steer, servo_unl.speed)
