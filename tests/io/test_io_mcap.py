@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from iohelpers import (
     JOINTS,
     ROBOT,
@@ -29,11 +31,11 @@ from rosbags.typesys import Stores, get_typestore
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io import writers
-from wmr_limit.io._mcap_reader import NAME_CHECK_MESSAGES
+from wmr_limit.io._mcap_reader import NAME_CHECK_MESSAGES, _state_problem
 from wmr_limit.io.base import CommandSample, WheelSample
 from wmr_limit.io.detect import open_log
 from wmr_limit.io.mcap_json import McapJsonReader
-from wmr_limit.io.mcap_ros2 import McapRos2Reader
+from wmr_limit.io.mcap_ros2 import McapRos2Reader, _JointLayout
 
 NAN = math.nan
 MS = 1_000_000
@@ -555,3 +557,45 @@ def test_copied_bag_keeps_working(tmp_path: Path) -> None:
     shutil.copytree(folder, copy)
     with McapRos2Reader(copy, ROBOT) as reader:
         assert_samples_equal(reader.samples(), expected)  # type: ignore[arg-type]
+
+
+_wheel_values = st.lists(
+    st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.sampled_from([1e3, -1e3, 1e3 + 1e-9, 1e20, -1e20, 1.0000000000000002e20, math.nan]),
+    ),
+    max_size=6,
+)
+
+
+@given(_wheel_values, _wheel_values)
+def test_a_wheel_value_is_refused_as_the_bounds_say(steer: list[float], drive: list[float]) -> None:
+    """The bounds check of every state message, against its definition (io/base.py):
+    |steer| <= 1e3 rad and |drive| <= 1e20 rad/s, NaN passing as "no value", an infinite
+    value named as such."""
+    if any(math.isinf(v) for v in [*steer, *drive]):
+        expected: str | None = "infinite wheel value"
+    elif any(abs(v) > 1e3 for v in steer) or any(abs(v) > 1e20 for v in drive):
+        expected = "wheel value beyond +-1000 rad (steer) or +-1e+20 rad/s (drive)"
+    else:
+        expected = None
+    assert _state_problem(tuple(steer), tuple(drive)) == expected
+
+
+@given(st.data())
+def test_a_joint_layout_takes_the_values_its_indices_say(data: st.DataObject) -> None:
+    """_JointLayout's itemgetters (every joint present, two or more) give the values the
+    indices give; with a joint absent (-1) or a single one there is no getter."""
+    width = data.draw(st.integers(1, 8))
+    values = tuple(float(v) for v in range(100, 100 + width))
+    index = st.integers(-1, width - 1)
+    steer_at = data.draw(st.lists(index, min_size=1, max_size=6))
+    drive_at = data.draw(st.lists(index, min_size=1, max_size=6))
+    layout = _JointLayout.of(steer_at, drive_at)
+    for at, take in ((steer_at, layout.take_steer), (drive_at, layout.take_drive)):
+        if len(at) >= 2 and min(at) >= 0:
+            assert take is not None
+            assert take(values) == tuple(values[i] for i in at)
+            assert take(list(values)) == tuple(values[i] for i in at)
+        else:
+            assert take is None

@@ -548,10 +548,16 @@ def _command_problem(vx: float, vy: float, omega: float) -> str | None:
     return None
 
 
+# ``bound < |v|`` as C calls (a generator expression per message was a sixth of reading a
+# long log); NaN compares False, so it passes, as "no value" should.
+_STEER_EXCEEDED = float(MAX_ABS_STEER).__lt__
+_SPEED_EXCEEDED = float(MAX_ABS_SPEED).__lt__
+
+
 def _state_problem(steer: Sequence[float], drive: Sequence[float]) -> str | None:
     """Why decoded wheel values cannot be used (NaN is "no value" and passes), or None."""
     if not (
-        any(abs(v) > MAX_ABS_STEER for v in steer) or any(abs(v) > MAX_ABS_SPEED for v in drive)
+        any(map(_STEER_EXCEEDED, map(abs, steer))) or any(map(_SPEED_EXCEEDED, map(abs, drive)))
     ):
         return None  # the usual case, in one pass: an infinite value is over the bound too
     if any(math.isinf(v) for v in steer) or any(math.isinf(v) for v in drive):

@@ -46,12 +46,13 @@ import contextlib
 import io
 import json
 import math
+import operator
 import re
 import struct
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 from mcap.records import Channel, Schema
 from mcap_ros2.decoder import DecoderFactory
@@ -81,6 +82,26 @@ __all__ = [
 ]
 
 _NAME_CACHE = 64
+
+
+class _JointLayout(NamedTuple):
+    """Where a JointState's names put the robot's joints: the index of each steering and
+    drive joint (-1: absent), and, when every one is present (and there are two or more),
+    an ``itemgetter`` that takes their values from the arrays in one C call (a generator
+    expression per message was a tenth of reading a long log)."""
+
+    steer_at: list[int]
+    drive_at: list[int]
+    take_steer: Callable[[Sequence[float]], tuple[float, ...]] | None
+    take_drive: Callable[[Sequence[float]], tuple[float, ...]] | None
+
+    @classmethod
+    def of(cls, steer_at: list[int], drive_at: list[int]) -> _JointLayout:
+        def getter(at: list[int]) -> Callable[[Sequence[float]], tuple[float, ...]] | None:
+            return operator.itemgetter(*at) if len(at) >= 2 and min(at) >= 0 else None
+
+        return cls(steer_at, drive_at, getter(steer_at), getter(drive_at))
+
 
 #: payload -> (joint names, positions, velocities), each array possibly empty
 JointArrays = Callable[[bytes], tuple[tuple[str, ...], Sequence[float], Sequence[float]]]
@@ -296,7 +317,7 @@ class McapRos2Reader(McapReaderBase):
         arrays = generic if fast is None else _checked(fast.joint_state(), generic, fast.applies)
         steer_joints = self._steer_joints
         drive_joints = self._drive_joints
-        cache: dict[tuple[str, ...], tuple[list[int], list[int]]] = {}
+        cache: dict[tuple[str, ...], _JointLayout] = {}
         nan = math.nan
 
         def state(data: bytes) -> tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]:
@@ -307,21 +328,26 @@ class McapRos2Reader(McapReaderBase):
                     f"JointState arrays differ in length (name {count}, position"
                     f" {len(position)}, velocity {len(velocity)})"
                 )
-            indices = cache.get(names)
-            if indices is None:
+            layout = cache.get(names)
+            if layout is None:
                 first: dict[str, int] = {}
                 for i, name in enumerate(names):
                     first.setdefault(name, i)
-                indices = (
+                layout = _JointLayout.of(
                     [first.get(j, -1) for j in steer_joints],
                     [first.get(j, -1) for j in drive_joints],
                 )
                 if len(cache) >= _NAME_CACHE:
                     cache.clear()
-                cache[names] = indices
-            steer_at, drive_at = indices
-            steer = tuple(position[i] if i >= 0 and position else nan for i in steer_at)
-            if velocity or not position or max(drive_at) < 0:
+                cache[names] = layout
+            steer_at, drive_at, take_steer, take_drive = layout
+            if take_steer is not None and position:
+                steer = take_steer(position)
+            else:
+                steer = tuple(position[i] if i >= 0 and position else nan for i in steer_at)
+            if take_drive is not None and velocity:
+                drive = take_drive(velocity)
+            elif velocity or not position or max(drive_at) < 0:
                 drive = tuple(velocity[i] if i >= 0 and velocity else nan for i in drive_at)
             else:  # drive joints without velocities: their positions, differenced later
                 drive = DrivePositions(position[i] if i >= 0 else nan for i in drive_at)
