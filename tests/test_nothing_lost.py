@@ -816,8 +816,12 @@ def test_broken_pipe_ends_quietly_and_leaves_no_partial_run(tmp_path: Path) -> N
     """Row 9: `replay DIR | head -1`: no message, the SIGPIPE status, every run folder left
     complete or absent."""
     logs = tmp_path / "logs"
-    for name in ("fig9.csv", "fig9.mcap", "fig9_ros2.mcap"):
-        log_copy(logs, name, name)
+    # Twelve logs: the replays after the first line take seconds, so the reader's close comes
+    # first however late it is scheduled (with three, a loaded machine, two suites at once,
+    # once let the whole output into the pipe before the close: exit 0, no SIGPIPE).
+    for copy in range(4):
+        for name in ("fig9.csv", "fig9.mcap", "fig9_ros2.mcap"):
+            log_copy(logs, f"{copy}_{name}", name)
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     args = [sys.executable, "-m", "wmr_limit_cli.app", "replay", str(logs), "--out", str(out)]
