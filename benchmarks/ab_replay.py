@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -79,38 +80,42 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=4, help="rounds of each (default 4)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="wmr-bench-ab-"))
-    log = work / "log_ros2.mcap"
-    print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python"
-        f" {platform.python_version()}; load average {os.getloadavg()[0]:.1f}"
-    )
-    generate(log, args.minutes)
-    sources = {"old": args.old_src.resolve(), "new": args.new_src.resolve()}
-    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for round_ in range(args.rounds):
+    try:
+        log = work / "log_ros2.mcap"
+        print(
+            f"machine: {platform.machine()}, {os.cpu_count()} cores, Python"
+            f" {platform.python_version()}; load average {os.getloadavg()[0]:.1f}"
+        )
+        generate(log, args.minutes)
+        sources = {"old": args.old_src.resolve(), "new": args.new_src.resolve()}
+        runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
+        for round_ in range(args.rounds):
+            for kind in ("end to end", "stats"):
+                for name, src in sources.items():
+                    out = work / f"{name}.wmr" if kind == "end to end" else None
+                    result = run_once(src, log, out)
+                    runs.setdefault((kind, name), []).append(result)
+                    print(
+                        f"round {round_ + 1} {kind:10s} {name}: {result['seconds']:.2f} s"
+                        f" ({result['library']}, {result['kernel']})",
+                        flush=True,
+                    )
         for kind in ("end to end", "stats"):
-            for name, src in sources.items():
-                out = work / f"{name}.wmr" if kind == "end to end" else None
-                result = run_once(src, log, out)
-                runs.setdefault((kind, name), []).append(result)
+            medians = {}
+            for name in sources:
+                seconds = [r["seconds"] for r in runs[(kind, name)]]
+                medians[name] = statistics.median(seconds)
+                ticks = runs[(kind, name)][0]["ticks"]
+                rss = statistics.median(r["rss_mb"] for r in runs[(kind, name)])
                 print(
-                    f"round {round_ + 1} {kind:10s} {name}: {result['seconds']:.2f} s"
-                    f" ({result['library']}, {result['kernel']})",
-                    flush=True,
+                    f"{kind}, {name}: {medians[name]:.2f} s median"
+                    f" ({' / '.join(f'{s:.2f}' for s in seconds)}) = {ticks / medians[name]:,.0f}"
+                    f" ticks/s; peak RSS {rss:.0f} MB"
                 )
-    for kind in ("end to end", "stats"):
-        medians = {}
-        for name in sources:
-            seconds = [r["seconds"] for r in runs[(kind, name)]]
-            medians[name] = statistics.median(seconds)
-            ticks = runs[(kind, name)][0]["ticks"]
-            rss = statistics.median(r["rss_mb"] for r in runs[(kind, name)])
-            print(
-                f"{kind}, {name}: {medians[name]:.2f} s median"
-                f" ({' / '.join(f'{s:.2f}' for s in seconds)}) = {ticks / medians[name]:,.0f}"
-                f" ticks/s; peak RSS {rss:.0f} MB"
-            )
-        print(f"{kind}: old / new {medians['old'] / medians['new']:.2f}x")
+            print(f"{kind}: old / new {medians['old'] / medians['new']:.2f}x")
+
+    finally:
+        shutil.rmtree(work, ignore_errors=True)  # the log and runs: GBs over a day of runs
 
 
 if __name__ == "__main__":

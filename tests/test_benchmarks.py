@@ -14,6 +14,7 @@ here directly instead.
 from __future__ import annotations
 
 import importlib.util
+import os
 import pickle
 import subprocess
 import sys
@@ -46,14 +47,23 @@ RUNS = [
 
 
 def run_script(script: str, args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
+    """Run ``script`` in ``cwd`` with a temporary folder of its own, which it must leave
+    empty (ab_replay.py once left its log and runs behind: 3.2 GB over a day)."""
+    scratch = cwd / "tmp"
+    scratch.mkdir(exist_ok=True)
+    done = subprocess.run(
         [sys.executable, str(BENCHMARKS / script), *args],
         cwd=cwd,
         capture_output=True,
         text=True,
         timeout=600,
         check=False,
+        env={**os.environ, "TMPDIR": str(scratch)},
     )
+    # (Dask keeps its workers' scratch folder in the temporary folder: its own, not ours.)
+    left = sorted(p.name for p in scratch.iterdir() if p.name != "dask-scratch-space")
+    assert left == [], f"{script} left files behind"
+    return done
 
 
 def assert_ran(done: subprocess.CompletedProcess[str], marker: str) -> None:
