@@ -303,7 +303,7 @@ def send_self(signum: int) -> None:
 
 
 def test_signals_are_held_back_while_publishing(sigterm_received: list[int]) -> None:
-    with run_module._signals_deferred():
+    with run_module.signals_deferred():
         send_self(signal.SIGTERM)
         assert sigterm_received == []
     assert sigterm_received == [signal.SIGTERM]
@@ -312,7 +312,7 @@ def test_signals_are_held_back_while_publishing(sigterm_received: list[int]) -> 
 def test_every_held_signal_is_delivered_even_when_a_handler_raises(
     sigterm_received: list[int],
 ) -> None:
-    with pytest.raises(KeyboardInterrupt), run_module._signals_deferred():
+    with pytest.raises(KeyboardInterrupt), run_module.signals_deferred():
         os.kill(os.getpid(), signal.SIGINT)  # Python's default: KeyboardInterrupt
         send_self(signal.SIGTERM)
     assert sigterm_received == [signal.SIGTERM]
@@ -324,7 +324,7 @@ def test_every_held_signal_is_delivered_even_when_a_handler_raises(
 
 def test_an_ignored_signal_stays_ignored(sigterm_received: list[int]) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the fixture restores its own after
-    with run_module._signals_deferred():
+    with run_module.signals_deferred():
         send_self(signal.SIGTERM)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
 
@@ -650,6 +650,68 @@ def test_failed_replay_leaves_no_folder_it_created(
     result = cli("replay", good, bad, "--out", tmp_path / "both", "-q", "--jobs", "1")
     assert result.exit_code == 2
     assert file_names(tmp_path / "both") == {"good.wmr"}
+
+
+def interrupt_right_after(
+    monkeypatch: pytest.MonkeyPatch, module: object, name: str, signum: int
+) -> list[int]:
+    """Patch ``module.name`` to send the process ``signum`` just as it returns (the first
+    call only): a Ctrl-C or SIGTERM landing at that instruction; the calls made."""
+    real = getattr(module, name)
+    calls: list[int] = []
+
+    def then_signalled(*args: object, **kwargs: object) -> object:
+        made = real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 1:
+            signal.raise_signal(signum)  # handled before the caller sees `made`
+        return made
+
+    monkeypatch.setattr(module, name, then_signalled)
+    return calls
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_just_after_the_run_folder_is_made_removes_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, signum: int
+) -> None:
+    """The output folder and its parents, made by the claim, are gone again when the signal
+    lands right after they are made and before the lock (the window a worker ended by a
+    broken pipe's SIGTERM once hit: an empty run folder left behind)."""
+    import wmr_limit.batch as batch
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.replay import ReplayOptions
+
+    log = log_copy(tmp_path / "logs")
+    calls = interrupt_right_after(monkeypatch, batch, "_make_folders", signum)
+    out = tmp_path / "a" / "b" / "fig9.wmr"
+    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+        replay_to_folder(LogRequest(log, paper_robot(), ReplayOptions()), out)
+    assert calls == [1]
+    assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_just_after_the_staging_folder_is_made_removes_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, signum: int, a_run: Path
+) -> None:
+    """A staging folder made and not yet known to the clean-up is removed too, and an earlier
+    run stays as it was."""
+    import wmr_limit.batch as batch
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.replay import ReplayOptions
+
+    log = log_copy(tmp_path / "logs")
+    out = tmp_path / "fig9.wmr"
+    shutil.copytree(a_run, out)
+    before = folder_sums(out)
+    calls = interrupt_right_after(monkeypatch, run_module, "make_staging_folder", signum)
+    request = LogRequest(log, paper_robot(), ReplayOptions())
+    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+        replay_to_folder(request, out, force=True)
+    assert calls == [1]
+    assert folder_sums(out) == before
+    assert file_names(out) == set(OUTPUT_FILES)
 
 
 # -- row 5: two processes on one --out --------------------------------------------------------

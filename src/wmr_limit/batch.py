@@ -55,7 +55,7 @@ from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from functools import partial
 from multiprocessing.process import BaseProcess
 from pathlib import Path
@@ -79,6 +79,7 @@ from wmr_limit.run import (
     is_tool_run,
     load_run,
     remove_staging_folder,
+    signals_deferred,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats
@@ -432,15 +433,26 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
         OutputError: ``out`` may not receive a run, cannot be created, or is claimed.
     """
     prepare_out_dir(out, inputs, force=force)
-    created = _make_folders(out)
-    with _locked(out):
+    created: list[Path] = []
+    locked = False
+    with ExitStack() as lock:
         try:
+            # An interrupt (Ctrl-C; SIGTERM, which ends a worker whose batch was left early)
+            # that landed between a folder's making and the lock would leave it behind, empty:
+            # held back until the folders are known and locked, then handled below.
+            with signals_deferred():
+                created = _make_folders(out)
+                lock.enter_context(_locked(out))
+                locked = True
             prepare_out_dir(out, inputs, force=force)  # as it is now that it is ours
             if force:
                 _clear_stale_staging(out, inputs)
             yield
         except BaseException:
-            _remove_folders(created)
+            # Under the lock, so that no other run has claimed the folder meanwhile; a lock
+            # not taken (another run holds the folder, it was replaced) leaves it to them.
+            if locked:
+                _remove_folders(created)
             raise
 
 

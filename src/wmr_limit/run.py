@@ -85,6 +85,7 @@ __all__ = [
     "load_run",
     "region_at",
     "remove_staging_folder",
+    "signals_deferred",
     "trace_frame",
     "write_run",
 ]
@@ -331,9 +332,12 @@ def write_run(
             raise LogReadError(f"cannot read the log to hash it: {err.strerror}", path=log) from err
     stage: Path | None = None
     try:
-        stage = make_staging_folder(out)
+        # A signal between the folder's making and `stage` being set would leave it behind
+        # (without its marker, even, which --force then never clears): held back until both.
+        with signals_deferred():
+            stage = make_staging_folder(out)
         _write_files(stage, log, reader, result, stats, extra, input_sha256)
-        with _signals_deferred():
+        with signals_deferred():
             _publish(stage, out)
     except OutputError as err:
         if isinstance(err.__cause__, OSError):
@@ -417,12 +421,14 @@ def _take_back(
 
 
 @contextmanager
-def _signals_deferred() -> Iterator[None]:
+def signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back until the block ends, then handle each as it would have
     been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
 
     Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
-    before the first rename or after the last, never between them.  A signal mask would not
+    before the first rename or after the last, never between them; and around the making of
+    a folder the tool must remove again on an interrupt, so that the signal lands before
+    the folder exists or after its name is kept for the clean-up.  A signal mask would not
     do: a signal sent to the process goes to any thread that does not mask it, such as a
     BLAS worker thread.  A signal whose handler was set outside Python is left alone.
     """
