@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+import wmr_limit.io.atomic as atomic
 import wmr_limit.run as run_module
 from wmr_limit.errors import WmrLimitError
 from wmr_limit.io.base import CommandSample, WheelSample
@@ -303,7 +304,7 @@ def send_self(signum: int) -> None:
 
 
 def test_signals_are_held_back_while_publishing(sigterm_received: list[int]) -> None:
-    with run_module.signals_deferred():
+    with atomic.signals_deferred():
         send_self(signal.SIGTERM)
         assert sigterm_received == []
     assert sigterm_received == [signal.SIGTERM]
@@ -312,7 +313,7 @@ def test_signals_are_held_back_while_publishing(sigterm_received: list[int]) -> 
 def test_every_held_signal_is_delivered_even_when_a_handler_raises(
     sigterm_received: list[int],
 ) -> None:
-    with pytest.raises(KeyboardInterrupt), run_module.signals_deferred():
+    with pytest.raises(KeyboardInterrupt), atomic.signals_deferred():
         os.kill(os.getpid(), signal.SIGINT)  # Python's default: KeyboardInterrupt
         send_self(signal.SIGTERM)
     assert sigterm_received == [signal.SIGTERM]
@@ -324,7 +325,7 @@ def test_every_held_signal_is_delivered_even_when_a_handler_raises(
 
 def test_an_ignored_signal_stays_ignored(sigterm_received: list[int]) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the fixture restores its own after
-    with run_module.signals_deferred():
+    with atomic.signals_deferred():
         send_self(signal.SIGTERM)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
 
@@ -712,6 +713,26 @@ def test_an_interrupt_just_after_the_staging_folder_is_made_removes_it(
     assert calls == [1]
     assert folder_sums(out) == before
     assert file_names(out) == set(OUTPUT_FILES)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_just_after_an_atomic_writes_temporary_is_made_removes_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, signum: int
+) -> None:
+    """`--junit`, images, `stats.json`: the temporary beside the target is gone again, the
+    target as it was."""
+    import tempfile
+
+    import wmr_limit.batch as batch
+
+    target = tmp_path / "report.xml"
+    target.write_text("old")
+    calls = interrupt_right_after(monkeypatch, tempfile, "mkstemp", signum)
+    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+        atomic.atomic_write_text(target, "new")
+    assert calls == [1]
+    assert file_names(tmp_path) == {"report.xml"}
+    assert target.read_text() == "old"
 
 
 # -- row 5: two processes on one --out --------------------------------------------------------

@@ -64,7 +64,13 @@ from typing import NoReturn, TypeVar
 
 import wmr_limit.urls as urls  # (not "from wmr_limit import": that is the package)
 from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
-from wmr_limit.io.atomic import file_kind, is_inside, os_error_message, real_path
+from wmr_limit.io.atomic import (
+    file_kind,
+    is_inside,
+    os_error_message,
+    real_path,
+    signals_deferred,
+)
 from wmr_limit.io.base import LogReader
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
@@ -79,7 +85,6 @@ from wmr_limit.run import (
     is_tool_run,
     load_run,
     remove_staging_folder,
-    signals_deferred,
     write_run,
 )
 from wmr_limit.stats import LogStats, compute_stats

@@ -34,14 +34,10 @@ import dataclasses
 import hashlib
 import json
 import os
-import signal
 import stat
 import tempfile
-import threading
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
@@ -56,6 +52,7 @@ from wmr_limit.io.atomic import (
     file_kind,
     json_value,
     os_error_message,
+    signals_deferred,
 )
 from wmr_limit.io.base import LogReader
 from wmr_limit.kernel import kernel_status
@@ -85,7 +82,6 @@ __all__ = [
     "load_run",
     "region_at",
     "remove_staging_folder",
-    "signals_deferred",
     "trace_frame",
     "write_run",
 ]
@@ -418,60 +414,6 @@ def _take_back(
         ) from err
     if aside is not None:
         remove_staging_folder(aside)
-
-
-@contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back until the block ends, then handle each as it would have
-    been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
-
-    Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
-    before the first rename or after the last, never between them; and around the making of
-    a folder the tool must remove again on an interrupt, so that the signal lands before
-    the folder exists or after its name is kept for the clean-up.  A signal mask would not
-    do: a signal sent to the process goes to any thread that does not mask it, such as a
-    BLAS worker thread.  A signal whose handler was set outside Python is left alone.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-
-    def hold(signum: int, frame: FrameType | None) -> None:
-        caught.append(signum)
-
-    held: list[tuple[int, Any]] = []
-    try:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous = signal.getsignal(signum)
-            if previous is not None:
-                held.append((signum, previous))
-                signal.signal(signum, hold)
-        yield
-    finally:
-        try:
-            _restore_handlers(held)
-        finally:
-            _deliver(list(dict.fromkeys(caught)))
-
-
-def _restore_handlers(handlers: Sequence[tuple[int, Any]]) -> None:
-    """Put every handler back, even if a signal interrupts one of the calls."""
-    if handlers:
-        try:
-            signal.signal(*handlers[0])
-        finally:
-            _restore_handlers(handlers[1:])
-
-
-def _deliver(signals: Sequence[int]) -> None:
-    """Raise each held signal in turn.  An exception a handler raises propagates once every
-    signal has been delivered (if several handlers raise, the last one's, chained)."""
-    if signals:
-        try:
-            signal.raise_signal(signals[0])
-        finally:
-            _deliver(signals[1:])
 
 
 def _write_files(

@@ -18,10 +18,13 @@ import contextlib
 import errno
 import math
 import os
+import signal
 import stat
 import tempfile
-from collections.abc import Iterable, Iterator
+import threading
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -37,6 +40,7 @@ __all__ = [
     "os_error_message",
     "output_file",
     "real_path",
+    "signals_deferred",
 ]
 
 #: What to do about an OSError, by errno; the default names the error only.
@@ -195,18 +199,27 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
     target = output_file(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     except OSError as err:
         raise OutputError(os_error_message(err, target, what="cannot create output file")) from err
-    os.close(fd)
-    temporary = Path(name)
+    temporary: Path | None = None
     try:
+        # A signal between the temporary's making and `temporary` being set would leave it
+        # behind: held back until the clean-up below knows it.
+        with signals_deferred():
+            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            temporary = Path(name)
+            os.close(fd)
         yield temporary
         with temporary.open("rb") as handle:
             os.fsync(handle.fileno())
         temporary.chmod(0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         temporary.replace(target)
     except BaseException as err:
+        if temporary is None:
+            if isinstance(err, OSError):
+                what = "cannot create output file"
+                raise OutputError(os_error_message(err, target, what=what)) from err
+            raise
         with contextlib.suppress(OSError):
             temporary.unlink()
         if isinstance(err, OSError):
@@ -240,3 +253,57 @@ def json_value(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block ends, then handle each as it would have
+    been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
+
+    Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
+    before the first rename or after the last, never between them; and around the making of
+    a folder the tool must remove again on an interrupt, so that the signal lands before
+    the folder exists or after its name is kept for the clean-up.  A signal mask would not
+    do: a signal sent to the process goes to any thread that does not mask it, such as a
+    BLAS worker thread.  A signal whose handler was set outside Python is left alone.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    held: list[tuple[int, Any]] = []
+    try:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous = signal.getsignal(signum)
+            if previous is not None:
+                held.append((signum, previous))
+                signal.signal(signum, hold)
+        yield
+    finally:
+        try:
+            _restore_handlers(held)
+        finally:
+            _deliver(list(dict.fromkeys(caught)))
+
+
+def _restore_handlers(handlers: Sequence[tuple[int, Any]]) -> None:
+    """Put every handler back, even if a signal interrupts one of the calls."""
+    if handlers:
+        try:
+            signal.signal(*handlers[0])
+        finally:
+            _restore_handlers(handlers[1:])
+
+
+def _deliver(signals: Sequence[int]) -> None:
+    """Raise each held signal in turn.  An exception a handler raises propagates once every
+    signal has been delivered (if several handlers raise, the last one's, chained)."""
+    if signals:
+        try:
+            signal.raise_signal(signals[0])
+        finally:
+            _deliver(signals[1:])
