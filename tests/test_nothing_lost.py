@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import shutil
@@ -684,9 +685,9 @@ def test_an_interrupt_just_after_the_run_folder_is_made_removes_it(
     from wmr_limit.replay import ReplayOptions
 
     log = log_copy(tmp_path / "logs")
-    calls = interrupt_right_after(monkeypatch, batch, "_make_folders", signum)
+    calls = interrupt_right_after(monkeypatch, batch, "make_folders", signum)
     out = tmp_path / "a" / "b" / "fig9.wmr"
-    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+    with batch.sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
         replay_to_folder(LogRequest(log, paper_robot(), ReplayOptions()), out)
     assert calls == [1]
     assert not (tmp_path / "a").exists()
@@ -708,7 +709,7 @@ def test_an_interrupt_just_after_the_staging_folder_is_made_removes_it(
     before = folder_sums(out)
     calls = interrupt_right_after(monkeypatch, run_module, "make_staging_folder", signum)
     request = LogRequest(log, paper_robot(), ReplayOptions())
-    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+    with batch.sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
         replay_to_folder(request, out, force=True)
     assert calls == [1]
     assert folder_sums(out) == before
@@ -728,11 +729,59 @@ def test_an_interrupt_just_after_an_atomic_writes_temporary_is_made_removes_it(
     target = tmp_path / "report.xml"
     target.write_text("old")
     calls = interrupt_right_after(monkeypatch, tempfile, "mkstemp", signum)
-    with batch._sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
+    with batch.sigterm_as_interrupt(), pytest.raises(KeyboardInterrupt):
         atomic.atomic_write_text(target, "new")
     assert calls == [1]
     assert file_names(tmp_path) == {"report.xml"}
     assert target.read_text() == "old"
+
+
+def test_an_atomic_write_that_fails_removes_the_folders_it_made(tmp_path: Path) -> None:
+    """`plot -o figs/new/x.png` that fails (or is interrupted) leaves no `figs/`."""
+    target = tmp_path / "figs" / "new" / "x.png"
+    with pytest.raises(KeyboardInterrupt), atomic.atomic_path(target) as temporary:
+        temporary.write_bytes(b"half")
+        raise KeyboardInterrupt
+    assert not (tmp_path / "figs").exists()
+    (tmp_path / "figs").mkdir()
+    with pytest.raises(WmrLimitError, match="cannot write"), atomic.atomic_path(target):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert file_names(tmp_path / "figs") == set()  # not made by the write: stays
+    atomic.atomic_write_text(target, "done")
+    assert target.read_text() == "done"
+
+
+_SIGTERM_WHILE_WRITING = """
+import os, signal, sys
+real = os.fsync
+def fsync(fd):  # SIGTERM as the first output file is about to be complete
+    os.fsync = real
+    os.kill(os.getpid(), signal.SIGTERM)
+    real(fd)
+os.fsync = fsync
+sys.argv = ["wmr-limit", *sys.argv[1:]]
+from wmr_limit_cli.app import main
+main()
+"""
+
+
+def test_sigterm_in_any_command_unwinds_as_ctrl_c(tmp_path: Path) -> None:
+    """`sample` (as `plot`, `stats --junit`, `compare -o`) killed by SIGTERM while it writes:
+    exit 130 with one line, no temporary file beside the outputs (SIGTERM used to end the
+    process at once, leaving `.fig9.mcap.*.tmp`)."""
+    out = tmp_path / "samples"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    done = subprocess.run(
+        [sys.executable, "-c", _SIGTERM_WHILE_WRITING, "sample", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    assert done.stderr.strip() == "wmr-limit: interrupted", done.stderr
+    assert not out.exists() or file_names(out) == set(), file_names(out)
 
 
 # -- row 5: two processes on one --out --------------------------------------------------------

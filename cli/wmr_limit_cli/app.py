@@ -136,6 +136,11 @@ class _Cli(TyperGroup):
             return super().invoke(ctx)
         except _FRAMEWORK_ERRORS:
             raise
+        except KeyboardInterrupt:
+            # A command without a note of its own (:func:`interruptible`): the same line and
+            # exit status (not the framework's "Aborted!" and 1).
+            typer.echo("wmr-limit: interrupted", err=True)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
         except StreamError as caught:
             _silence_stdout()
             if caught.err.errno == errno.EPIPE:
@@ -811,7 +816,9 @@ def sample(out: opt.SampleOut = Path("sample_logs")) -> None:
 def main() -> None:
     """Console-script entry point."""
     try:
-        with batch.interrupts_not_swallowed():
+        # SIGTERM (a CI job's timeout, systemd, kill) unwinds as Ctrl-C does, in every
+        # command: atomic writes remove their temporary files, runs their staged ones.
+        with batch.interrupts_not_swallowed(), batch.sigterm_as_interrupt():
             app()
     except SystemExit as done:
         if done.code not in (EXIT_INTERRUPTED, EXIT_BROKEN_PIPE):

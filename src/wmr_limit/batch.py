@@ -67,8 +67,10 @@ from wmr_limit.errors import LogReadError, OutputError, WmrLimitError
 from wmr_limit.io.atomic import (
     file_kind,
     is_inside,
+    make_folders,
     os_error_message,
     real_path,
+    remove_folders,
     signals_deferred,
 )
 from wmr_limit.io.base import LogReader
@@ -113,6 +115,7 @@ __all__ = [
     "replay_request",
     "replay_to_folder",
     "run_parallel",
+    "sigterm_as_interrupt",
     "stats_all",
 ]
 
@@ -440,14 +443,15 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
     prepare_out_dir(out, inputs, force=force)
     created: list[Path] = []
     locked = False
+    by_file = False
     with ExitStack() as lock:
         try:
             # An interrupt (Ctrl-C; SIGTERM, which ends a worker whose batch was left early)
             # that landed between a folder's making and the lock would leave it behind, empty:
             # held back until the folders are known and locked, then handled below.
             with signals_deferred():
-                created = _make_folders(out)
-                lock.enter_context(_locked(out))
+                created = make_folders(out)
+                by_file = lock.enter_context(_locked(out))
                 locked = True
             prepare_out_dir(out, inputs, force=force)  # as it is now that it is ours
             if force:
@@ -457,50 +461,11 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
             # Under the lock, so that no other run has claimed the folder meanwhile; a lock
             # not taken (another run holds the folder, it was replaced) leaves it to them.
             if locked:
-                _remove_folders(created)
+                with signals_deferred():  # a second Ctrl-C must not cut the clean-up short
+                    if by_file and created:  # (the lock file's release then finds it gone)
+                        (out / _LOCK_FILE).unlink(missing_ok=True)
+                    remove_folders(created)
             raise
-
-
-def _make_folders(out: Path, attempts: int = 3) -> list[Path]:
-    """Create ``out`` and its missing parents; the folders created, outermost first.
-
-    A parent that vanishes meanwhile (another run of the same command made it, failed and
-    removed it again) is made again, up to ``attempts`` times.
-    """
-    missing: list[Path] = []
-    folder = out
-    while not os.path.lexists(folder) and folder != folder.parent:
-        missing.append(folder)
-        folder = folder.parent
-    created: list[Path] = []
-    for folder in reversed(missing):
-        try:
-            folder.mkdir()
-        except FileExistsError:
-            continue  # made meanwhile by another process: not ours
-        except FileNotFoundError as err:
-            _remove_folders(created)
-            if attempts > 1:
-                return _make_folders(out, attempts - 1)
-            raise OutputError(
-                os_error_message(err, folder, what="cannot create the output folder")
-            ) from err
-        except OSError as err:
-            _remove_folders(created)
-            raise OutputError(
-                os_error_message(err, folder, what="cannot create the output folder")
-            ) from err
-        created.append(folder)
-    return created
-
-
-def _remove_folders(created: Sequence[Path]) -> None:
-    """Remove the folders a claim created, innermost first, each only if it is empty."""
-    for folder in reversed(created):
-        try:
-            folder.rmdir()
-        except OSError:
-            return
 
 
 def _clear_stale_staging(out: Path, inputs: Sequence[Path]) -> None:
@@ -528,12 +493,13 @@ def _busy(out: Path, detail: str = "") -> OutputError:
 
 
 @contextmanager
-def _locked(out: Path) -> Iterator[None]:
+def _locked(out: Path) -> Iterator[bool]:
     """An exclusive lock on the folder ``out`` while the block runs (see
-    :func:`claim_out_dir`): flock on the folder itself, else a lock file."""
+    :func:`claim_out_dir`): flock on the folder itself, else a lock file (in ``out``: the
+    block is given True, so that a folder to be removed is emptied of it first)."""
     if sys.platform == "win32":
         with _lock_file(out):
-            yield
+            yield True
         return
     import fcntl
 
@@ -550,7 +516,7 @@ def _locked(out: Path) -> Iterator[None]:
             if err.errno not in (errno.EBADF, errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
                 raise OutputError(os_error_message(err, out, what="cannot lock it")) from err
             with _lock_file(out):  # a file system without flock on folders (NFS)
-                yield
+                yield True
             return
         try:  # the folder may have been removed (a failed run) or replaced meanwhile
             same = os.path.samestat(os.fstat(descriptor), out.stat())
@@ -560,7 +526,7 @@ def _locked(out: Path) -> Iterator[None]:
             raise OutputError(
                 f"{out}: the folder was removed or replaced while this run started; run it again"
             )
-        yield
+        yield False
     finally:
         os.close(descriptor)  # releases the lock
 
@@ -896,7 +862,7 @@ def run_parallel(
     (:func:`wmr_limit.fleet.run_on_cluster`: ``jobs`` is then the size of a local cluster),
     and ``task_progress`` is called with (items done, items in all) as tasks finish.
     """
-    with _sigterm_as_interrupt():
+    with sigterm_as_interrupt():
         if scheduler is not None:
             from wmr_limit.fleet import run_on_cluster  # imports Dask: only when asked for
 
@@ -950,9 +916,10 @@ def interrupts_not_swallowed() -> Iterator[None]:
 
 
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt() -> Iterator[None]:
     """SIGTERM raises KeyboardInterrupt inside the block, so that it cleans up as Ctrl-C does
-    (in the main thread only, the one where Python handles signals)."""
+    (in the main thread only, the one where Python handles signals): for the command line's
+    whole run, and inside :func:`run_parallel`."""
 
     def interrupt(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt

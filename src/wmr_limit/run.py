@@ -343,7 +343,8 @@ def write_run(
         raise OutputError(_write_failed(err, out)) from err
     finally:
         if stage is not None:
-            remove_staging_folder(stage)
+            with signals_deferred():  # a second Ctrl-C must not cut the clean-up short
+                remove_staging_folder(stage)
 
 
 def _write_failed(err: OSError, out: Path) -> str:

@@ -37,9 +37,11 @@ __all__ = [
     "file_kind",
     "is_inside",
     "json_value",
+    "make_folders",
     "os_error_message",
     "output_file",
     "real_path",
+    "remove_folders",
     "signals_deferred",
 ]
 
@@ -197,15 +199,13 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
             ``__cause__`` is the OSError), worded by :func:`os_error_message`.
     """
     target = output_file(target)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(os_error_message(err, target, what="cannot create output file")) from err
+    created: list[Path] = []
     temporary: Path | None = None
     try:
-        # A signal between the temporary's making and `temporary` being set would leave it
-        # behind: held back until the clean-up below knows it.
+        # A signal between a folder's or the temporary's making and its name being kept here
+        # would leave it behind: held back until the clean-up below knows them.
         with signals_deferred():
+            created = make_folders(target.parent)
             fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
             temporary = Path(name)
             os.close(fd)
@@ -215,15 +215,14 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
         temporary.chmod(0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         temporary.replace(target)
     except BaseException as err:
-        if temporary is None:
-            if isinstance(err, OSError):
-                what = "cannot create output file"
-                raise OutputError(os_error_message(err, target, what=what)) from err
-            raise
-        with contextlib.suppress(OSError):
-            temporary.unlink()
+        with signals_deferred():  # a second Ctrl-C must not cut the clean-up short
+            if temporary is not None:
+                with contextlib.suppress(OSError):
+                    temporary.unlink()
+            remove_folders(created)
         if isinstance(err, OSError):
-            raise OutputError(os_error_message(err, target, what="cannot write")) from err
+            what = "cannot create output file" if temporary is None else "cannot write"
+            raise OutputError(os_error_message(err, target, what=what)) from err
         raise
 
 
@@ -307,3 +306,46 @@ def _deliver(signals: Sequence[int]) -> None:
             signal.raise_signal(signals[0])
         finally:
             _deliver(signals[1:])
+
+
+def make_folders(out: Path, attempts: int = 3) -> list[Path]:
+    """Create ``out`` and its missing parents; the folders created, outermost first.
+
+    A parent that vanishes meanwhile (another run of the same command made it, failed and
+    removed it again) is made again, up to ``attempts`` times.
+    """
+    missing: list[Path] = []
+    folder = out
+    while not os.path.lexists(folder) and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    created: list[Path] = []
+    for folder in reversed(missing):
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            continue  # made meanwhile by another process: not ours
+        except FileNotFoundError as err:
+            remove_folders(created)
+            if attempts > 1:
+                return make_folders(out, attempts - 1)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        except OSError as err:
+            remove_folders(created)
+            raise OutputError(
+                os_error_message(err, folder, what="cannot create the output folder")
+            ) from err
+        created.append(folder)
+    return created
+
+
+def remove_folders(created: Sequence[Path]) -> None:
+    """Remove the folders :func:`make_folders` created, innermost first, each only if it is
+    empty (one that is not stops it: its parents are not empty either)."""
+    for folder in reversed(created):
+        try:
+            folder.rmdir()
+        except OSError:
+            return
