@@ -784,6 +784,55 @@ def test_sigterm_in_any_command_unwinds_as_ctrl_c(tmp_path: Path) -> None:
     assert not out.exists() or file_names(out) == set(), file_names(out)
 
 
+_CUT_SHORT_IN_ENTER = """
+import contextlib, sys
+real = contextlib._GeneratorContextManager.__enter__
+name, cut = sys.argv[1], []
+def enter(self):
+    value = real(self)
+    if not cut and getattr(self.gen, "__name__", "") == name:
+        cut.append(1)
+        raise KeyboardInterrupt  # Ctrl-C just after the generator yielded, before the block
+    return value
+contextlib._GeneratorContextManager.__enter__ = enter
+sys.argv = ["wmr-limit", *sys.argv[2:]]
+from wmr_limit_cli.app import main
+main()
+"""
+
+
+@pytest.mark.parametrize(
+    ("cut", "made"),
+    [("atomic_path", "samples/.fig9.mcap.*.tmp"), ("claim_out_dir", "out/")],
+    ids=["atomic-write", "run-folder"],
+)
+def test_an_interrupt_in_a_with_blocks_enter_still_cleans_up(
+    tmp_path: Path, cut: str, made: str
+) -> None:
+    """An interrupt that lands in `__enter__` after the generator yielded leaves it suspended;
+    the exit (os._exit) used to come before it was closed, so its clean-up never ran
+    (left: the temporary file, or the claimed run folder)."""
+    log = log_copy(tmp_path / "logs")
+    args = {
+        "atomic_path": ["sample", "--out", str(tmp_path / "samples")],
+        "claim_out_dir": ["replay", str(log), "--out", str(tmp_path / "out"), "-q"],
+    }[cut]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    done = subprocess.run(
+        [sys.executable, "-c", _CUT_SHORT_IN_ENTER, cut, *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    left = sorted(
+        str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if "logs" not in p.parts
+    )
+    assert left in ([], ["samples"]), (made, left)
+
+
 # -- row 5: two processes on one --out --------------------------------------------------------
 
 _AT_THE_BARRIER = """

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import gc
 import json
 import os
 import re
@@ -137,8 +138,8 @@ class _Cli(TyperGroup):
         except _FRAMEWORK_ERRORS:
             raise
         except KeyboardInterrupt:
-            # A command without a note of its own (:func:`interruptible`): the same line and
-            # exit status (not the framework's "Aborted!" and 1).
+            # A command without a note of its own (:func:`interruptible`): the same line as
+            # the others (the framework exits 130 without a word).
             typer.echo("wmr-limit: interrupted", err=True)
             raise typer.Exit(EXIT_INTERRUPTED) from None
         except StreamError as caught:
@@ -823,16 +824,23 @@ def main() -> None:
     except SystemExit as done:
         if done.code not in (EXIT_INTERRUPTED, EXIT_BROKEN_PIPE):
             raise
-        # Interrupted (or cut off by a closed pipe) and handled (outputs cleaned up, workers
-        # ended); exit at once.  os._exit, because a normal exit may turn into death by
-        # SIGINT: in CPython an interrupt that landed inside an exec() of a string
-        # (dataclasses does that while a module is imported) marks itself unhandled even
-        # once caught, and the interpreter obeys that mark at exit; nothing resets it.  And
-        # the exit handlers of a process pool whose workers were ended fail noisily.
-        for stream in (sys.stdout, sys.stderr):
-            with suppress(OSError, ValueError):
-                stream.flush()
-        os._exit(done.code)
+        code = done.code
+    else:
+        return
+    # Interrupted (or cut off by a closed pipe) and handled (outputs cleaned up, workers
+    # ended); exit at once.  os._exit, because a normal exit may turn into death by SIGINT:
+    # in CPython an interrupt that landed inside an exec() of a string (dataclasses does
+    # that while a module is imported) marks itself unhandled even once caught, and the
+    # interpreter obeys that mark at exit; nothing resets it.  And the exit handlers of a
+    # process pool whose workers were ended fail noisily.  Only here, out of the except
+    # block: the exception's traceback held the frames of a with-block that the interrupt
+    # cut short in its __enter__ (its generator suspended, its clean-up not run); with them
+    # freed (and the collector for cycles) that generator is closed and cleans up.
+    gc.collect()
+    for stream in (sys.stdout, sys.stderr):
+        with suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ from __future__ import annotations
 import _thread
 import dataclasses
 import errno
+import gc
 import glob
 import multiprocessing
 import multiprocessing.connection
@@ -1025,4 +1026,8 @@ def _worker_task(work: Callable[[A], T], item: A) -> T | WmrLimitError:
             if signal.getsignal(signal.SIGTERM) is _unwind_task:
                 signal.signal(signal.SIGTERM, _exit_worker)
     except _WorkerEnded:
-        _exit_worker(signal.SIGTERM, None)
+        pass
+    # Out of the except block, so that the frames its traceback held are freed: a
+    # with-block the SIGTERM cut short in its __enter__ is closed now and cleans up.
+    gc.collect()
+    _exit_worker(signal.SIGTERM, None)
