@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -381,3 +382,71 @@ def test_without_the_option_dask_and_fsspec_are_not_imported(tmp_path: Path) -> 
     )
     assert done.stdout.strip().splitlines()[-1] == "[]"
     assert (tmp_path / "t.csv").is_file()
+
+
+class _SetWhen:
+    """A cancel event that is set once ``flag`` is (at once: a set flag)."""
+
+    def __init__(self, flag: threading.Event) -> None:
+        self.flag = flag
+
+    def wait(self, timeout: float) -> bool:
+        return self.flag.wait(timeout)
+
+
+def _busy(seconds: float) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:  # bytecodes, where an asynchronous raise can land
+        pass
+
+
+def _in_a_task_thread(event: _SetWhen, work: Any) -> object:
+    """``fleet._stoppable(event, work)`` in a thread of its own, as a Dask worker runs a
+    task (not the main thread); its result."""
+    results: list[object] = []
+    thread = threading.Thread(target=lambda: results.append(fleet._stoppable(event, work)))
+    thread.start()
+    thread.join(timeout=30)
+    assert len(results) == 1, "the task raised instead of returning"
+    return results[0]
+
+
+def test_a_cancel_lands_before_or_after_a_deferred_block_never_inside() -> None:
+    """A task's cancel is held back by `signals_deferred` (made folder, lock, renames), as a
+    signal is in the main thread: it used to land anywhere, leaving an empty run folder or a
+    staging folder without its marker."""
+    from wmr_limit.io.atomic import signals_deferred
+
+    marks: list[str] = []
+    inside = threading.Event()
+
+    def work() -> None:
+        with signals_deferred():
+            marks.append("in")
+            inside.set()  # the batch is cancelled now
+            _busy(0.3)
+            marks.append("out")
+        _busy(10.0)  # the cancel lands here
+        marks.append("not cancelled")
+
+    result = _in_a_task_thread(_SetWhen(inside), work)
+    assert marks == ["in", "out"], marks
+    assert isinstance(result, WmrLimitError) and "cancelled" in str(result), result
+
+
+def test_a_task_of_a_batch_cancelled_before_it_began_returns_cancelled() -> None:
+    """The watcher raises only once the task is inside the part that catches the cancel (it
+    used to raise at once, into the task's start of the watcher thread: the cancel escaped)."""
+    marks: list[str] = []
+
+    def work() -> None:
+        marks.append("began")
+        _busy(10.0)
+        marks.append("not cancelled")
+
+    cancelled = threading.Event()
+    cancelled.set()
+    for _ in range(20):
+        result = _in_a_task_thread(_SetWhen(cancelled), work)
+        assert isinstance(result, WmrLimitError) and "cancelled" in str(result), result
+    assert "not cancelled" not in marks

@@ -31,6 +31,7 @@ import ctypes
 import logging
 import os
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import CancelledError
@@ -39,6 +40,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from wmr_limit import __version__
 from wmr_limit.errors import ConfigError, WmrLimitError
+from wmr_limit.io.atomic import cancel_held_back_by
 from wmr_limit.urls import FLEET_EXTRA
 
 if TYPE_CHECKING:
@@ -63,6 +65,9 @@ LOCAL = "local"
 _POLL_S = 0.5
 """s between the client's looks at the tasks done (progress), and each task's looks at its
 batch's cancel event (how long a finished task's watcher thread lingers at most)."""
+
+_ARM_POLL_S = 0.001
+"""s a watcher that found its batch cancelled waits for its task to arm itself."""
 
 _CONNECT_S = 10.0
 """s to reach a scheduler."""
@@ -309,43 +314,57 @@ def _cluster_task(item: A, *, work: Callable[[A], T], cancel: str) -> T | WmrLim
 
 
 class _Watch:
-    """What a task and its watcher share: whether the task still runs (under ``lock``)."""
+    """What a task and its watcher share, under ``lock``: whether the task is ``armed`` (inside
+    the part of :func:`_stoppable` that catches the cancel) and whether it is ``done``."""
 
-    __slots__ = ("lock", "running")
+    __slots__ = ("armed", "done", "lock")
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.running = True
+        self.armed = False
+        self.done = False
 
 
 def _stoppable(event: Event, call: Callable[[], T]) -> T | WmrLimitError:
     """``call()``, stopped by :class:`_Cancelled` raised in this thread once ``event`` is set.
 
-    The watcher raises at most once, holding the lock, and only while ``running``; the task
-    clears ``running`` under the same lock and then drops a raise still pending, so the
-    exception lands inside this function or not at all, never in the worker's own code.
+    The watcher raises at most once, holding the lock, and only while the task is armed; the
+    task arms itself under the same lock inside the ``try`` that catches the cancel, and
+    disarms itself and drops a raise still pending when ``call`` ends, so the exception
+    lands inside this function or not at all, never in the worker's own code (nor in this
+    thread's start of the watcher: with the event set before the task began, it once landed
+    in ``Thread.start`` and escaped).  Inside ``call``, a :func:`signals_deferred` block
+    holds the lock: the cancel lands before or after it, never inside.
     """
     target = threading.get_ident()
     watch = _Watch()
 
     def watcher() -> None:
         try:
-            while watch.running:
-                if event.wait(timeout=_POLL_S):
-                    with watch.lock:
-                        if watch.running:
-                            _raise_in(target, _Cancelled)
-                    return
+            while True:
+                cancelled = event.wait(timeout=_POLL_S)
+                with watch.lock:
+                    if watch.done:
+                        return
+                    if cancelled and watch.armed:
+                        _raise_in(target, _Cancelled)
+                        return
+                if cancelled:  # before the task armed itself: in a moment
+                    time.sleep(_ARM_POLL_S)
         except Exception:  # the scheduler is gone: nothing will cancel
             pass
 
     threading.Thread(target=watcher, name="wmr-limit-cancel", daemon=True).start()
     try:
         try:
-            return call()
+            with watch.lock:
+                watch.armed = True
+            with cancel_held_back_by(watch.lock):  # not inside a make-then-clean-up window
+                return call()
         finally:
             with watch.lock:
-                watch.running = False
+                watch.armed = False
+                watch.done = True
             _raise_in(target, None)
     except _Cancelled:
         return WmrLimitError("cancelled: the batch was interrupted")

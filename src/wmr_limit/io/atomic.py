@@ -34,6 +34,7 @@ from wmr_limit.errors import OutputError
 __all__ = [
     "atomic_path",
     "atomic_write_text",
+    "cancel_held_back_by",
     "file_kind",
     "is_inside",
     "json_value",
@@ -254,10 +255,53 @@ def json_value(value: Any) -> Any:
     return value
 
 
+class _CancelGuard(threading.local):
+    """A thread's lock against an asynchronous cancel (see :func:`cancel_held_back_by`)."""
+
+    def __init__(self) -> None:
+        self.lock: threading.Lock | None = None
+        self.depth = 0
+
+
+# Per thread, not shared: the writers that must hold a cancel back cannot be told of it by
+# their callers (the task runner is several layers up), so it is looked up here.
+_CANCEL_GUARD = _CancelGuard()
+
+
+@contextlib.contextmanager
+def cancel_held_back_by(lock: threading.Lock) -> Iterator[None]:
+    """In the block, :func:`signals_deferred` in this thread also holds ``lock``: the lock
+    under which another thread raises an asynchronous cancel into this one (a Dask task's
+    watcher, :mod:`wmr_limit.fleet`), so that the cancel lands before or after a deferred
+    block, as a signal does in the main thread."""
+    guard = _CANCEL_GUARD
+    previous, guard.lock = guard.lock, lock
+    try:
+        yield
+    finally:
+        guard.lock = previous
+
+
+@contextlib.contextmanager
+def _cancel_held_back() -> Iterator[None]:
+    guard = _CANCEL_GUARD
+    lock = guard.lock
+    if lock is None or guard.depth:  # none to hold, or held already by an outer block
+        yield
+        return
+    with lock:
+        guard.depth += 1
+        try:
+            yield
+        finally:
+            guard.depth -= 1
+
+
 @contextlib.contextmanager
 def signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back until the block ends, then handle each as it would have
-    been (in the main thread; elsewhere, where Python cannot set handlers, a no-op).
+    been (in the main thread; in another thread, where Python cannot set handlers, the
+    asynchronous cancel of :func:`cancel_held_back_by` instead, if any).
 
     Used around the renames that publish a run folder, so that a Ctrl-C or a SIGTERM lands
     before the first rename or after the last, never between them; and around the making of
@@ -267,7 +311,8 @@ def signals_deferred() -> Iterator[None]:
     BLAS worker thread.  A signal whose handler was set outside Python is left alone.
     """
     if threading.current_thread() is not threading.main_thread():
-        yield
+        with _cancel_held_back():
+            yield
         return
     caught: list[int] = []
 
