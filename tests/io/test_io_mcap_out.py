@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -238,3 +239,64 @@ def test_commands_file_is_what_mcaps_writer_writes(
     writer.finish()  # type: ignore[no-untyped-call]
     assert header is not None and header.library == "wmr-limit"
     assert again.getvalue() == written
+
+
+def _compressing_threads() -> list[str]:
+    import threading
+
+    return [t.name for t in threading.enumerate() if t.name.startswith("wmr-limit-mcap")]
+
+
+def test_a_failed_compression_is_raised_where_the_writer_is_called(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A chunk is compressed on a thread of its own while the next fills: its error comes
+    out of add_messages or finish (the same exception, for the same wording), and leaving
+    the writer's block stops the thread."""
+    import wmr_limit.io._mcap_out as mcap_out
+
+    real = mcap_out._compress
+    calls: list[int] = []
+
+    def full(data: bytes, compression: Compression) -> tuple[str, bytes]:
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real(data, compression)
+
+    monkeypatch.setattr(mcap_out, "_compress", full)
+    definitions = [*SCHEMAS, McapChannel("/cmd", "cdr", 1)]
+    messages = [(1, k, k, k, bytes(100)) for k in range(100)]
+    stream = io.BytesIO()
+    with (
+        pytest.raises(OSError, match="No space left"),
+        ChunkedMcapWriter(
+            stream, profile="", library="", definitions=definitions, chunk_size=1000
+        ) as writer,
+    ):
+        writer.add_messages(iter(messages))
+        writer.finish()
+    assert len(calls) == 2
+    assert _compressing_threads() == []
+
+
+def test_leaving_the_writer_early_stops_its_thread() -> None:
+    definitions = [*SCHEMAS, McapChannel("/cmd", "cdr", 1)]
+
+    def interrupted() -> Iterator[Message]:
+        for k in range(100):
+            yield 1, k, k, k, bytes(100)
+        raise KeyboardInterrupt
+
+    stream = io.BytesIO()
+    with (
+        pytest.raises(KeyboardInterrupt),
+        ChunkedMcapWriter(
+            stream, profile="", library="", definitions=definitions, chunk_size=1000
+        ) as writer,
+    ):
+        writer.add_messages(interrupted())
+    assert _compressing_threads() == []
+    size = len(stream.getvalue())
+    writer.close()  # again: nothing happens
+    assert len(stream.getvalue()) == size

@@ -19,6 +19,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import BinaryIO, Literal
 
@@ -103,12 +104,43 @@ def _compress(data: bytes, compression: Compression) -> tuple[str, bytes]:
     return "", data
 
 
+@dataclass(frozen=True, slots=True)
+class _TakenChunk:
+    """A chunk handed to the compressing thread: its records, log-time span and per-channel
+    message index ([log time, offset in the chunk, ...])."""
+
+    parts: list[bytes]
+    start: int
+    end: int
+    index: dict[int, list[int]]
+
+
+_Compressed = tuple[_TakenChunk, str, int, int, bytes]
+"""A taken chunk, its compression's name, its sizes (uncompressed, compressed), its record."""
+
+
+def _compressed_chunk(taken: _TakenChunk, compression: Compression) -> _Compressed:
+    """The chunk record of ``taken`` (run on the compressing thread; the compression and the
+    CRC let go of the GIL on large data)."""
+    data = b"".join(taken.parts)
+    name, compressed = _compress(data, compression)
+    chunk = _record(
+        _CHUNK,
+        struct.pack("<QQQI", taken.start, taken.end, len(data), zlib.crc32(data))
+        + _string(name)
+        + struct.pack("<Q", len(compressed))
+        + compressed,
+    )
+    return taken, name, len(data), len(compressed), chunk
+
+
 class ChunkedMcapWriter:
     """Write one MCAP file to a binary stream: schemas and channels first, then messages.
 
-    Usage: ``w = ChunkedMcapWriter(stream, profile=..., library=..., definitions=[...])``,
-    then :meth:`add_messages` any number of times, then :meth:`finish`.  The bytes are those
-    of ``mcap.writer.Writer(stream, chunk_size, compression, enable_crcs=True)`` after
+    Usage: ``with ChunkedMcapWriter(stream, profile=..., library=..., definitions=[...]) as w``,
+    then :meth:`add_messages` any number of times, then :meth:`finish` (leaving the block
+    without it, on an error, stops the compressing thread and writes nothing more).  The bytes
+    are those of ``mcap.writer.Writer(stream, chunk_size, compression, enable_crcs=True)`` after
     ``start(profile, library)``, ``register_schema`` or ``register_channel`` of each
     definition in its order, ``add_message`` of each message, ``finish()``.
 
@@ -162,6 +194,10 @@ class ChunkedMcapWriter:
         self._start = 0
         self._end = 0
         self._finished = False
+        # One chunk at a time is compressed (and CRC'd) on a thread of its own while the next
+        # is filled: zstd and zlib let go of the GIL, so on a second core (issue 14).
+        self._compressor: ThreadPoolExecutor | None = None
+        self._pending: Future[_Compressed] | None = None
 
     def add_messages(self, messages: Iterable[tuple[int, int, int, int, bytes]]) -> None:
         """Add messages, each ``(channel id, sequence, log time ns, publish time ns, data)``.
@@ -238,6 +274,8 @@ class ChunkedMcapWriter:
             raise ValueError("the MCAP file is finished already")
         self._finished = True
         self._close_chunk()
+        self._write_pending()
+        self.close()
         self._write(_record(_DATA_END, struct.pack("<I", 0)))
         summary_start = self._offset
         groups: list[tuple[int, bytes]] = [
@@ -287,26 +325,34 @@ class ChunkedMcapWriter:
         )
 
     def _close_chunk(self) -> None:
-        """Write the chunk in progress and its message indexes (nothing if it has no
-        messages: the schemas and channels then wait for the next)."""
+        """Hand the chunk in progress to the compressing thread (nothing if it has no
+        messages: the schemas and channels then wait for the next), after writing the one
+        handed over before it."""
+        self._write_pending()
         if not self._chunk_messages:
             return
-        data = b"".join(self._parts)
-        name, compressed = _compress(data, self._compression)
-        chunk = _record(
-            _CHUNK,
-            struct.pack("<QQQI", self._chunk_start, self._chunk_end, len(data), zlib.crc32(data))
-            + _string(name)
-            + struct.pack("<Q", len(compressed))
-            + compressed,
-        )
+        taken = _TakenChunk(self._parts, self._chunk_start, self._chunk_end, dict(self._index))
+        self._parts = []
+        self._count = 0
+        self._chunk_messages = 0
+        self._index.clear()  # in place: add_messages holds it (the taken copy keeps the lists)
+        if self._compressor is None:
+            self._compressor = ThreadPoolExecutor(1, thread_name_prefix="wmr-limit-mcap")
+        self._pending = self._compressor.submit(_compressed_chunk, taken, self._compression)
+
+    def _write_pending(self) -> None:
+        """Write the chunk the compressing thread has (waiting for it) and its indexes."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        taken, name, data_size, compressed, chunk = pending.result()
         chunk_offset = self._offset
         self._write(chunk)
         index_start = self._offset
         records: list[bytes] = []
         offsets: list[bytes] = []
         position = index_start
-        for channel_id, entries in self._index.items():
+        for channel_id, entries in taken.index.items():
             pairs = np.array(entries, dtype="<u8").tobytes()
             record = _record(_MESSAGE_INDEX, struct.pack("<HI", channel_id, len(pairs)) + pairs)
             offsets.append(struct.pack("<HQ", channel_id, position))
@@ -319,8 +365,8 @@ class ChunkedMcapWriter:
                 _CHUNK_INDEX,
                 struct.pack(
                     "<QQQQI",
-                    self._chunk_start,
-                    self._chunk_end,
+                    taken.start,
+                    taken.end,
                     chunk_offset,
                     len(chunk),
                     len(index_offsets),
@@ -328,13 +374,23 @@ class ChunkedMcapWriter:
                 + index_offsets
                 + struct.pack("<Q", position - index_start)
                 + _string(name)
-                + struct.pack("<QQ", len(compressed), len(data)),
+                + struct.pack("<QQ", compressed, data_size),
             )
         )
-        self._parts = []
-        self._count = 0
-        self._chunk_messages = 0
-        self._index.clear()  # in place: add_messages holds it
+
+    def close(self) -> None:
+        """Stop the compressing thread (after :meth:`finish`, or instead of it when writing
+        failed: a chunk still being compressed is dropped, nothing more is written)."""
+        self._pending = None
+        if self._compressor is not None:
+            self._compressor.shutdown(wait=True)
+            self._compressor = None
+
+    def __enter__(self) -> ChunkedMcapWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def _write(self, data: bytes) -> None:
         self._stream.write(data)

@@ -390,16 +390,19 @@ def write_commands_mcap(
                 if pending.given:
                     yield 2, k, stamp, stamp, pending.take(k)
 
-    with atomic_path(path) as temporary, temporary.open("wb") as stream:
-        # The bytes of mcap's Writer (tests/io/test_io_mcap_out.py), several times faster.
-        writer = ChunkedMcapWriter(
+    # The bytes of mcap's Writer (tests/io/test_io_mcap_out.py), several times faster.
+    with (
+        atomic_path(path) as temporary,
+        temporary.open("wb") as stream,
+        ChunkedMcapWriter(
             stream,
             profile="",
             library=LIBRARY,
             definitions=definitions,
             chunk_size=chunk_size,
             compression=compression,
-        )
+        ) as writer,
+    ):
         writer.add_messages(messages())
         pending.finish()
         writer.finish()
