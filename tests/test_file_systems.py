@@ -218,6 +218,60 @@ def test_a_failing_write_is_one_line_and_keeps_the_old_run(
     assert not (tmp_path / "new").exists()
 
 
+@pytest.mark.parametrize("code", [errno.EIO, errno.ENOSPC], ids=["EIO", "ENOSPC"])
+def test_a_failing_fsync_is_one_line_and_keeps_the_old_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, code: int
+) -> None:
+    """A run's fsyncs run on a thread while the next file is written (issue 14): one that
+    fails (a disk error, NFS's late ENOSPC) is still the run's error, naming the file."""
+    out = tmp_path / "run"
+    result = cli("replay", LOG, "--out", out, "-q")
+    assert result.exit_code == 0, result.output
+    before = sums(out)
+    failed: list[int] = []
+
+    def failing_fsync(fd: int) -> None:
+        failed.append(fd)
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(os, "fsync", failing_fsync)
+    for target, extra in ((out, ["--force"]), (tmp_path / "new", [])):
+        result = cli("replay", LOG, "--out", target, "-q", *extra)
+        assert result.exit_code == 2, result.output
+        line = error_line(result.stderr)
+        assert str(target) in line and os.strerror(code) in line, line
+    monkeypatch.undo()
+    assert failed
+    assert_old_run_intact(out, before)
+    assert not (tmp_path / "new").exists()
+
+
+def test_every_file_of_a_run_is_fsynced_before_it_is_published(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    import wmr_limit.run as run_module
+
+    synced: list[str] = []
+    real_fsync, real_publish = os.fsync, run_module._publish
+
+    def recording_fsync(fd: int) -> None:
+        real_fsync(fd)
+        name = Path(f"/proc/self/fd/{fd}").readlink().name  # before or after its rename
+        synced.append(name if name in OUTPUT_FILES else name[1:].rsplit(".", 2)[0])
+
+    def publish(stage: Path, out: Path) -> None:
+        assert sorted(synced) == sorted(OUTPUT_FILES), synced
+        real_publish(stage, out)
+
+    monkeypatch.setattr(os, "fsync", recording_fsync)
+    monkeypatch.setattr(run_module, "_publish", publish)
+    result = cli("replay", LOG, "--out", tmp_path / "out", "-q")
+    assert result.exit_code == 0, result.output
+    assert not [t for t in threading.enumerate() if t.name.startswith("wmr-limit-fsync")]
+
+
 def test_a_folder_that_cannot_be_made(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     real_mkdir = os.mkdir
 

@@ -50,6 +50,7 @@ from wmr_limit.io.atomic import (
     atomic_path,
     atomic_write_text,
     file_kind,
+    fsyncs_later,
     json_value,
     os_error_message,
     signals_deferred,
@@ -332,7 +333,8 @@ def write_run(
         # (without its marker, even, which --force then never clears): held back until both.
         with signals_deferred():
             stage = make_staging_folder(out)
-        _write_files(stage, log, reader, result, stats, extra, input_sha256)
+        with fsyncs_later():  # staged: seen only once published, after every fsync
+            _write_files(stage, log, reader, result, stats, extra, input_sha256)
         with signals_deferred():
             _publish(stage, out)
     except OutputError as err:
@@ -434,6 +436,9 @@ def _write_files(
     # shifted to start at 0 (t in every file stays seconds since the log's start); run.json
     # says by how much.
     mcap_offset = -min(0, log_times[0]) if log_times else 0
+    # trace.csv first: the largest file, its fsync (fsyncs_later) then runs while the others
+    # are formatted.
+    write_trace_csv(stage / "trace.csv", trace)
     commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
     writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
     if reader.format in _ROS2_OUTPUT:
@@ -457,7 +462,6 @@ def _write_files(
         # On the input's clock (absolute log seconds), so that it lines up with the input.
         stamps = np.array([stamp + mcap_offset for stamp in log_times], dtype=np.float64)
         writers.write_commands_wpilog(stage / "commands.wpilog", stamps / 1e9, trace, result.robot)
-    write_trace_csv(stage / "trace.csv", trace)
     atomic_write_text(stage / "stats.json", json.dumps(json_value(stats), indent=2) + "\n")
     run_info = {
         "tool": "wmr-limit",

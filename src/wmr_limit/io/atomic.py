@@ -15,6 +15,7 @@ regular file is written through (the link stays).  :func:`os_error_message` word
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import math
 import os
@@ -23,6 +24,7 @@ import stat
 import tempfile
 import threading
 from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -36,6 +38,7 @@ __all__ = [
     "atomic_write_text",
     "cancel_held_back_by",
     "file_kind",
+    "fsyncs_later",
     "is_inside",
     "json_value",
     "make_folders",
@@ -211,8 +214,12 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
             temporary = Path(name)
             os.close(fd)
         yield temporary
-        with temporary.open("rb") as handle:
-            os.fsync(handle.fileno())
+        later = _LATER_FSYNCS.get()
+        if later is None:
+            with temporary.open("rb") as handle:
+                os.fsync(handle.fileno())
+        else:  # on the block's thread, while the next file is written
+            later.fsync(temporary, target)
         temporary.chmod(0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         temporary.replace(target)
     except BaseException as err:
@@ -225,6 +232,74 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
             what = "cannot create output file" if temporary is None else "cannot write"
             raise OutputError(os_error_message(err, target, what=what)) from err
         raise
+
+
+class _LaterFsyncs:
+    """The fsyncs of :func:`fsyncs_later`'s block: on one thread, each file's as soon as it
+    is written; :meth:`wait` for all of them."""
+
+    def __init__(self) -> None:
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="wmr-limit-fsync")
+        self._pending: list[tuple[Path, Future[None]]] = []
+
+    def fsync(self, path: Path, target: Path) -> None:
+        """fsync ``path`` (to become ``target``) on the thread; the descriptor stays valid
+        when the file is renamed."""
+        descriptor = os.open(path, os.O_RDONLY)
+        try:
+            self._pending.append((target, self._thread.submit(_fsync_and_close, descriptor)))
+        except BaseException:
+            os.close(descriptor)
+            raise
+
+    def wait(self) -> None:
+        """Wait for every fsync; the first that failed, as :func:`atomic_path` words it."""
+        pending, self._pending = self._pending, []
+        self._thread.shutdown(wait=True)
+        for target, done in pending:
+            try:
+                done.result()
+            except OSError as err:
+                raise OutputError(os_error_message(err, target, what="cannot write")) from err
+
+
+def _fsync_and_close(descriptor: int) -> None:
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+# The block's fsyncs, for the atomic writes of the writers it calls (they take no such
+# argument; a context variable, so that another thread's writes are not affected).
+_LATER_FSYNCS: contextvars.ContextVar[_LaterFsyncs | None] = contextvars.ContextVar(
+    "wmr_limit_later_fsyncs", default=None
+)
+
+
+@contextlib.contextmanager
+def fsyncs_later() -> Iterator[None]:
+    """Inside the block, :func:`atomic_path` renames a file into place before its data is on
+    disk, and leaves the fsync to a thread that runs while the next file is written; the
+    block's end waits for every fsync (OutputError for one that failed).  Only for files
+    that nobody sees as outputs until after the block: a run's staging folder, published by
+    renames once the block has ended (so a crash still never shows a run without its data).
+
+    On this machine the fsyncs of a 10-minute run were 0.1 s of its 1.9 s of writing
+    (issue 14).
+    """
+    later = _LaterFsyncs()
+    token = _LATER_FSYNCS.set(later)
+    try:
+        yield
+    except BaseException:
+        with contextlib.suppress(OutputError):
+            later.wait()  # (the files are being removed: only the threads matter now)
+        raise
+    else:
+        later.wait()
+    finally:
+        _LATER_FSYNCS.reset(token)
 
 
 def _umask() -> int:
