@@ -88,6 +88,7 @@ def test_every_benchmark_is_run_here() -> None:
         "bench_fleet.py",  # below: needs the fleet extra
         "callgrind_limiter.py",  # below: the workload, without valgrind
         "callgrind_loop.py",
+        "callgrind_read.py",
         "fuzz_atheris.py",  # below: needs atheris
     }
     scripts = {p.name for p in BENCHMARKS.glob("*.py") if not p.name.startswith("_")}
@@ -129,4 +130,10 @@ def test_callgrind_limiter_workload_runs(tmp_path: Path) -> None:
 @pytest.mark.parametrize("pilot", ["track", "none"])
 def test_callgrind_loop_workload_runs(pilot: str, tmp_path: Path) -> None:
     done = run_script("callgrind_loop.py", ["--child", "20", pilot, "2"], tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_callgrind_read_workload_runs(tmp_path: Path) -> None:
+    log = BENCHMARKS.parent / "sample_logs" / "fig9_ros2.mcap"
+    done = run_script("callgrind_read.py", ["--child", str(log), "2"], tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -320,24 +320,28 @@ def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> Col
     st_s = array("d")
     st_d = array("d")
     dropped = 0
+    isfinite = math.isfinite
+    # Unpacked, not read by name: a NamedTuple's field is a Python-level descriptor.
     for sample in samples:
         if type(sample) is CommandSample:
-            if math.isfinite(sample.t) and math.isfinite(sample.vx + sample.vy + sample.omega):
-                cmd_t.append(sample.t)
-                cmd_v.extend((sample.vx, sample.vy, sample.omega))
+            t, vx, vy, omega = sample
+            if isfinite(t) and isfinite(vx + vy + omega):
+                cmd_t.append(t)
+                cmd_v.extend((vx, vy, omega))
             else:
                 dropped += 1
         elif type(sample) is WheelSample:
-            if len(sample.steer) != n or len(sample.drive) != n:
+            t, angles, speeds = sample
+            if len(angles) != n or len(speeds) != n:
                 raise LogReadError(
-                    f"a wheel-state record has {len(sample.steer)} wheels but the robot has {n}"
+                    f"a wheel-state record has {len(angles)} wheels but the robot has {n}"
                     f" ({', '.join(robot.wheel_names)}); pass the matching --robot",
                     path=source,
-                    where=f"t={sample.t:.6f}",
+                    where=f"t={t:.6f}",
                 )
-            st_t.append(sample.t)
-            st_s.extend(sample.steer)
-            st_d.extend(sample.drive)
+            st_t.append(t)
+            st_s.extend(angles)
+            st_d.extend(speeds)
     warnings: list[str] = []
     if dropped:
         warnings.append(f"dropped {dropped} commands with non-finite values")

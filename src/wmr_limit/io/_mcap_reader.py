@@ -532,6 +532,10 @@ class McapReaderBase(ReaderFiles):
 
 
 _EARLIER = "log time earlier than the message before"
+
+# The samples, two a tick, are made by tuple.__new__: the same NamedTuple, but a NamedTuple's
+# own constructor is a Python function (0.3 against 0.13 us).
+_new_tuple = tuple.__new__
 _ABSURD_COMMAND = f"command value beyond +-{MAX_ABS_SPEED:g} (m/s, rad/s)"
 _ABSURD_STATE = (
     f"wheel value beyond +-{MAX_ABS_STEER:g} rad (steer) or +-{MAX_ABS_SPEED:g} rad/s (drive)"
@@ -616,7 +620,7 @@ class _SamplePass:
             self.skips.add(topic, problem, log_time, offset)
             return None
         self.last_command = log_time
-        return CommandSample(log_time / _NANOSECONDS, vx, vy, omega)
+        return _new_tuple(CommandSample, (log_time / _NANOSECONDS, vx, vy, omega))
 
     def state(
         self,
@@ -660,7 +664,7 @@ class _SamplePass:
         self.last_state = log_time
         if not self.names_checked:
             self._note_names(names)
-        return WheelSample(log_time / _NANOSECONDS, steer, drive)
+        return _new_tuple(WheelSample, (log_time / _NANOSECONDS, steer, drive))
 
     def _speeds_from_positions(
         self, positions: Sequence[float], log_time: int

@@ -534,8 +534,12 @@ class FileScan:
         counting = self.tally is not None
         head_size = _MESSAGE_HEAD.size
         earliest = self.first_log_time
+        # As plain ints and locals: an enum member's lookup was 0.1 us a record, and a
+        # NamedTuple's constructor is a Python function (tuple.__new__ makes the same object).
+        message, definitions = int(Opcode.MESSAGE), (int(Opcode.SCHEMA), int(Opcode.CHANNEL))
+        new = tuple.__new__
         for opcode, start, end in spans:
-            if opcode == Opcode.MESSAGE:
+            if opcode == message:
                 if end - start < head_size:
                     continue
                 channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, start)
@@ -554,10 +558,9 @@ class FileScan:
                     self._count(channel_id, log_time)
                 if topics is None or channel.topic in topics:
                     schema = schemas.get(channel.schema_id)
-                    found.append(
-                        RawMessage(channel, schema, log_time, data[start + head_size : end], offset)
-                    )
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+                    payload = data[start + head_size : end]
+                    found.append(new(RawMessage, (channel, schema, log_time, payload, offset)))
+            elif opcode in definitions:
                 self._definition(opcode, data[start:end], offset)
         return found, outside
 

@@ -427,11 +427,13 @@ def _checked(
 ) -> Callable[[bytes], _T]:
     """``fast`` for the payloads it ``applies`` to, once it has agreed with ``generic`` on the
     channel's first message; ``generic`` for everything else (and for good if they differ)."""
-    state = {"checked": False, "fast": True}
+    checked = False
+    use_fast = True  # (closure variables: a dict's items were two lookups a message)
 
     def decode(data: bytes) -> _T:
-        if state["fast"] and applies(data):
-            if state["checked"]:
+        nonlocal checked, use_fast
+        if use_fast and applies(data):
+            if checked:
                 try:
                     return fast(data)
                 except (struct.error, ValueError, UnicodeDecodeError):
@@ -441,8 +443,8 @@ def _checked(
                 agrees = _same(fast(data), reference)
             except (struct.error, ValueError, UnicodeDecodeError):
                 agrees = False
-            state["checked"] = True
-            state["fast"] = agrees
+            checked = True
+            use_fast = agrees
             return reference
         return generic(data)
 

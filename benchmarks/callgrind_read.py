@@ -1,0 +1,79 @@
+"""Count the instructions of reading a ROS 2 log, under valgrind's callgrind, per message.
+
+Run:  python benchmarks/callgrind_read.py [--minutes 0.5]
+
+Reading is plain Python (no compiler, by design: only the kernel is compiled), and its
+wall-clock time on this shared machine moves by a fifth between runs; instruction counts do
+not.  This generates the 100 Hz ROS 2 log of ``bench_replay.py`` (``--minutes`` long: two
+messages a tick, a ``Twist`` and a ``JointState``), then reads it the way a replay does
+(``open_log(...).samples()`` into ``replay.collect_samples``) under
+``valgrind --tool=callgrind``, once with 1 pass and once with 3 passes, and prints
+(count_3 - count_1) / (2 passes * messages): start-up, imports and the first pass's caches
+cancel.  Needs valgrind; about a minute.  A report, not a test: it always exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import platform
+import shutil
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _callgrind import instructions
+
+
+def child(log: Path, passes: int) -> None:
+    """Read ``log`` ``passes`` times (under valgrind)."""
+    from bench_replay import hundred_hz_robot
+    from wmr_limit.io.detect import open_log
+    from wmr_limit.replay import collect_samples
+
+    robot = hundred_hz_robot()
+    gc.disable()  # collections would land in one run and not the other
+    for _ in range(passes):
+        with open_log(log, robot) as reader:
+            collect_samples(reader.samples(), robot, str(log))
+
+
+def messages_in(log: Path) -> int:
+    from bench_replay import hundred_hz_robot
+    from wmr_limit.io.detect import open_log
+
+    with open_log(log, hundred_hz_robot()) as reader:
+        return sum(1 for _ in reader.samples())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--minutes", type=float, default=0.5, help="log length (0.5)")
+    parser.add_argument("--child", nargs=2, metavar=("LOG", "PASSES"), help="internal")
+    args = parser.parse_args(argv)
+    if args.child:
+        child(Path(args.child[0]), int(args.child[1]))
+        return 0
+    from bench_replay import generate
+
+    with tempfile.TemporaryDirectory(prefix="wmr-limit-callgrind-read-") as folder:
+        log = Path(folder) / "log.mcap"
+        generate(log, args.minutes)
+        count = messages_in(log)
+        print(
+            f"machine: {platform.machine()}, Python {platform.python_version()};"
+            f" {count:,} messages ({args.minutes:g} min at 100 Hz, Twist + JointState)"
+        )
+        if shutil.which("valgrind") is None:
+            print("valgrind not found: apt install valgrind")
+            return 0
+        one = instructions(__file__, ["--child", str(log), "1"])
+        three = instructions(__file__, ["--child", str(log), "3"])
+    print(f"reading {(three - one) / (2 * count):10,.0f} instructions a message")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
