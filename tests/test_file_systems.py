@@ -246,6 +246,7 @@ def test_a_failing_fsync_is_one_line_and_keeps_the_old_run(
     assert not (tmp_path / "new").exists()
 
 
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc/self/fd")
 def test_every_file_of_a_run_is_fsynced_before_it_is_published(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -328,8 +329,8 @@ def test_a_stale_lock_free_folder_is_reused(tmp_path: Path) -> None:
 @pytest.fixture
 def without_flock(monkeypatch: pytest.MonkeyPatch) -> None:
     """A file system that cannot flock a folder (NFS, some FUSE file systems): the claim
-    falls back to a lock file in the run folder."""
-    import fcntl
+    falls back to a lock file in the run folder (as it always does on Windows)."""
+    fcntl = pytest.importorskip("fcntl", reason="Windows uses the lock file anyway")
 
     def refused(fd: int, operation: int) -> None:
         raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
@@ -372,3 +373,28 @@ def test_with_a_lock_file_a_run_is_complete_and_a_second_claim_is_refused(
         ):
             pass
     assert not (out / ".wmr-lock").exists()
+
+
+@pytest.mark.usefixtures("without_flock")
+def test_with_a_lock_file_a_failed_run_never_removes_another_runs_lock(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The failed run removes its lock file and its folder once; another process that made
+    the folder and its lock meanwhile keeps its lock (it was removed a second time)."""
+    import wmr_limit.batch as batch
+
+    out = tmp_path / "out"
+    real_remove = batch.remove_folders
+
+    def then_another_run_claims(created: list[Path]) -> None:
+        real_remove(created)
+        out.mkdir()  # the other process, between our clean-up and our lock's release
+        (out / ".wmr-lock").write_text("4242\n")
+
+    monkeypatch.setattr(batch, "remove_folders", then_another_run_claims)
+    with (
+        pytest.raises(RuntimeError, match="a failing run"),
+        batch.claim_out_dir(out, [LOG], force=False),
+    ):
+        raise RuntimeError("a failing run")
+    assert (out / ".wmr-lock").read_text() == "4242\n"

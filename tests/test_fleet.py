@@ -3,6 +3,7 @@ run, in input order, one error per failing log, interrupts that stop the cluster
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -450,3 +451,47 @@ def test_a_task_of_a_batch_cancelled_before_it_began_returns_cancelled() -> None
         result = _in_a_task_thread(_SetWhen(cancelled), work)
         assert isinstance(result, WmrLimitError) and "cancelled" in str(result), result
     assert "not cancelled" not in marks
+
+
+class _SetAt:
+    """A cancel event that is set at the monotonic time ``at``."""
+
+    def __init__(self, at: float) -> None:
+        self.at = at
+
+    def wait(self, timeout: float) -> bool:
+        time.sleep(max(0.0, min(timeout, self.at - time.monotonic())))
+        return time.monotonic() >= self.at
+
+
+def _deferred_blocks_back_to_back() -> None:
+    from wmr_limit.io.atomic import signals_deferred
+
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        with signals_deferred():
+            pass
+
+
+def test_a_cancel_during_back_to_back_deferred_blocks_never_hangs_the_task() -> None:
+    """A cancel landing just as a deferred block begins once left the watcher's lock held by
+    the task's own suspended block, and the task then waited for it for ever (seen within
+    15 tries on Python 3.10 to 3.13 by a reviewer's loop, this one)."""
+    import random
+
+    rng = random.Random(2026)
+    for _ in range(30):
+        event = _SetAt(time.monotonic() + rng.uniform(0.002, 0.02))
+        results: list[object] = []
+        thread = threading.Thread(
+            target=functools.partial(_append_stoppable, results, event),
+            daemon=True,  # (a hung one must not keep the test run alive)
+        )
+        thread.start()
+        thread.join(timeout=5)
+        assert not thread.is_alive(), "the task hung"
+        assert len(results) == 1 and isinstance(results[0], WmrLimitError), results
+
+
+def _append_stoppable(results: list[object], event: _SetAt) -> None:
+    results.append(fleet._stoppable(event, _deferred_blocks_back_to_back))  # type: ignore[arg-type]

@@ -22,6 +22,7 @@ import gc
 import json
 import os
 import re
+import signal
 import sys
 import traceback
 from collections.abc import Callable, Iterator
@@ -835,7 +836,12 @@ def main() -> None:
     # process pool whose workers were ended fail noisily.  Only here, out of the except
     # block: the exception's traceback held the frames of a with-block that the interrupt
     # cut short in its __enter__ (its generator suspended, its clean-up not run); with them
-    # freed (and the collector for cycles) that generator is closed and cleans up.
+    # freed (and the collector for cycles) that generator is closed and cleans up.  A
+    # further Ctrl-C or SIGTERM is ignored from here: this process is ending, and outside
+    # the handlers above it would print a traceback.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        with suppress(OSError, ValueError):
+            signal.signal(signum, signal.SIG_IGN)
     gc.collect()
     for stream in (sys.stdout, sys.stderr):
         with suppress(OSError, ValueError):

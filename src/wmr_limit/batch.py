@@ -444,7 +444,7 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
     prepare_out_dir(out, inputs, force=force)
     created: list[Path] = []
     locked = False
-    by_file = False
+    release_lock_file: Callable[[], None] | None = None
     with ExitStack() as lock:
         try:
             # An interrupt (Ctrl-C; SIGTERM, which ends a worker whose batch was left early)
@@ -452,7 +452,7 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
             # held back until the folders are known and locked, then handled below.
             with signals_deferred():
                 created = make_folders(out)
-                by_file = lock.enter_context(_locked(out))
+                release_lock_file = lock.enter_context(_locked(out))
                 locked = True
             prepare_out_dir(out, inputs, force=force)  # as it is now that it is ours
             if force:
@@ -463,8 +463,8 @@ def claim_out_dir(out: Path, inputs: Sequence[Path], *, force: bool) -> Iterator
             # not taken (another run holds the folder, it was replaced) leaves it to them.
             if locked:
                 with signals_deferred():  # a second Ctrl-C must not cut the clean-up short
-                    if by_file and created:  # (the lock file's release then finds it gone)
-                        (out / _LOCK_FILE).unlink(missing_ok=True)
+                    if release_lock_file is not None and created:
+                        release_lock_file()
                     remove_folders(created)
             raise
 
@@ -494,13 +494,14 @@ def _busy(out: Path, detail: str = "") -> OutputError:
 
 
 @contextmanager
-def _locked(out: Path) -> Iterator[bool]:
+def _locked(out: Path) -> Iterator[Callable[[], None] | None]:
     """An exclusive lock on the folder ``out`` while the block runs (see
     :func:`claim_out_dir`): flock on the folder itself, else a lock file (in ``out``: the
-    block is given True, so that a folder to be removed is emptied of it first)."""
+    block is given the function that removes it, so that a folder to be removed can be
+    emptied of it first; with flock, None)."""
     if sys.platform == "win32":
-        with _lock_file(out):
-            yield True
+        with _lock_file(out) as release:
+            yield release
         return
     import fcntl
 
@@ -516,8 +517,8 @@ def _locked(out: Path) -> Iterator[bool]:
         except OSError as err:
             if err.errno not in (errno.EBADF, errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
                 raise OutputError(os_error_message(err, out, what="cannot lock it")) from err
-            with _lock_file(out):  # a file system without flock on folders (NFS)
-                yield True
+            with _lock_file(out) as release:  # a file system without flock on folders (NFS)
+                yield release
             return
         try:  # the folder may have been removed (a failed run) or replaced meanwhile
             same = os.path.samestat(os.fstat(descriptor), out.stat())
@@ -527,13 +528,16 @@ def _locked(out: Path) -> Iterator[bool]:
             raise OutputError(
                 f"{out}: the folder was removed or replaced while this run started; run it again"
             )
-        yield False
+        yield None
     finally:
         os.close(descriptor)  # releases the lock
 
 
 @contextmanager
-def _lock_file(out: Path) -> Iterator[None]:
+def _lock_file(out: Path) -> Iterator[Callable[[], None]]:
+    """The lock file in ``out`` while the block runs; the block is given a function that
+    removes it early (once: the block's end then leaves alone a lock file another process
+    may have made since)."""
     lock = out / _LOCK_FILE
     try:
         descriptor = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
@@ -548,10 +552,18 @@ def _lock_file(out: Path) -> Iterator[None]:
         raise OutputError(os_error_message(err, lock, what="cannot write the lock file")) from err
     finally:
         os.close(descriptor)
+    released = False
+
+    def release() -> None:
+        nonlocal released
+        if not released:
+            released = True
+            lock.unlink(missing_ok=True)
+
     try:
-        yield
+        yield release
     finally:
-        lock.unlink(missing_ok=True)
+        release()
 
 
 # -- one log ----------------------------------------------------------------------------------

@@ -315,26 +315,45 @@ def _cluster_task(item: A, *, work: Callable[[A], T], cancel: str) -> T | WmrLim
 
 class _Watch:
     """What a task and its watcher share, under ``lock``: whether the task is ``armed`` (inside
-    the part of :func:`_stoppable` that catches the cancel) and whether it is ``done``."""
+    the part of :func:`_stoppable` that catches the cancel), whether it is ``done``, how many
+    deferred blocks it is in (``held``) and whether a cancel waits for their end
+    (``pending``).  Also the task's :class:`~wmr_limit.io.atomic.CancelHold`."""
 
-    __slots__ = ("armed", "done", "lock")
+    __slots__ = ("armed", "done", "held", "lock", "pending")
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.armed = False
         self.done = False
+        self.held = 0
+        self.pending = False
+
+    def hold(self) -> None:
+        with self.lock:
+            self.held += 1
+
+    def release(self) -> None:
+        with self.lock:
+            self.held -= 1
+            fire = self.pending and not self.held and self.armed
+            if fire:
+                self.pending = False
+        if fire:
+            raise _Cancelled
 
 
 def _stoppable(event: Event, call: Callable[[], T]) -> T | WmrLimitError:
     """``call()``, stopped by :class:`_Cancelled` raised in this thread once ``event`` is set.
 
-    The watcher raises at most once, holding the lock, and only while the task is armed; the
-    task arms itself under the same lock inside the ``try`` that catches the cancel, and
-    disarms itself and drops a raise still pending when ``call`` ends, so the exception
-    lands inside this function or not at all, never in the worker's own code (nor in this
-    thread's start of the watcher: with the event set before the task began, it once landed
-    in ``Thread.start`` and escaped).  Inside ``call``, a :func:`signals_deferred` block
-    holds the lock: the cancel lands before or after it, never inside.
+    The watcher raises at most once, holding the lock, and only while the task is armed and
+    outside every deferred block; the task arms itself under the same lock inside the ``try``
+    that catches the cancel, and disarms itself and drops a raise still pending when
+    ``call`` ends, so the exception lands inside this function or not at all, never in the
+    worker's own code (nor in this thread's start of the watcher: with the event set before
+    the task began, it once landed in ``Thread.start`` and escaped).  A cancel that comes
+    while ``call`` is inside a :func:`~wmr_limit.io.atomic.signals_deferred` block is raised
+    by the block's end instead (the lock is never held across a block: a cancel landing
+    just as a block began once left it held, and the task waited for it for ever).
     """
     target = threading.get_ident()
     watch = _Watch()
@@ -347,7 +366,10 @@ def _stoppable(event: Event, call: Callable[[], T]) -> T | WmrLimitError:
                     if watch.done:
                         return
                     if cancelled and watch.armed:
-                        _raise_in(target, _Cancelled)
+                        if watch.held:
+                            watch.pending = True  # raised by the block's end
+                        else:
+                            _raise_in(target, _Cancelled)
                         return
                 if cancelled:  # before the task armed itself: in a moment
                     time.sleep(_ARM_POLL_S)
@@ -359,7 +381,7 @@ def _stoppable(event: Event, call: Callable[[], T]) -> T | WmrLimitError:
         try:
             with watch.lock:
                 watch.armed = True
-            with cancel_held_back_by(watch.lock):  # not inside a make-then-clean-up window
+            with cancel_held_back_by(watch):  # not inside a make-then-clean-up window
                 return call()
         finally:
             with watch.lock:

@@ -342,10 +342,13 @@ class ChunkedMcapWriter:
 
     def _write_pending(self) -> None:
         """Write the chunk the compressing thread has (waiting for it) and its indexes."""
-        pending, self._pending = self._pending, None
+        pending = self._pending
         if pending is None:
             return
+        # (kept until it has a result: a failed compression fails every later call too, never
+        # a file without that chunk)
         taken, name, data_size, compressed, chunk = pending.result()
+        self._pending = None
         chunk_offset = self._offset
         self._write(chunk)
         index_start = self._offset
@@ -380,7 +383,8 @@ class ChunkedMcapWriter:
 
     def close(self) -> None:
         """Stop the compressing thread (after :meth:`finish`, or instead of it when writing
-        failed: a chunk still being compressed is dropped, nothing more is written)."""
+        failed: a chunk still being compressed is waited for but not written; nothing more
+        is)."""
         self._pending = None
         if self._compressor is not None:
             self._compressor.shutdown(wait=True)

@@ -27,13 +27,14 @@ from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from wmr_limit.errors import OutputError
 
 __all__ = [
+    "CancelHold",
     "atomic_path",
     "atomic_write_text",
     "cancel_held_back_by",
@@ -216,12 +217,11 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
         yield temporary
         later = _LATER_FSYNCS.get()
         if later is None:
-            with temporary.open("rb") as handle:
-                os.fsync(handle.fileno())
-        else:  # on the block's thread, while the next file is written
-            later.fsync(temporary, target)
+            _fsync_path(temporary)
         temporary.chmod(0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual mode
         temporary.replace(target)
+        if later is not None:  # on the block's thread, while the next file is written
+            later.fsync(target)
     except BaseException as err:
         with signals_deferred():  # a second Ctrl-C must not cut the clean-up short
             if temporary is not None:
@@ -236,21 +236,16 @@ def atomic_path(target: Path | str) -> Iterator[Path]:
 
 class _LaterFsyncs:
     """The fsyncs of :func:`fsyncs_later`'s block: on one thread, each file's as soon as it
-    is written; :meth:`wait` for all of them."""
+    is in place; :meth:`wait` for all of them."""
 
     def __init__(self) -> None:
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="wmr-limit-fsync")
         self._pending: list[tuple[Path, Future[None]]] = []
 
-    def fsync(self, path: Path, target: Path) -> None:
-        """fsync ``path`` (to become ``target``) on the thread; the descriptor stays valid
-        when the file is renamed."""
-        descriptor = os.open(path, os.O_RDONLY)
-        try:
-            self._pending.append((target, self._thread.submit(_fsync_and_close, descriptor)))
-        except BaseException:
-            os.close(descriptor)
-            raise
+    def fsync(self, path: Path) -> None:
+        """fsync the file ``path`` on the thread (by its path: no descriptor crosses
+        threads, and on Windows an open file could not have been renamed)."""
+        self._pending.append((path, self._thread.submit(_fsync_path, path)))
 
     def wait(self) -> None:
         """Wait for every fsync; the first that failed, as :func:`atomic_path` words it."""
@@ -263,7 +258,10 @@ class _LaterFsyncs:
                 raise OutputError(os_error_message(err, target, what="cannot write")) from err
 
 
-def _fsync_and_close(descriptor: int) -> None:
+def _fsync_path(path: Path) -> None:
+    """Flush the file ``path`` to its device (opened for writing on Windows, whose fsync, a
+    FlushFileBuffers, refuses a read-only handle)."""
+    descriptor = os.open(path, os.O_RDWR if os.name == "nt" else os.O_RDONLY)
     try:
         os.fsync(descriptor)
     finally:
@@ -330,12 +328,21 @@ def json_value(value: Any) -> Any:
     return value
 
 
+class CancelHold(Protocol):
+    """What holds an asynchronous cancel back in a thread (see :func:`cancel_held_back_by`):
+    ``hold()`` when a deferred block begins, ``release()`` when it ends, which raises the
+    cancel that came meanwhile, if one did."""
+
+    def hold(self) -> None: ...
+
+    def release(self) -> None: ...
+
+
 class _CancelGuard(threading.local):
-    """A thread's lock against an asynchronous cancel (see :func:`cancel_held_back_by`)."""
+    """A thread's :class:`CancelHold`, if any (see :func:`cancel_held_back_by`)."""
 
     def __init__(self) -> None:
-        self.lock: threading.Lock | None = None
-        self.depth = 0
+        self.hold: CancelHold | None = None
 
 
 # Per thread, not shared: the writers that must hold a cancel back cannot be told of it by
@@ -344,32 +351,29 @@ _CANCEL_GUARD = _CancelGuard()
 
 
 @contextlib.contextmanager
-def cancel_held_back_by(lock: threading.Lock) -> Iterator[None]:
-    """In the block, :func:`signals_deferred` in this thread also holds ``lock``: the lock
-    under which another thread raises an asynchronous cancel into this one (a Dask task's
-    watcher, :mod:`wmr_limit.fleet`), so that the cancel lands before or after a deferred
-    block, as a signal does in the main thread."""
+def cancel_held_back_by(hold: CancelHold) -> Iterator[None]:
+    """In the block, :func:`signals_deferred` in this thread also holds back an asynchronous
+    cancel, by ``hold`` (a Dask task's watcher, :mod:`wmr_limit.fleet`): the cancel lands
+    before or after a deferred block, as a signal does in the main thread."""
     guard = _CANCEL_GUARD
-    previous, guard.lock = guard.lock, lock
+    previous, guard.hold = guard.hold, hold
     try:
         yield
     finally:
-        guard.lock = previous
+        guard.hold = previous
 
 
 @contextlib.contextmanager
 def _cancel_held_back() -> Iterator[None]:
-    guard = _CANCEL_GUARD
-    lock = guard.lock
-    if lock is None or guard.depth:  # none to hold, or held already by an outer block
+    hold = _CANCEL_GUARD.hold
+    if hold is None:
         yield
         return
-    with lock:
-        guard.depth += 1
-        try:
-            yield
-        finally:
-            guard.depth -= 1
+    hold.hold()
+    try:
+        yield
+    finally:
+        hold.release()  # (raises a cancel that came while held)
 
 
 @contextlib.contextmanager
