@@ -751,6 +751,18 @@ def test_an_atomic_write_that_fails_removes_the_folders_it_made(tmp_path: Path) 
     assert target.read_text() == "done"
 
 
+def python_c(script: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """``python -c script *args``, its output captured as text, warnings off."""
+    return subprocess.run(
+        [sys.executable, "-c", script, *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+        timeout=120,
+        check=False,
+    )
+
+
 _SIGTERM_WHILE_WRITING = """
 import os, signal, sys
 real = os.fsync
@@ -770,15 +782,7 @@ def test_sigterm_in_any_command_unwinds_as_ctrl_c(tmp_path: Path) -> None:
     exit 130 with one line, no temporary file beside the outputs (SIGTERM used to end the
     process at once, leaving `.fig9.mcap.*.tmp`)."""
     out = tmp_path / "samples"
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    done = subprocess.run(
-        [sys.executable, "-c", _SIGTERM_WHILE_WRITING, "sample", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-        check=False,
-    )
+    done = python_c(_SIGTERM_WHILE_WRITING, "sample", "--out", str(out))
     assert done.returncode == 130, (done.returncode, done.stderr)
     assert done.stderr.strip() == "wmr-limit: interrupted", done.stderr
     assert not out.exists() or file_names(out) == set(), file_names(out)
@@ -817,15 +821,7 @@ def test_an_interrupt_in_a_with_blocks_enter_still_cleans_up(
         "atomic_path": ["sample", "--out", str(tmp_path / "samples")],
         "claim_out_dir": ["replay", str(log), "--out", str(tmp_path / "out"), "-q"],
     }[cut]
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    done = subprocess.run(
-        [sys.executable, "-c", _CUT_SHORT_IN_ENTER, cut, *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-        check=False,
-    )
+    done = python_c(_CUT_SHORT_IN_ENTER, cut, *args)
     assert done.returncode == 130, (done.returncode, done.stderr)
     left = sorted(
         str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if "logs" not in p.parts
