@@ -96,3 +96,140 @@ def test_the_blocks_join_up(block: int, monkeypatch: pytest.MonkeyPatch) -> None
     none lost or repeated at a block's edge."""
     monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", block)
     assert list(_diagnostics(FIG9)) == reference(FIG9)
+
+
+# -- the helper process that formats them on the second core (issue 14) --------------------
+
+
+def helper_threads() -> list[str]:
+    import threading
+
+    return [t.name for t in threading.enumerate() if t.name == "wmr-limit-diagnostics"]
+
+
+@pytest.mark.parametrize("block", [500, FIG9.ticks])
+def test_the_helper_gives_the_same_messages(block: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", block)
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        written = list(helper.messages())
+        process = helper._process
+    assert written == reference(FIG9)
+    blocks = -(-FIG9.ticks // block)
+    assert helper.from_helper == blocks  # every block came from the helper
+    assert process is not None and process.returncode is not None  # ended
+    assert helper_threads() == []
+
+
+def test_a_helper_that_cannot_start_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    import subprocess
+
+    def no_processes(*args: object, **kwargs: object) -> None:
+        raise OSError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(subprocess, "Popen", no_processes)
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 500)
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        assert list(helper.messages()) == reference(FIG9)
+    assert helper.from_helper == 0
+
+
+@pytest.mark.parametrize("failure", ["ends", "garbles"])
+def test_a_helper_that_fails_part_way_is_replaced(
+    failure: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The blocks from the failure on are formatted here: the same messages."""
+    from wmr_limit import _jsontext
+
+    real = _jsontext.read_frame
+    frames: list[int] = []
+
+    def failing(stream: Any) -> list[bytes] | None:
+        frames.append(1)
+        frame = real(stream)
+        if len(frames) < 2 or frame is None:
+            return frame
+        return None if failure == "ends" else frame[:-1]  # the end, or a frame one short
+
+    monkeypatch.setattr(_jsontext, "read_frame", failing)
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 500)
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        assert list(helper.messages()) == reference(FIG9)
+    assert helper.from_helper == 1
+    assert helper_threads() == []
+
+
+def test_leaving_early_ends_the_helper(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 100)
+    with pytest.raises(KeyboardInterrupt), run._DiagnosticsHelper(FIG9, force=True) as helper:
+        process = helper._process
+        for count, _ in enumerate(helper.messages()):
+            if count == 150:
+                raise KeyboardInterrupt
+    assert process is not None and process.returncode is not None
+    assert helper_threads() == []
+
+
+def test_the_helper_is_used_only_where_it_pays(monkeypatch: pytest.MonkeyPatch) -> None:
+    import multiprocessing
+    import os
+    import sys
+
+    assert 1 <= run._usable_cpus() <= (os.cpu_count() or 1)
+    long_enough = run._HELPER_MIN_TICKS
+    ticks = FIG9.trace.ticks
+    assert ticks < long_enough  # the sample: formatted here
+    assert not run._DiagnosticsHelper.pays(FIG9)
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", ticks)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    assert run._DiagnosticsHelper.pays(FIG9)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 1)
+    assert not run._DiagnosticsHelper.pays(FIG9)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 8)
+    monkeypatch.setattr(sys, "frozen", True, raising=False)  # a PyInstaller app
+    assert not run._DiagnosticsHelper.pays(FIG9)
+    monkeypatch.delattr(sys, "frozen")
+    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())  # a worker
+    assert not run._DiagnosticsHelper.pays(FIG9)
+
+
+def test_a_run_written_with_the_helper_is_byte_for_byte_the_same(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pathlib import Path
+
+    from wmr_limit.batch import LogRequest, replay_request
+    from wmr_limit.replay import ReplayOptions
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "fig9_ros2.mcap"
+    reader, result, stats = replay_request(LogRequest(log, ROBOT, ReplayOptions()))
+    helpers: list[run._DiagnosticsHelper] = []
+    real = run._DiagnosticsHelper
+
+    def recorded(result: ReplayResult) -> run._DiagnosticsHelper:
+        helpers.append(real(result))
+        return helpers[-1]
+
+    monkeypatch.setattr(run, "_DiagnosticsHelper", recorded)
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 700)
+    files = {}
+    for name, minimum in (("here", 10**9), ("helper", 0)):
+        monkeypatch.setattr(run, "_HELPER_MIN_TICKS", minimum)
+        monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+        out = tmp_path / name
+        out.mkdir()
+        run.write_run(out, log, reader, result, stats)
+        files[name] = {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"}
+    assert [h.from_helper for h in helpers] == [0, -(-result.ticks // 700)]
+    assert files["helper"] == files["here"]
+
+
+def test_a_stuck_helper_is_ended_not_waited_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(run, "_RUN_HELPER", "import time; time.sleep(120)")
+    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 0.5)
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 500)
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        process = helper._process
+        assert list(helper.messages()) == reference(FIG9)
+    assert helper.from_helper == 0
+    assert process is not None and process.returncode is not None
+    assert helper_threads() == []

@@ -33,15 +33,22 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import multiprocessing
 import os
+import pickle
+import queue
 import stat
+import subprocess
+import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+import wmr_limit._jsontext as _jsontext
 from wmr_limit import __version__
 from wmr_limit._compat import tomllib
 from wmr_limit._csvtext import csv_rows
@@ -241,56 +248,199 @@ _DIAGNOSTICS_BLOCK = 4096
 """Ticks of ``/wmr/limiter`` messages formatted at a time (about 4 MB of text)."""
 
 
-def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
-    """The ``/wmr/limiter`` message of every tick, as JSON bytes.
-
-    Formatted directly, a whole column at a time: every float by ``repr`` (valid JSON for
-    a finite float; a non-finite one becomes null), then each tick's message by one
-    %-template.  (``json.dumps`` per tick was a tenth of a long replay's time; formatting
-    value by value with a Python function per float, half of the writing of commands.mcap,
-    issue 14.)  tests/test_run_diagnostics.py holds the message, value by value, against
-    ``json.dumps`` of the same dict.  Formatted :data:`_DIAGNOSTICS_BLOCK` ticks at a time: a
-    whole one-hour log's columns as text held about 350 MB at once.
-    """
+def _diagnostic_blocks(result: ReplayResult) -> Iterator[_jsontext.Block]:
+    """The trace's diagnostics columns, :data:`_DIAGNOSTICS_BLOCK` ticks at a time."""
     trace = result.trace
-    wheels = len(trace.wheel_names)
-    template = (
-        '{"t":%s,"feasible":%s,"modified":%s,"case":%s,"icr_distance":%s,"violation":%s,'
-        '"limiter_us":%s,"wheels":'
-        + json.dumps(list(trace.wheel_names)).replace("%", "%%")
-        + ',"steer_lo":[%s],"steer_hi":[%s],"steer_set":[%s]}'
-    )
-    flags = ("false", "true")
-    wheel_columns = (trace.steer_lo, trace.steer_hi, trace.steer_set)
     for start in range(0, trace.ticks, _DIAGNOSTICS_BLOCK):
         part = slice(start, start + _DIAGNOSTICS_BLOCK)
-        columns = (
-            _json_numbers(trace.t[part]),
-            [flags[f] for f in trace.feasible[part].tolist()],
-            [flags[m] for m in trace.modified[part].tolist()],
-            [json.dumps(str(c)) for c in trace.case[part].tolist()],
-            _json_numbers(trace.icr_distance[part]),
-            _json_numbers(trace.violation[part]),
-            _json_numbers(trace.limiter_us[part]),
-            *(_json_rows(_json_numbers(values[part]), wheels) for values in wheel_columns),
+        yield (
+            trace.t[part],
+            trace.feasible[part],
+            trace.modified[part],
+            trace.case[part],
+            trace.icr_distance[part],
+            trace.violation[part],
+            trace.limiter_us[part],
+            trace.steer_lo[part],
+            trace.steer_hi[part],
+            trace.steer_set[part],
         )
-        for fields in zip(*columns, strict=True):
-            yield (template % fields).encode()
 
 
-def _json_numbers(values: np.ndarray) -> list[str]:
-    """Each value of ``values`` (flattened, row by row) as JSON: its ``repr``, or ``null``
-    where it is not finite."""
-    flat = np.asarray(values, dtype=np.float64).ravel()
-    texts = list(map(repr, flat.tolist()))
-    for i in np.flatnonzero(~np.isfinite(flat)).tolist():
-        texts[i] = "null"
-    return texts
+def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
+    """The ``/wmr/limiter`` message of every tick, as JSON bytes, formatted here
+    (:func:`wmr_limit._jsontext.block_messages`, a block of ticks at a time).
+
+    (``json.dumps`` per tick was a tenth of a long replay's time; formatting value by value
+    with a Python function per float, half of the writing of commands.mcap, issue 14.)
+    tests/test_run_diagnostics.py holds the message, value by value, against ``json.dumps``
+    of the same dict.  A block at a time: a whole one-hour log's columns as text held about
+    350 MB at once.
+    """
+    template = _jsontext.message_template(result.trace.wheel_names)
+    for block in _diagnostic_blocks(result):
+        yield from _jsontext.block_messages(template, block)
 
 
-def _json_rows(texts: list[str], width: int) -> list[str]:
-    """``texts`` of ``width`` values a row, each row's joined by commas."""
-    return [",".join(texts[i : i + width]) for i in range(0, len(texts), width)]
+_HELPER_MIN_TICKS = 4 * _DIAGNOSTICS_BLOCK
+"""Fewer ticks than this are formatted here: the helper's start (about 0.1 s) would cost
+more than it saves."""
+
+_HELPER_PATIENCE_S = 60.0
+"""s to wait for the helper's next block (a block takes it about 0.05 s, its start 0.2 s)."""
+
+_HELPER_AHEAD = 8
+"""Blocks of messages the helper may have ready before they are written (about 32 MB)."""
+
+
+def _usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the system has one)."""
+    counter = getattr(os, "process_cpu_count", None)  # Python 3.13
+    if counter is not None:
+        return int(counter() or 1)
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+# The helper: the formatter's own file run as the main module, with neither the current
+# folder nor the file's (the package's modules would shadow the standard library's) on the
+# path, and isolated from the user's Python environment variables and site folder.
+_RUN_HELPER = (
+    "import sys; sys.path[:] = [p for p in sys.path if p]; import runpy;"
+    " runpy.run_path(sys.argv[1], run_name='__main__')"
+)
+
+
+class _DiagnosticsHelper:
+    """The diagnostics of :func:`_diagnostics`, formatted by a helper process on another core
+    (:mod:`wmr_limit._jsontext` run as a script) while this one writes the other files and
+    packs the messages; the same bytes.
+
+    Started when it pays (:meth:`pays`); a helper that cannot start, or that ends or sends
+    something unreadable part-way, is replaced by formatting the remaining blocks here, so
+    the messages are the same whatever it does.  One thread feeds it the blocks, one reads
+    its frames into a bounded queue.  :meth:`close` (the ``with`` block's end) kills it and
+    waits for it and both threads: it writes no file, and none of it outlives the run.
+    """
+
+    def __init__(self, result: ReplayResult, *, force: bool = False) -> None:
+        self._result = result
+        self._template = _jsontext.message_template(result.trace.wheel_names)
+        self._blocks = list(_diagnostic_blocks(result))
+        self._frames: queue.Queue[list[bytes] | None] = queue.Queue(_HELPER_AHEAD)
+        self._process: subprocess.Popen[bytes] | None = None
+        self._threads: list[threading.Thread] = []
+        self.from_helper = 0  # blocks the helper formatted (for the tests)
+        if force or self.pays(result):
+            self._start()
+
+    @staticmethod
+    def pays(result: ReplayResult) -> bool:
+        """Whether a helper would finish sooner: a long enough run, a second CPU, and this
+        process not one of several replaying side by side (a worker of a pool or cluster,
+        which keep every CPU busy already)."""
+        return (
+            result.trace.ticks >= _HELPER_MIN_TICKS
+            and _usable_cpus() >= 2
+            and multiprocessing.parent_process() is None
+            and not getattr(sys, "frozen", False)  # (a frozen app's executable is the app)
+        )
+
+    def _start(self) -> None:
+        source = _jsontext.__file__
+        if not source or not source.endswith(".py"):
+            return  # (no source to run: formatted here)
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-I", "-c", _RUN_HELPER, source],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+            )
+        except OSError:
+            return  # formatted here instead
+        try:
+            for target in (self._feed, self._drain):
+                thread = threading.Thread(target=target, name="wmr-limit-diagnostics", daemon=True)
+                thread.start()
+                self._threads.append(thread)
+        except BaseException:
+            self.close()
+            raise
+
+    def _feed(self) -> None:
+        process = self._process
+        assert process is not None and process.stdin is not None
+        try:
+            with process.stdin as sink:
+                pickle.dump(self._template, sink, protocol=pickle.HIGHEST_PROTOCOL)
+                for block in self._blocks:
+                    pickle.dump(block, sink, protocol=pickle.HIGHEST_PROTOCOL)
+                pickle.dump(None, sink)
+        except (OSError, ValueError):  # the helper ended (or was ended): formatted here
+            pass
+
+    def _drain(self) -> None:
+        process = self._process
+        assert process is not None and process.stdout is not None
+        try:
+            for _ in self._blocks:
+                frame = _jsontext.read_frame(process.stdout)
+                self._frames.put(frame)
+                if frame is None:
+                    return
+        except (OSError, ValueError):
+            self._frames.put(None)
+
+    def messages(self) -> Iterator[bytes]:
+        """Every tick's message, in order."""
+        helping = self._process is not None
+        for block in self._blocks:
+            frame = self._next_frame() if helping else None
+            if frame is not None and len(frame) == len(block[0]):
+                self.from_helper += 1
+                yield from frame
+                continue
+            helping = False  # for good: a helper that failed once is not trusted again
+            yield from _jsontext.block_messages(self._template, block)
+
+    def _next_frame(self) -> list[bytes] | None:
+        """The helper's next frame; None if it has none, or none within
+        :data:`_HELPER_PATIENCE_S` (a stuck helper is ended, never waited for)."""
+        try:
+            return self._frames.get(timeout=_HELPER_PATIENCE_S)
+        except queue.Empty:
+            process = self._process
+            if process is not None:
+                with contextlib.suppress(OSError):
+                    process.kill()
+            return None
+
+    def close(self) -> None:
+        """End the helper and both threads (at once; they only format)."""
+        process, self._process = self._process, None
+        if process is not None:
+            with contextlib.suppress(OSError):
+                process.kill()
+            process.wait()
+            for stream in (process.stdin, process.stdout):
+                if stream is not None:
+                    with contextlib.suppress(OSError, ValueError):
+                        stream.close()
+        while self._threads:
+            with contextlib.suppress(queue.Empty):  # the drainer may wait on a full queue
+                while True:
+                    self._frames.get_nowait()
+            self._threads[-1].join(timeout=0.1)
+            if not self._threads[-1].is_alive():
+                self._threads.pop()
+
+    def __enter__(self) -> _DiagnosticsHelper:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def write_run(
@@ -430,34 +580,36 @@ def _write_files(
 ) -> None:
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
-    trace = result.trace
-    log_times = result.log_times_ns()
-    # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there is
-    # shifted to start at 0 (t in every file stays seconds since the log's start); run.json
-    # says by how much.
-    mcap_offset = -min(0, log_times[0]) if log_times else 0
-    # trace.csv first: the largest file, its fsync (fsyncs_later) then runs while the others
-    # are formatted.
-    write_trace_csv(stage / "trace.csv", trace)
-    commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
-    writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
-    if reader.format in _ROS2_OUTPUT:
-        encoding, topic, message_type = (
-            "ros2",
-            f"{reader.command_topic}_limited",
-            reader.command_type,
+    # The diagnostics' helper starts first: it imports while trace.csv is written.
+    with _DiagnosticsHelper(result) as helper:
+        trace = result.trace
+        log_times = result.log_times_ns()
+        # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there
+        # is shifted to start at 0 (t in every file stays seconds since the log's start);
+        # run.json says by how much.
+        mcap_offset = -min(0, log_times[0]) if log_times else 0
+        # trace.csv first: the largest file, its fsync (fsyncs_later) then runs while the
+        # others are formatted.
+        write_trace_csv(stage / "trace.csv", trace)
+        commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
+        writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
+        if reader.format in _ROS2_OUTPUT:
+            encoding, topic, message_type = (
+                "ros2",
+                f"{reader.command_topic}_limited",
+                reader.command_type,
+            )
+        else:
+            encoding, topic, message_type = "json", "/wmr/cmd_limited", "wmr_limit.ChassisCommand"
+        writers.write_commands_mcap(
+            stage / "commands.mcap",
+            encoding=encoding,
+            topic=topic,
+            message_type=message_type,
+            log_times_ns=[stamp + mcap_offset for stamp in log_times],
+            commands=commands,
+            diagnostics=helper.messages(),
         )
-    else:
-        encoding, topic, message_type = "json", "/wmr/cmd_limited", "wmr_limit.ChassisCommand"
-    writers.write_commands_mcap(
-        stage / "commands.mcap",
-        encoding=encoding,
-        topic=topic,
-        message_type=message_type,
-        log_times_ns=[stamp + mcap_offset for stamp in log_times],
-        commands=commands,
-        diagnostics=_diagnostics(result),
-    )
     if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
         # On the input's clock (absolute log seconds), so that it lines up with the input.
         stamps = np.array([stamp + mcap_offset for stamp in log_times], dtype=np.float64)

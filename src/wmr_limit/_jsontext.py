@@ -1,0 +1,142 @@
+"""The ``/wmr/limiter`` diagnostics of a run as JSON text, a block of ticks at a time; and,
+run as a script, the helper process that formats them on another core.
+
+Most of what writing a run still costs is the ``repr`` of sixteen floats a tick here (the
+shortest text that reads back as the same float), and ``repr`` holds the GIL: a thread
+does not help, a second process does (issue 14).  :func:`block_messages` is the one
+formatter, used in the replaying process (:func:`wmr_limit.run._diagnostics`) and in the
+helper alike, so both give the same bytes.
+
+The helper is this file run by path (``python -I .../_jsontext.py``: it imports numpy and
+the standard library only, not the package, so it starts in a tenth of a second and formats
+with this very code).  Its standard input carries pickles: the message template, then one
+:data:`Block` after another, then None; for each block it writes one frame to its standard
+output: the message count (u32), every message's length (u32 each), the messages.  It never
+touches a file; it ends at the None, at the end of its input, or when it is killed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import pickle
+import signal
+import struct
+import sys
+from collections.abc import Sequence
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["Block", "block_messages", "message_template", "read_frame", "serve", "write_frame"]
+
+Block = tuple[Any, ...]
+"""One block of ticks: t, feasible, modified, case, icr_distance, violation, limiter_us
+(one value a tick each), steer_lo, steer_hi, steer_set (ticks x wheels); numpy arrays, the
+cases a sequence of text."""
+
+_COUNT = struct.Struct("<I")
+_FLAGS = ("false", "true")
+
+
+def message_template(wheel_names: Sequence[str]) -> str:
+    """The %-template of one tick's message (the wheel names in it as JSON)."""
+    return (
+        '{"t":%s,"feasible":%s,"modified":%s,"case":%s,"icr_distance":%s,"violation":%s,'
+        '"limiter_us":%s,"wheels":'
+        + json.dumps(list(wheel_names)).replace("%", "%%")
+        + ',"steer_lo":[%s],"steer_hi":[%s],"steer_set":[%s]}'
+    )
+
+
+def block_messages(template: str, block: Block) -> list[bytes]:
+    """Each tick's message of ``block``, as JSON bytes.
+
+    Formatted a whole column at a time: every float by ``repr`` (valid JSON for a finite
+    float; a non-finite one becomes null), then each tick's message by one %-template.
+    """
+    t, feasible, modified, case, icr_distance, violation, limiter_us, lo, hi, steer_set = block
+    wheels = int(np.shape(lo)[1])
+    columns = (
+        _json_numbers(t),
+        [_FLAGS[f] for f in np.asarray(feasible).tolist()],
+        [_FLAGS[m] for m in np.asarray(modified).tolist()],
+        [json.dumps(str(c)) for c in np.asarray(case).tolist()],
+        _json_numbers(icr_distance),
+        _json_numbers(violation),
+        _json_numbers(limiter_us),
+        *(_json_rows(_json_numbers(values), wheels) for values in (lo, hi, steer_set)),
+    )
+    return [(template % fields).encode() for fields in zip(*columns, strict=True)]
+
+
+def _json_numbers(values: Any) -> list[str]:
+    """Each value of ``values`` (flattened, row by row) as JSON: its ``repr``, or ``null``
+    where it is not finite."""
+    flat = np.asarray(values, dtype=np.float64).ravel()
+    texts = list(map(repr, flat.tolist()))
+    for i in np.flatnonzero(~np.isfinite(flat)).tolist():
+        texts[i] = "null"
+    return texts
+
+
+def _json_rows(texts: list[str], width: int) -> list[str]:
+    """``texts`` of ``width`` values a row, each row's joined by commas."""
+    return [",".join(texts[i : i + width]) for i in range(0, len(texts), width)]
+
+
+def write_frame(stream: IO[bytes], messages: list[bytes]) -> None:
+    """One block's messages as a frame (see the module docstring)."""
+    lengths = np.fromiter(map(len, messages), dtype="<u4", count=len(messages))
+    stream.write(_COUNT.pack(len(messages)) + lengths.tobytes() + b"".join(messages))
+    stream.flush()
+
+
+def read_frame(stream: IO[bytes]) -> list[bytes] | None:
+    """The messages of the next frame; None at the end of the stream or a cut frame."""
+    head = _read_exactly(stream, _COUNT.size)
+    if head is None:
+        return None
+    (count,) = _COUNT.unpack(head)
+    raw = _read_exactly(stream, 4 * count)
+    if raw is None:
+        return None
+    ends = np.cumsum(np.frombuffer(raw, dtype="<u4"), dtype=np.int64).tolist()
+    data = _read_exactly(stream, ends[-1] if ends else 0)
+    if data is None:
+        return None
+    starts = [0, *ends[:-1]]
+    return [data[a:b] for a, b in zip(starts, ends, strict=True)]
+
+
+def _read_exactly(stream: IO[bytes], size: int) -> bytes | None:
+    chunks: list[bytes] = []
+    left = size
+    while left:
+        chunk = stream.read(left)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+def serve(source: IO[bytes], sink: IO[bytes]) -> None:
+    """The helper's work: a template, then blocks, each answered by its frame, until None."""
+    template = pickle.load(source)
+    while True:
+        try:
+            block = pickle.load(source)
+        except EOFError:
+            return
+        if block is None:
+            return
+        write_frame(sink, block_messages(template, block))
+
+
+if __name__ == "__main__":
+    # Ctrl-C at a terminal reaches the whole process group: the replaying process handles
+    # it (and ends this one); a broken pipe ends this one quietly.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(BrokenPipeError, EOFError):
+        serve(sys.stdin.buffer, sys.stdout.buffer)
