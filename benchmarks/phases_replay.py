@@ -90,11 +90,14 @@ def phase_timers(totals: Totals) -> Iterator[None]:
         for owner, attribute, name in targets:
             original = getattr(owner, attribute)
             stack.enter_context(mock.patch.object(owner, attribute, timed(totals, name, original)))
+        # The diagnostics as this process gets them: formatted here, or waited for from the
+        # helper process (run._DiagnosticsHelper) where it is used.
+        messages = run._DiagnosticsHelper.messages
         stack.enter_context(
             mock.patch.object(
-                run,
-                "_diagnostics",
-                timed_generator(totals, "writing: diagnostics", run._diagnostics),
+                run._DiagnosticsHelper,
+                "messages",
+                timed_generator(totals, "writing: diagnostics", messages),
             )
         )
         if not COMPILED:  # compiled code calls these directly: no wrapper would see the calls

@@ -326,34 +326,6 @@ def test_a_stale_lock_free_folder_is_reused(tmp_path: Path) -> None:
     assert {p.name for p in out.iterdir()} == set(OUTPUT_FILES)
 
 
-@pytest.fixture
-def without_flock(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A file system that cannot flock a folder (NFS, some FUSE file systems): the claim
-    falls back to a lock file in the run folder (as it always does on Windows)."""
-    fcntl = pytest.importorskip("fcntl", reason="Windows uses the lock file anyway")
-
-    def refused(fd: int, operation: int) -> None:
-        raise OSError(errno.ENOLCK, os.strerror(errno.ENOLCK))
-
-    monkeypatch.setattr(fcntl, "flock", refused)
-
-
-@pytest.mark.usefixtures("without_flock")
-def test_with_a_lock_file_a_failed_run_leaves_no_folder_it_made(tmp_path: Path) -> None:
-    """The lock file is removed before the folders the run made (they were left behind, each
-    holding it, by every failed or interrupted run)."""
-    bad = tmp_path / "bad.csv"
-    bad.write_text("t,vx,vy,omega\n")
-    result = cli("replay", bad, "--out", tmp_path / "a" / "b" / "c", "-q")
-    assert result.exit_code == 2, result.output
-    assert not (tmp_path / "a").exists()
-    existing = tmp_path / "existing"
-    existing.mkdir()
-    result = cli("replay", bad, "--out", existing, "-q")
-    assert result.exit_code == 2, result.output
-    assert existing.is_dir() and not list(existing.iterdir())  # not made by the run: stays
-
-
 @pytest.mark.usefixtures("without_flock")
 def test_with_a_lock_file_a_run_is_complete_and_a_second_claim_is_refused(
     tmp_path: Path,

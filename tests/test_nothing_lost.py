@@ -630,9 +630,11 @@ def test_interrupted_force_keeps_the_old_run(long_log: Path, tmp_path: Path, sig
 
 
 def test_failed_replay_leaves_no_folder_it_created(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, lock_mode: str
 ) -> None:
-    """Row 14: an input error leaves neither `<stem>.wmr/` nor the --out folders made."""
+    """Row 14: an input error leaves neither `<stem>.wmr/` nor the --out folders made,
+    whichever way the run claimed them (with a lock file, the lock is removed before the
+    folders: they were left behind, each holding it, by every failed or interrupted run)."""
     bad = tmp_path / "logs" / "bad.csv"
     bad.parent.mkdir()
     bad.write_text("t,vx,vy,omega\n")
@@ -647,7 +649,7 @@ def test_failed_replay_leaves_no_folder_it_created(
     existing.mkdir()
     result = cli("replay", bad, "--out", existing, "-q")
     assert result.exit_code == 2
-    assert existing.is_dir()  # not made by the run: stays
+    assert existing.is_dir() and not list(existing.iterdir())  # not made by the run: stays
     good = log_copy(tmp_path / "logs", "good.csv")
     result = cli("replay", good, bad, "--out", tmp_path / "both", "-q", "--jobs", "1")
     assert result.exit_code == 2

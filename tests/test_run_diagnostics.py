@@ -151,9 +151,13 @@ def test_a_helper_that_fails_part_way_is_replaced(
         return None if failure == "ends" else frame[:-1]  # the end, or a frame one short
 
     monkeypatch.setattr(_jsontext, "read_frame", failing)
-    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 500)
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 100)
     with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        process = helper._process
+        assert process is not None
         assert list(helper.messages()) == reference(FIG9)
+        # Ended at the failure, not left formatting blocks nobody reads until the close.
+        assert process.wait(timeout=10) != 0
     assert helper.from_helper == 1
     assert helper_threads() == []
 

@@ -42,7 +42,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -278,7 +278,12 @@ def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
     350 MB at once.
     """
     template = _jsontext.message_template(result.trace.wheel_names)
-    for block in _diagnostic_blocks(result):
+    return _format_blocks(template, _diagnostic_blocks(result))
+
+
+def _format_blocks(template: str, blocks: Iterable[_jsontext.Block]) -> Iterator[bytes]:
+    """The messages of ``blocks``, formatted in this process."""
+    for block in blocks:
         yield from _jsontext.block_messages(template, block)
 
 
@@ -325,7 +330,6 @@ class _DiagnosticsHelper:
     """
 
     def __init__(self, result: ReplayResult, *, force: bool = False) -> None:
-        self._result = result
         self._template = _jsontext.message_template(result.trace.wheel_names)
         self._blocks = list(_diagnostic_blocks(result))
         self._frames: queue.Queue[list[bytes] | None] = queue.Queue(_HELPER_AHEAD)
@@ -395,15 +399,22 @@ class _DiagnosticsHelper:
 
     def messages(self) -> Iterator[bytes]:
         """Every tick's message, in order."""
-        helping = self._process is not None
-        for block in self._blocks:
-            frame = self._next_frame() if helping else None
-            if frame is not None and len(frame) == len(block[0]):
-                self.from_helper += 1
-                yield from frame
-                continue
-            helping = False  # for good: a helper that failed once is not trusted again
-            yield from _jsontext.block_messages(self._template, block)
+        for index, block in enumerate(self._blocks):
+            frame = self._next_frame() if self._process is not None else None
+            if frame is None or len(frame) != len(block[0]):
+                # For good: a helper that failed once is not trusted again, and is ended now
+                # rather than left formatting blocks nobody reads until the run's end.
+                self._end_helper()
+                yield from _format_blocks(self._template, self._blocks[index:])
+                return
+            self.from_helper += 1
+            yield from frame
+
+    def _end_helper(self) -> None:
+        process = self._process
+        if process is not None:
+            with contextlib.suppress(OSError):
+                process.kill()
 
     def _next_frame(self) -> list[bytes] | None:
         """The helper's next frame; None if it has none, or none within
@@ -411,10 +422,6 @@ class _DiagnosticsHelper:
         try:
             return self._frames.get(timeout=_HELPER_PATIENCE_S)
         except queue.Empty:
-            process = self._process
-            if process is not None:
-                with contextlib.suppress(OSError):
-                    process.kill()
             return None
 
     def close(self) -> None:
