@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import functools
 import math
-import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from math import cos, sin, sqrt
@@ -98,6 +97,18 @@ Case = Literal["feasible", "standstill", "scaled", "edge", "vertex", "least_viol
 SpeedRule = Literal["project", "paper"]
 
 _PI: Final = math.pi
+_INF: Final = math.inf
+
+Bounds = tuple[tuple[float, float, float, float, float], ...]
+"""Per wheel ``(lo, hi, rate_lo, rate_hi, base)`` (rad, rad/s): :attr:`StepResult.window_bounds`.
+Tuples, not any sequence: compiled, indexing a tuple of fixed-length tuples reads the items
+directly, where indexing a Sequence is a generic call."""
+
+
+def _finite(x: float) -> bool:
+    """``math.isfinite(x)``, which compiled is a call into the interpreter (boxing ``x``);
+    ``isinf`` and ``isnan`` compile to C."""
+    return not (math.isinf(x) or math.isnan(x))
 
 
 @dataclass(frozen=True, slots=True)
@@ -382,9 +393,7 @@ class Limiter:
             )
         return tuple(bounds)
 
-    def _constraints(
-        self, bounds: Sequence[tuple[float, float, float, float, float]]
-    ) -> tuple[WheelConstraint, ...]:
+    def _constraints(self, bounds: Bounds) -> tuple[WheelConstraint, ...]:
         # Widened by the tolerance: a zero-width window (a wheel braking from over-speed, or
         # the literal Eq. 12 at full rate) would make the region a point rounding can lose.
         slack = self.options.tolerance
@@ -394,7 +403,7 @@ class Limiter:
         )
 
     def _borders(
-        self, bounds: Sequence[tuple[float, float, float, float, float]], target: Vec3
+        self, bounds: Bounds, target: Vec3
     ) -> tuple[list[WheelTuple], list[Vec3], list[float]]:
         """The constrained wheels of :meth:`_constraints` as plain tuples, their border
         normals (lo, hi per wheel) and the normals' dot products with ``target``: the input
@@ -432,22 +441,27 @@ class Limiter:
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
         n = self._count
         drive = state.drive
-        total = (
-            sum(state.steer, 0.0)
-            + sum(state.steer_rate, 0.0)
-            + (sum(drive, 0.0) if drive is not None else 0.0)
-        )
-        if (
-            len(state.steer) != n
-            or len(state.steer_rate) != n
-            or (drive is not None and len(drive) != n)
-            or not isfinite(total)
-        ):
+        # Tuples (no copy of a tuple): compiled, indexing a Sequence is a generic call.
+        steers: tuple[float, ...] = tuple(state.steer)
+        rates: tuple[float, ...] = tuple(state.steer_rate)
+        drive_values: tuple[float, ...] = tuple(drive) if drive is not None else ()
+        if len(steers) != n or len(rates) != n or (drive is not None and len(drive_values) != n):
+            self._check_state(state)
+        # One sum of every value: not finite if any value is not (or if the sum overflows:
+        # then _check_state finds nothing), and not a float if any value is a numpy scalar
+        # (pure Python).  A loop, not sum(): compiled, sum() is a call into the interpreter
+        # (a sixth of a feasible tick), the loop adds C doubles.
+        total = 0.0
+        for i in range(n):
+            total += steers[i] + rates[i]
+        for i in range(len(drive_values)):
+            total += drive_values[i]
+        if not _finite(total):
             self._check_state(state)
         if type(total) is not float or type(desired[0] + desired[1] + desired[2]) is not float:
             raise _NotPlainFloatsError  # see _limit_any
         vx_des, vy_des, omega_des = desired
-        if not isfinite(vx_des + vy_des + omega_des):
+        if not _finite(vx_des + vy_des + omega_des):
             raise LimiterError(f"desired command {tuple(desired)} is not finite")
         options = self.options
         scale = self._scale
@@ -519,7 +533,8 @@ class Limiter:
         if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            found = closest_from_borders(*self._borders(bounds, target), target, tolerance)
+            wheels, normals, along = self._borders(bounds, target)
+            found = closest_from_borders(wheels, normals, along, target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:
@@ -561,7 +576,7 @@ class Limiter:
             intervals.append(("spin_guard", -reach, reach))
         magnitude = wanted
         if intervals:
-            lo_m, hi_m = -math.inf, math.inf
+            lo_m, hi_m = -_INF, _INF
             for name, b_lo, b_hi in intervals:
                 new_lo, new_hi = max(lo_m, b_lo), min(hi_m, b_hi)
                 if new_lo > new_hi:
@@ -580,7 +595,10 @@ class Limiter:
             command = make_twist((magnitude * chosen[0], magnitude * chosen[1], omega))
             if omega * omega_des < 0:
                 flags.append("through_infinity")
-        wheel_speeds = tuple(map(magnitude.__mul__, gains))  # gain * magnitude, no frame
+        # gain * magnitude, no frame; list displays: compiled, map() and a bound method are
+        # calls into the interpreter per wheel.
+        wheel_speeds = tuple([magnitude * gain for gain in gains])
+        radii = self._radii
         return _new_result(
             (
                 command,
@@ -596,7 +614,7 @@ class Limiter:
                 bounds,
                 tuple(steer_set),
                 wheel_speeds,
-                tuple(map(operator.truediv, wheel_speeds, self._radii)),
+                tuple([wheel_speeds[i] / radii[i] for i in range(len(wheel_speeds))]),
                 scale,
                 self._reference_point,
             )
@@ -605,7 +623,7 @@ class Limiter:
     def _steering(
         self,
         u: Vec3,
-        bounds: Sequence[tuple[float, float, float, float, float]],
+        bounds: Bounds,
         tolerance: float | None,
     ) -> tuple[list[float], list[float], bool] | None:
         """Steering set values and wheel speeds for ICR ``u`` (Eq. 5-8).

@@ -603,6 +603,21 @@ def _nearest_by_candidates(
     return None
 
 
+class _Borders:
+    """One constrained wheel's two border normals for the inner loop of
+    :func:`closest_from_borders`: ``k`` the index of its lo circle, ``o`` its lo normal and
+    ``q`` its hi normal, component by component.  Compiled, the six floats are C doubles in
+    the instance (a normal in a tuple is three Python floats to check and unbox every time
+    the loop reads it: a fifth of an infeasible tick)."""
+
+    __slots__ = ("k", "o0", "o1", "o2", "q0", "q1", "q2")
+
+    def __init__(self, k: int, lo: Vec3, hi: Vec3) -> None:
+        self.k = k
+        self.o0, self.o1, self.o2 = lo
+        self.q0, self.q1, self.q2 = hi
+
+
 def closest_from_borders(
     wheels: Sequence[WheelTuple],
     normals: Sequence[Vec3],
@@ -652,8 +667,8 @@ def closest_from_borders(
     # -- setup: circles nearest first, normals paired by wheel --------------------------
     tx, ty, tw = target
     # Lists, indexed below: compiled, indexing a Sequence is a generic call.
-    unit_normals: list[Vec3] = list(normals)
-    sines: list[float] = list(along)
+    unit_normals: list[Vec3] = normals if isinstance(normals, list) else list(normals)
+    sines: list[float] = along if isinstance(along, list) else list(along)
     count = len(unit_normals)
     offsets = [abs(a) for a in sines]
     # The circles by |along|, an insertion sort (stable, as sorted() is): compiled, sorted()
@@ -667,7 +682,7 @@ def closest_from_borders(
             order[j] = order[j - 1]
             j -= 1
         order[j] = k
-    pairs = [(k, unit_normals[k], unit_normals[k + 1]) for k in range(0, count, 2)]
+    pairs = [_Borders(k, unit_normals[k], unit_normals[k + 1]) for k in range(0, count, 2)]
     inf = math.inf
     best_cos = 0.0
     best_circle = -1  # the circle of the best point so far
@@ -703,9 +718,11 @@ def closest_from_borders(
         holes: list[tuple[float, float, int, int]] | None = None
         own = index & ~1  # this wheel's lo circle
         # -- narrow the admitted s wheel by wheel (an interval, or holes cut out of it) -----
-        for k, (o0, o1, o2), (q0, q1, q2) in pairs:
+        for pair in pairs:
+            k = pair.k
             if k == own:
                 continue
+            o0, o1, o2, q0, q1, q2 = pair.o0, pair.o1, pair.o2, pair.q0, pair.q1, pair.q2
             d1 = o0 * m0 + o1 * m1 + o2 * m2
             e1 = o0 * f0 + o1 * f1 + o2 * f2
             d2 = q0 * m0 + q1 * m1 + q2 * m2
