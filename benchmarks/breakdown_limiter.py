@@ -9,13 +9,13 @@ problems), it times, as the median over problems of the median of ``--repeat`` c
 * the fused window pass (windows, heading and cheap check; it stops steering at the first
   wheel whose window misses);
 * the border normals (``Limiter._borders``);
-* the closest-point search on its own (``region.closest_from_borders``, inputs prepared beforehand);
+* the closest-point search on its own (``region.closest_from_pairs``, inputs prepared beforehand);
 * the set values for the chosen ICR (``Limiter._steering``);
 * the whole tick again with the search's answer looked up instead of computed, and with
   the normals skipped as well: the whole minus these is what the search and the normals
   cost inside a tick, where the rest of the tick's code runs between them (more than on
   their own: the standalone figures repeat one call on warm caches and branch history).
-  These two rows patch the limiter module's ``closest_from_borders`` and the instance's
+  These two rows patch the limiter module's ``closest_from_pairs`` and the instance's
   ``_borders``, which compiled code does not look up: they are measured on the pure-Python
   kernel only (``WMR_LIMIT_PURE_PYTHON=1``) and left out, with a line saying so, on the
   compiled one (``callgrind_limiter.py`` counts a compiled tick).
@@ -38,7 +38,7 @@ from typing import Any
 import wmr_limit.limiter as limiter_module
 from wmr_limit import Limiter, paper_robot
 from wmr_limit.kernel import kernel_status
-from wmr_limit.region import closest_from_borders
+from wmr_limit.region import closest_from_pairs
 
 Vec3 = tuple[float, float, float]
 
@@ -70,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         target = (vx / size, vy / size, wz / size)
         bounds = limiter._windows_and_steering(p.state, target, tolerance, size)[0]
         prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
-    real_search = limiter_module.closest_from_borders
+    real_search = limiter_module.closest_from_pairs
     patchable = not kernel_status().compiled
 
     def look_up(answer: object | None, skip_normals: bool = False) -> None:
@@ -79,11 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not patchable:
             return
         if answer is None:
-            limiter_module.closest_from_borders = real_search
+            limiter_module.closest_from_pairs = real_search
         else:
-            limiter_module.closest_from_borders = lambda w, n, a, t, tol: answer  # type: ignore[assignment]
+            limiter_module.closest_from_pairs = lambda w, n, a, t, tol: answer  # type: ignore[assignment]
         if skip_normals:
-            limiter._borders = lambda b, t: ((), (), ())  # type: ignore[method-assign]
+            limiter._borders = lambda b, t: ([], [], [])  # type: ignore[method-assign]
         else:
             vars(limiter).pop("_borders", None)  # the method again
 
@@ -107,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for p, target, size, bounds, search in prepared:
             chosen = p.result.chosen_icr
-            answer = closest_from_borders(*search, target, tolerance)
+            answer = closest_from_pairs(*search, target, tolerance)
             assert answer is not None  # edge and vertex ticks have an answer
             nearer_circles.append(
                 sum(abs(a) < math.sin(answer[1]) for a in search[2])  # along: sines
@@ -123,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     False,
                 ),
                 (functools.partial(Limiter._borders, limiter, bounds, target), None, False),
-                (functools.partial(closest_from_borders, *search, target, tolerance), None, False),
+                (functools.partial(closest_from_pairs, *search, target, tolerance), None, False),
                 (functools.partial(limiter._steering, chosen, bounds, None), None, False),
                 (whole, answer, False),
                 (whole, answer, True),

@@ -340,6 +340,30 @@ def test_fused_window_pass_matches_windows_then_steering(
 
 
 @given(st.data(), robots(), twists)
+def test_border_input_matches_the_constraints(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
+    """The search's input built straight from the window bounds (``Limiter._borders``) is
+    what :func:`~wmr_limit.region.border_search_input` builds from the widened constraints
+    (``WheelConstraint.normal``), bit for bit, wheel pairs included."""
+    from wmr_limit.region import border_search_input
+
+    state = data.draw(st.one_of(consistent_states(robot), any_states(robot)))
+    u = twist_to_unit(desired, robot.length_scale)
+    assume(u is not None)
+    assert u is not None
+    limiter = Limiter(robot)
+    bounds = limiter._window_bounds(state)
+    wheels, pairs, along = limiter._borders(bounds, u)
+    expected_wheels, expected_normals, expected_along = border_search_input(
+        limiter._constraints(bounds), u
+    )
+    assert wheels == [tuple(w) for w in expected_wheels]
+    assert along == expected_along
+    normals = [pair.normal(k) for pair in pairs for k in (pair.k, pair.k + 1)]
+    assert normals == expected_normals
+    assert [pair.k for pair in pairs] == list(range(0, len(expected_normals), 2))
+
+
+@given(st.data(), robots(), twists)
 def test_feasible_shortcut_matches_the_general_path(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
     """A feasible tick returns early; the general path must give the same result, bit for bit."""
     state = data.draw(st.one_of(consistent_states(robot), any_states(robot)))

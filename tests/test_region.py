@@ -225,6 +225,23 @@ def closest_eager(
     return best, math.acos(min(1.0, best_cos)), kind
 
 
+def test_border_pairs_hold_each_wheels_two_normals() -> None:
+    from wmr_limit.region import BorderPair, _pair_normals, border_pairs
+
+    normals = [(0.0, 1.0, 0.5), (1.0, 0.0, -0.25), (0.6, 0.8, 0.0), (-0.8, 0.6, 1e-300)]
+    pairs = border_pairs(normals)
+    assert [p.k for p in pairs] == [0, 2]
+    assert [pairs[0].normal(0), pairs[0].normal(1), pairs[1].normal(2), pairs[1].normal(3)] == (
+        normals
+    )
+    assert _pair_normals(pairs) == normals
+    assert isinstance(pairs[1], BorderPair)
+    with pytest.raises(IndexError, match="circle 1 is not one of this wheel's"):
+        pairs[1].normal(1)
+    with pytest.raises(ValueError, match="3 border normals: two per wheel"):
+        border_pairs(normals[:3])
+
+
 @st.composite
 def symmetric_constraint_sets(draw: st.DrawFn) -> tuple[WheelConstraint, ...]:
     """Four wheels on a rectangle with mirrored windows: exact ties between candidates."""

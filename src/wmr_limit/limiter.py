@@ -52,12 +52,13 @@ from wmr_limit.kinematics import (
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
+    BorderPair,
     Region,
     Vec3,
     WheelConstraint,
     WheelTuple,
     closest_by_candidates,
-    closest_from_borders,
+    closest_from_pairs,
     max_violation,
     region_fast,
 )
@@ -404,14 +405,15 @@ class Limiter:
 
     def _borders(
         self, bounds: Bounds, target: Vec3
-    ) -> tuple[list[WheelTuple], list[Vec3], list[float]]:
+    ) -> tuple[list[WheelTuple], list[BorderPair], list[float]]:
         """The constrained wheels of :meth:`_constraints` as plain tuples, their border
         normals (lo, hi per wheel) and the normals' dot products with ``target``: the input
-        of the closest-point search, without objects."""
+        of the closest-point search (:func:`~wmr_limit.region.closest_from_pairs`), without
+        objects but the pairs."""
         slack = self.options.tolerance
         tx, ty, tw = target
         wheels: list[WheelTuple] = []
-        normals: list[Vec3] = []
+        pairs: list[BorderPair] = []
         along: list[float] = []
         offsets = self._offsets
         # Indexed: compiled, zip(strict=True) is a call into the interpreter.
@@ -428,15 +430,14 @@ class Limiter:
             # WheelConstraint.normal, inlined: (-sin, cos, z) / |.|, z = cos dx + sin dy.
             z = c_lo * dx + s_lo * dy
             norm = sqrt(1.0 + z * z)
-            n0, n1, n2 = -s_lo / norm, c_lo / norm, z / norm
-            normals.append((n0, n1, n2))
-            along.append(n0 * tx + n1 * ty + n2 * tw)
+            o0, o1, o2 = -s_lo / norm, c_lo / norm, z / norm
+            along.append(o0 * tx + o1 * ty + o2 * tw)
             z = c_hi * dx + s_hi * dy
             norm = sqrt(1.0 + z * z)
-            n0, n1, n2 = -s_hi / norm, c_hi / norm, z / norm
-            normals.append((n0, n1, n2))
-            along.append(n0 * tx + n1 * ty + n2 * tw)
-        return wheels, normals, along
+            q0, q1, q2 = -s_hi / norm, c_hi / norm, z / norm
+            along.append(q0 * tx + q1 * ty + q2 * tw)
+            pairs.append(BorderPair(2 * len(pairs), o0, o1, o2, q0, q1, q2))
+        return wheels, pairs, along
 
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
         n = self._count
@@ -533,8 +534,8 @@ class Limiter:
         if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            wheels, normals, along = self._borders(bounds, target)
-            found = closest_from_borders(wheels, normals, along, target, tolerance)
+            wheels, pairs, along = self._borders(bounds, target)
+            found = closest_from_pairs(wheels, pairs, along, target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:

@@ -49,6 +49,7 @@ hypot: Final = math.hypot
 __all__ = [
     "FEASIBILITY_TOLERANCE",
     "BorderCircle",
+    "BorderPair",
     "Region",
     "RegionPiece",
     "Vec3",
@@ -57,10 +58,12 @@ __all__ = [
     "admits",
     "admits_all",
     "border_circles",
+    "border_pairs",
     "border_search_input",
     "closest_by_candidates",
     "closest_feasible",
     "closest_from_borders",
+    "closest_from_pairs",
     "max_violation",
     "region_fast",
     "region_reference",
@@ -603,19 +606,47 @@ def _nearest_by_candidates(
     return None
 
 
-class _Borders:
-    """One constrained wheel's two border normals for the inner loop of
-    :func:`closest_from_borders`: ``k`` the index of its lo circle, ``o`` its lo normal and
-    ``q`` its hi normal, component by component.  Compiled, the six floats are C doubles in
-    the instance (a normal in a tuple is three Python floats to check and unbox every time
-    the loop reads it: a fifth of an infeasible tick)."""
+class BorderPair:
+    """One constrained wheel's two border normals, as :func:`closest_from_pairs` reads them:
+    ``k`` the index of its lo circle (``2 * wheel`` among the constrained wheels), ``o0, o1,
+    o2`` its lo normal and ``q0, q1, q2`` its hi normal (unit vectors).
+
+    Compiled, the six floats are C doubles in the instance: a normal in a tuple is three
+    Python floats to check and unbox every time the search's inner loop reads it (a fifth of
+    an infeasible tick)."""
 
     __slots__ = ("k", "o0", "o1", "o2", "q0", "q1", "q2")
 
-    def __init__(self, k: int, lo: Vec3, hi: Vec3) -> None:
+    def __init__(
+        self, k: int, o0: float, o1: float, o2: float, q0: float, q1: float, q2: float
+    ) -> None:
         self.k = k
-        self.o0, self.o1, self.o2 = lo
-        self.q0, self.q1, self.q2 = hi
+        self.o0 = o0
+        self.o1 = o1
+        self.o2 = o2
+        self.q0 = q0
+        self.q1 = q1
+        self.q2 = q2
+
+    def normal(self, index: int) -> Vec3:
+        """The normal of circle ``index``: the lo one for ``k``, the hi one for ``k + 1``."""
+        if index == self.k:
+            return (self.o0, self.o1, self.o2)
+        if index == self.k + 1:
+            return (self.q0, self.q1, self.q2)
+        raise IndexError(f"circle {index} is not one of this wheel's ({self.k}, {self.k + 1})")
+
+
+def border_pairs(normals: Sequence[Vec3]) -> list[BorderPair]:
+    """``normals`` (lo then hi per wheel) as :class:`BorderPair` objects."""
+    if len(normals) % 2:
+        raise ValueError(f"{len(normals)} border normals: two per wheel (lo, hi) expected")
+    pairs = []
+    for k in range(0, len(normals), 2):
+        o0, o1, o2 = normals[k]
+        q0, q1, q2 = normals[k + 1]
+        pairs.append(BorderPair(k, o0, o1, o2, q0, q1, q2))
+    return pairs
 
 
 def closest_from_borders(
@@ -634,10 +665,35 @@ def closest_from_borders(
         target: the homogeneous ICR to approach, a unit vector.
         tolerance: the admission tolerance (rad, as a sine) of the final check.
 
-    :func:`border_search_input` builds the first three from :class:`WheelConstraint` objects;
-    :class:`~wmr_limit.limiter.Limiter` builds them straight from its window bounds.  Returns
-    what :func:`closest_feasible` returns.  The body is one long loop on purpose: the limiter
-    calls it on every infeasible tick, and splitting it costs calls per circle and per wheel.
+    :func:`border_search_input` builds the first three from :class:`WheelConstraint` objects.
+    Returns what :func:`closest_feasible` returns; :func:`closest_from_pairs` is the search
+    (the normals as :class:`BorderPair` objects, as :class:`~wmr_limit.limiter.Limiter` makes
+    them straight from its window bounds).
+    """
+    return closest_from_pairs(wheels, border_pairs(normals), list(along), target, tolerance)
+
+
+def _pair_normals(pairs: Sequence[BorderPair]) -> list[Vec3]:
+    """The normals of ``pairs``, lo then hi per wheel (the input of the candidate search)."""
+    normals: list[Vec3] = []
+    for pair in pairs:
+        normals.append((pair.o0, pair.o1, pair.o2))
+        normals.append((pair.q0, pair.q1, pair.q2))
+    return normals
+
+
+def closest_from_pairs(
+    wheels: Sequence[WheelTuple],
+    pairs: list[BorderPair],
+    along: list[float],
+    target: Vec3,
+    tolerance: float,
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`closest_from_borders` with the normals as :class:`BorderPair` objects (pair
+    ``j`` holds circles ``2j`` and ``2j + 1``; ``along`` has one value per circle).
+
+    The body is one long loop on purpose: the limiter calls it on every infeasible tick, and
+    splitting it costs calls per circle and per wheel.
 
     The region meets border circle i (wheel p) where every other wheel admits the point;
     wheel p admits all of it.  Parametrise the circle from the foot of the perpendicular
@@ -664,12 +720,12 @@ def closest_from_borders(
     ill-conditioned in either (about 1e-16 rad over the angle between them), so on exact
     ties and in such cases the two may return different, equally near points.
     """
-    # -- setup: circles nearest first, normals paired by wheel --------------------------
+    # -- setup: circles nearest first ---------------------------------------------------
     tx, ty, tw = target
-    # Lists, indexed below: compiled, indexing a Sequence is a generic call.
-    unit_normals: list[Vec3] = normals if isinstance(normals, list) else list(normals)
-    sines: list[float] = along if isinstance(along, list) else list(along)
-    count = len(unit_normals)
+    sines = along
+    count = len(sines)
+    if count != 2 * len(pairs):
+        raise ValueError(f"{count} dot products for {len(pairs)} wheels' two borders")
     offsets = [abs(a) for a in sines]
     # The circles by |along|, an insertion sort (stable, as sorted() is): compiled, sorted()
     # with a key calls back into the interpreter for every circle.
@@ -682,7 +738,6 @@ def closest_from_borders(
             order[j] = order[j - 1]
             j -= 1
         order[j] = k
-    pairs = [_Borders(k, unit_normals[k], unit_normals[k + 1]) for k in range(0, count, 2)]
     inf = math.inf
     best_cos = 0.0
     best_circle = -1  # the circle of the best point so far
@@ -696,7 +751,11 @@ def closest_from_borders(
         cos_i = sqrt(square)
         if cos_i <= best_cos:
             break
-        n0, n1, n2 = unit_normals[index]
+        circle = pairs[index >> 1]
+        if index & 1:
+            n0, n1, n2 = circle.q0, circle.q1, circle.q2
+        else:
+            n0, n1, n2 = circle.o0, circle.o1, circle.o2
         a = sines[index]
         m0 = n1 * tw - n2 * ty  # n_i x t
         m1 = n2 * tx - n0 * tw
@@ -732,7 +791,9 @@ def closest_from_borders(
             ):
                 # A border (nearly) along this circle: its sign here is rounding noise, or so
                 # close to the tolerance that exact signs and the admission test disagree.
-                return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+                return _nearest_by_candidates(
+                    wheels, _pair_normals(pairs), sines, target, tolerance
+                )
             # Wheel k admits the s where (s d1 - e1) (s d2 - e2) <= 0.
             if d1 != 0.0 and d2 != 0.0:
                 r1 = e1 / d1
@@ -800,11 +861,11 @@ def closest_from_borders(
             best_cos, best_circle, best_other = key, index, other
     # -- build the best point and check it (else the candidate search decides) ------------
     if best_circle < 0:
-        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
     # The point itself, as the candidate search forms it: the projection onto the circle or
     # the normalised cross product of the two normals.  Ill-conditioned crossings (nearly
     # parallel borders, or a quarter turn away) are checked by the admission test.
-    n0, n1, n2 = unit_normals[best_circle]
+    n0, n1, n2 = pairs[best_circle >> 1].normal(best_circle)
     kind: Literal["edge", "vertex"]
     if best_other < 0:
         a = sines[best_circle]
@@ -812,14 +873,14 @@ def closest_from_borders(
         cosine = best_cos
         kind = "edge"
     else:
-        o0, o1, o2 = unit_normals[best_other]
+        o0, o1, o2 = pairs[best_other >> 1].normal(best_other)
         u0 = n1 * o2 - n2 * o1
         u1 = n2 * o0 - n0 * o2
         u2 = n0 * o1 - n1 * o0
         kind = "vertex"
     norm = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     if norm < _TINY:
-        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
     u0, u1, u2 = u0 / norm, u1 / norm, u2 / norm
     dot = u0 * tx + u1 * ty + u2 * tw
     if kind == "vertex":
@@ -827,5 +888,5 @@ def closest_from_borders(
     if dot < 0:
         u0, u1, u2 = -u0, -u1, -u2
     if not _admits(wheels, (u0, u1, u2), tolerance):
-        return _nearest_by_candidates(wheels, normals, along, target, tolerance)
+        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
     return (u0, u1, u2), acos(min(1.0, cosine)), kind
