@@ -358,9 +358,8 @@ def test_border_input_matches_the_constraints(data: st.DataObject, robot, desire
     )
     assert wheels == [tuple(w) for w in expected_wheels]
     assert along == expected_along
-    normals = [pair.normal(k) for pair in pairs for k in (pair.k, pair.k + 1)]
+    normals = [pair.normal(side) for pair in pairs for side in (0, 1)]
     assert normals == expected_normals
-    assert [pair.k for pair in pairs] == list(range(0, len(expected_normals), 2))
 
 
 @given(st.data(), robots(), twists)

@@ -20,6 +20,7 @@ from wmr_limit.region import (
     border_search_input,
     closest_by_candidates,
     closest_feasible,
+    closest_from_borders,
     max_violation,
     region_fast,
     region_reference,
@@ -226,20 +227,41 @@ def closest_eager(
 
 
 def test_border_pairs_hold_each_wheels_two_normals() -> None:
+    import copy
+    import pickle
+
     from wmr_limit.region import BorderPair, _pair_normals, border_pairs
 
     normals = [(0.0, 1.0, 0.5), (1.0, 0.0, -0.25), (0.6, 0.8, 0.0), (-0.8, 0.6, 1e-300)]
     pairs = border_pairs(normals)
-    assert [p.k for p in pairs] == [0, 2]
-    assert [pairs[0].normal(0), pairs[0].normal(1), pairs[1].normal(2), pairs[1].normal(3)] == (
+    assert [pairs[0].normal(0), pairs[0].normal(1), pairs[1].normal(0), pairs[1].normal(1)] == (
         normals
     )
     assert _pair_normals(pairs) == normals
     assert isinstance(pairs[1], BorderPair)
-    with pytest.raises(IndexError, match="circle 1 is not one of this wheel's"):
-        pairs[1].normal(1)
+    # Pickled and copied by value (a compiled instance cannot be set after it is made).
+    assert pickle.loads(pickle.dumps(pairs)) == pairs
+    assert copy.copy(pairs[1]) == pairs[1] and copy.deepcopy(pairs[1]) == pairs[1]
+    assert pairs[0] != pairs[1]
+    assert repr(pairs[0]) == "BorderPair(lo=(0.0, 1.0, 0.5), hi=(1.0, 0.0, -0.25))"
+    with pytest.raises(IndexError, match="side 2 of a wheel's borders"):
+        pairs[1].normal(2)
     with pytest.raises(ValueError, match="3 border normals: two per wheel"):
         border_pairs(normals[:3])
+
+
+def test_the_search_refuses_inputs_that_do_not_match() -> None:
+    """Malformed input is one error naming the counts (was an IndexError, or values ignored)."""
+    cons = (WheelConstraint.make(0.5, 0.5, 0.0, 0.01), WheelConstraint.make(-0.5, 0.5, 1.0, 1.1))
+    target = (0.0, 1.0, 0.0)
+    wheels, normals, along = border_search_input(cons, target)
+    assert closest_from_borders(wheels, normals, along, target, 1e-9) is not None
+    with pytest.raises(ValueError, match="3 border normals"):
+        closest_from_borders(wheels, normals[:3], along[:3], target, 1e-9)
+    with pytest.raises(ValueError, match="5 dot products for 2 wheels"):
+        closest_from_borders(wheels, normals, [*along, 0.0], target, 1e-9)
+    with pytest.raises(ValueError, match="3 dot products for 2 wheels"):
+        closest_from_borders(wheels, normals, along[:3], target, 1e-9)
 
 
 @st.composite

@@ -436,7 +436,7 @@ class Limiter:
             norm = sqrt(1.0 + z * z)
             q0, q1, q2 = -s_hi / norm, c_hi / norm, z / norm
             along.append(q0 * tx + q1 * ty + q2 * tw)
-            pairs.append(BorderPair(2 * len(pairs), o0, o1, o2, q0, q1, q2))
+            pairs.append(BorderPair(o0, o1, o2, q0, q1, q2))
         return wheels, pairs, along
 
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:

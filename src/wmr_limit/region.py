@@ -608,19 +608,16 @@ def _nearest_by_candidates(
 
 class BorderPair:
     """One constrained wheel's two border normals, as :func:`closest_from_pairs` reads them:
-    ``k`` the index of its lo circle (``2 * wheel`` among the constrained wheels), ``o0, o1,
-    o2`` its lo normal and ``q0, q1, q2`` its hi normal (unit vectors).
+    ``o0, o1, o2`` its lo normal and ``q0, q1, q2`` its hi normal (unit vectors).  Pair ``j``
+    of a list holds border circles ``2j`` (lo) and ``2j + 1`` (hi).
 
     Compiled, the six floats are C doubles in the instance: a normal in a tuple is three
     Python floats to check and unbox every time the search's inner loop reads it (a fifth of
     an infeasible tick)."""
 
-    __slots__ = ("k", "o0", "o1", "o2", "q0", "q1", "q2")
+    __slots__ = ("o0", "o1", "o2", "q0", "q1", "q2")
 
-    def __init__(
-        self, k: int, o0: float, o1: float, o2: float, q0: float, q1: float, q2: float
-    ) -> None:
-        self.k = k
+    def __init__(self, o0: float, o1: float, o2: float, q0: float, q1: float, q2: float) -> None:
         self.o0 = o0
         self.o1 = o1
         self.o2 = o2
@@ -628,24 +625,44 @@ class BorderPair:
         self.q1 = q1
         self.q2 = q2
 
-    def normal(self, index: int) -> Vec3:
-        """The normal of circle ``index``: the lo one for ``k``, the hi one for ``k + 1``."""
-        if index == self.k:
+    def __reduce__(self) -> tuple[type[BorderPair], tuple[float, ...]]:
+        """Pickle and copy by the values (compiled instances cannot be set after they are
+        made)."""
+        return (BorderPair, (self.o0, self.o1, self.o2, self.q0, self.q1, self.q2))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, BorderPair):
+            return NotImplemented
+        return self.normal(0) == other.normal(0) and self.normal(1) == other.normal(1)
+
+    def __hash__(self) -> int:
+        return hash((self.normal(0), self.normal(1)))
+
+    def __repr__(self) -> str:
+        return f"BorderPair(lo={self.normal(0)!r}, hi={self.normal(1)!r})"
+
+    def normal(self, side: int) -> Vec3:
+        """The lo normal for ``side`` 0 (circle ``2j``), the hi one for 1 (circle ``2j + 1``)."""
+        if side == 0:
             return (self.o0, self.o1, self.o2)
-        if index == self.k + 1:
+        if side == 1:
             return (self.q0, self.q1, self.q2)
-        raise IndexError(f"circle {index} is not one of this wheel's ({self.k}, {self.k + 1})")
+        raise IndexError(f"side {side} of a wheel's borders: 0 (lo) or 1 (hi)")
 
 
 def border_pairs(normals: Sequence[Vec3]) -> list[BorderPair]:
-    """``normals`` (lo then hi per wheel) as :class:`BorderPair` objects."""
+    """``normals`` (lo then hi per wheel) as :class:`BorderPair` objects.
+
+    Raises:
+        ValueError: an odd number of normals.
+    """
     if len(normals) % 2:
         raise ValueError(f"{len(normals)} border normals: two per wheel (lo, hi) expected")
     pairs = []
     for k in range(0, len(normals), 2):
         o0, o1, o2 = normals[k]
         q0, q1, q2 = normals[k + 1]
-        pairs.append(BorderPair(k, o0, o1, o2, q0, q1, q2))
+        pairs.append(BorderPair(o0, o1, o2, q0, q1, q2))
     return pairs
 
 
@@ -669,6 +686,10 @@ def closest_from_borders(
     Returns what :func:`closest_feasible` returns; :func:`closest_from_pairs` is the search
     (the normals as :class:`BorderPair` objects, as :class:`~wmr_limit.limiter.Limiter` makes
     them straight from its window bounds).
+
+    Raises:
+        ValueError: an odd number of normals, or not one ``along`` value per normal (before
+            version 0.2 an IndexError, or extra values ignored).
     """
     return closest_from_pairs(wheels, border_pairs(normals), list(along), target, tolerance)
 
@@ -693,7 +714,8 @@ def closest_from_pairs(
     ``j`` holds circles ``2j`` and ``2j + 1``; ``along`` has one value per circle).
 
     The body is one long loop on purpose: the limiter calls it on every infeasible tick, and
-    splitting it costs calls per circle and per wheel.
+    splitting it costs calls per circle and per wheel.  Raises ValueError when ``along`` does
+    not hold two values per pair.
 
     The region meets border circle i (wheel p) where every other wheel admits the point;
     wheel p admits all of it.  Parametrise the circle from the foot of the perpendicular
@@ -775,12 +797,13 @@ def closest_from_pairs(
             limit = sqrt(ratio * ratio - 1.0)  # |s| beyond this is no nearer than the best
             lo_s, hi_s = -limit, limit
         holes: list[tuple[float, float, int, int]] | None = None
-        own = index & ~1  # this wheel's lo circle
+        own = index >> 1  # this wheel's pair
         # -- narrow the admitted s wheel by wheel (an interval, or holes cut out of it) -----
-        for pair in pairs:
-            k = pair.k
-            if k == own:
+        for j in range(len(pairs)):
+            if j == own:
                 continue
+            pair = pairs[j]
+            k = 2 * j  # the pair's lo circle
             o0, o1, o2, q0, q1, q2 = pair.o0, pair.o1, pair.o2, pair.q0, pair.q1, pair.q2
             d1 = o0 * m0 + o1 * m1 + o2 * m2
             e1 = o0 * f0 + o1 * f1 + o2 * f2
@@ -865,7 +888,7 @@ def closest_from_pairs(
     # The point itself, as the candidate search forms it: the projection onto the circle or
     # the normalised cross product of the two normals.  Ill-conditioned crossings (nearly
     # parallel borders, or a quarter turn away) are checked by the admission test.
-    n0, n1, n2 = pairs[best_circle >> 1].normal(best_circle)
+    n0, n1, n2 = pairs[best_circle >> 1].normal(best_circle & 1)
     kind: Literal["edge", "vertex"]
     if best_other < 0:
         a = sines[best_circle]
@@ -873,7 +896,7 @@ def closest_from_pairs(
         cosine = best_cos
         kind = "edge"
     else:
-        o0, o1, o2 = pairs[best_other >> 1].normal(best_other)
+        o0, o1, o2 = pairs[best_other >> 1].normal(best_other & 1)
         u0 = n1 * o2 - n2 * o1
         u1 = n2 * o0 - n0 * o2
         u2 = n0 * o1 - n1 * o0
