@@ -68,7 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         wz = omega * limiter._scale
         size = math.sqrt(vx * vx + vy * vy + wz * wz)  # as _limit forms it
         target = (vx / size, vy / size, wz / size)
-        bounds = limiter._windows_and_steering(p.state, target, tolerance, size)[0]
+        bounds = limiter._windows_and_steering(
+            tuple(p.state.steer), tuple(p.state.steer_rate), target, tolerance, size
+        )[0]
         prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
     real_search = limiter_module.closest_from_pairs
     patchable = not kernel_status().compiled
@@ -117,7 +119,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 (whole, None, False),
                 (
                     functools.partial(
-                        limiter._windows_and_steering, p.state, target, tolerance, size
+                        limiter._windows_and_steering,
+                        tuple(p.state.steer),
+                        tuple(p.state.steer_rate),
+                        target,
+                        tolerance,
+                        size,
                     ),
                     None,
                     False,

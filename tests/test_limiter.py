@@ -329,7 +329,7 @@ def test_fused_window_pass_matches_windows_then_steering(
     bounds = limiter._window_bounds(state)
     size = data.draw(st.floats(1e-6, 10.0))
     fused_bounds, steering, speeds, drives = limiter._windows_and_steering(
-        state, u, tolerance, size
+        tuple(state.steer), tuple(state.steer_rate), u, tolerance, size
     )
     assert (fused_bounds, steering) == (bounds, limiter._steering(u, bounds, tolerance))
     if steering is not None:

@@ -501,7 +501,7 @@ class Limiter:
         # The cheap check (Eq. 14-15), with the set values for the target on the way.
         if options.window_model == "corrected":
             bounds, steering, speeds, drives = self._windows_and_steering(
-                state, target, tolerance, size
+                steers, rates, target, tolerance, size
             )
             if steering is not None and not self._has_wheel_bounds:
                 # Feasible, and no wheel bound to check: the desired command passes (the
@@ -678,7 +678,12 @@ class Limiter:
         return steer_set, gains, on_wheel
 
     def _windows_and_steering(
-        self, state: WheelState, u: Vec3, tolerance: float, size: float
+        self,
+        steers: tuple[float, ...],
+        rates: tuple[float, ...],
+        u: Vec3,
+        tolerance: float,
+        size: float,
     ) -> tuple[
         tuple[tuple[float, float, float, float, float], ...],
         tuple[list[float], list[float], bool] | None,
@@ -687,6 +692,8 @@ class Limiter:
     ]:
         """``_window_bounds(state)`` and ``_steering(u, bounds, tolerance)`` in one pass over
         the wheels, for the corrected window model: all the per-wheel work of a feasible tick.
+        ``steers`` and ``rates`` are the state's angles and rates as tuples (``_limit`` has
+        made them and checked their lengths: compiled, indexing a Sequence is a generic call).
         The same expressions as those two methods, so the same numbers to the last bit.
         Also the wheel speeds (m/s) and drive speeds (rad/s) of a command of ``size`` on
         ``u``, as the general path computes them (``gain * size``, then ``/ radius``)."""
@@ -700,9 +707,6 @@ class Limiter:
         drives: list[float] = []
         on_wheel = False
         admitted = True
-        # Tuples (no copy of a tuple): compiled, indexing a Sequence is a generic call.
-        steers: tuple[float, ...] = tuple(state.steer)
-        rates: tuple[float, ...] = tuple(state.steer_rate)
         constants = self._pass_constants
         # Indexed, not zip(strict=True): compiled, a zip is a call into the interpreter; _limit
         # has checked the lengths.

@@ -696,11 +696,7 @@ def closest_from_borders(
 
 def _pair_normals(pairs: Sequence[BorderPair]) -> list[Vec3]:
     """The normals of ``pairs``, lo then hi per wheel (the input of the candidate search)."""
-    normals: list[Vec3] = []
-    for pair in pairs:
-        normals.append((pair.o0, pair.o1, pair.o2))
-        normals.append((pair.q0, pair.q1, pair.q2))
-    return normals
+    return [pair.normal(side) for pair in pairs for side in (0, 1)]
 
 
 def closest_from_pairs(

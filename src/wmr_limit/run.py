@@ -426,10 +426,9 @@ class _DiagnosticsHelper:
 
     def close(self) -> None:
         """End the helper and both threads (at once; they only format)."""
+        self._end_helper()
         process, self._process = self._process, None
         if process is not None:
-            with contextlib.suppress(OSError):
-                process.kill()
             process.wait()
             for stream in (process.stdin, process.stdout):
                 if stream is not None:
