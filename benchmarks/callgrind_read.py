@@ -6,7 +6,8 @@ Reading is plain Python (no compiler, by design: only the kernel is compiled), a
 wall-clock time on this shared machine moves by a fifth between runs; instruction counts do
 not.  This generates the 100 Hz ROS 2 log of ``bench_replay.py`` (``--minutes`` long: two
 messages a tick, a ``Twist`` and a ``JointState``), then reads it the way a replay does
-(``open_log(...).samples()`` into ``replay.collect_samples``) under
+(``samples_or_blocks(open_log(...))`` into ``replay.collect_samples``; with ``--per-message``
+``open_log(...).samples()``, each message decoded alone) under
 ``valgrind --tool=callgrind``, once with 1 pass and once with 3 passes, and prints
 (count_3 - count_1) / (2 passes * messages): start-up, imports and the first pass's caches
 cancel.  Needs valgrind; about a minute.  A report, not a test: it always exits 0.
@@ -27,9 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _callgrind import instructions
 
 
-def child(log: Path, passes: int) -> None:
+def child(log: Path, passes: int, per_message: bool) -> None:
     """Read ``log`` ``passes`` times (under valgrind)."""
     from bench_replay import hundred_hz_robot
+    from wmr_limit.io.base import samples_or_blocks
     from wmr_limit.io.detect import open_log
     from wmr_limit.replay import collect_samples
 
@@ -37,7 +39,8 @@ def child(log: Path, passes: int) -> None:
     gc.disable()  # collections would land in one run and not the other
     for _ in range(passes):
         with open_log(log, robot) as reader:
-            collect_samples(reader.samples(), robot, str(log))
+            stream = reader.samples() if per_message else samples_or_blocks(reader)
+            collect_samples(stream, robot, str(log))
 
 
 def messages_in(log: Path) -> int:
@@ -51,10 +54,15 @@ def messages_in(log: Path) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=0.5, help="log length (0.5)")
+    parser.add_argument(
+        "--per-message",
+        action="store_true",
+        help="read as samples() does, each message decoded alone (no blocks)",
+    )
     parser.add_argument("--child", nargs=2, metavar=("LOG", "PASSES"), help="internal")
     args = parser.parse_args(argv)
     if args.child:
-        child(Path(args.child[0]), int(args.child[1]))
+        child(Path(args.child[0]), int(args.child[1]), args.per_message)
         return 0
     from bench_replay import generate
 
@@ -69,9 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if shutil.which("valgrind") is None:
             print("valgrind not found: apt install valgrind")
             return 0
-        one = instructions(__file__, ["--child", str(log), "1"])
-        three = instructions(__file__, ["--child", str(log), "3"])
-    print(f"reading {(three - one) / (2 * count):10,.0f} instructions a message")
+        flags = ["--per-message"] if args.per_message else []
+        one = instructions(__file__, [*flags, "--child", str(log), "1"])
+        three = instructions(__file__, [*flags, "--child", str(log), "3"])
+    how = "one message at a time" if args.per_message else "in blocks"
+    print(f"reading ({how}) {(three - one) / (2 * count):10,.0f} instructions a message")
     return 0
 
 

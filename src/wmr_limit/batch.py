@@ -74,7 +74,7 @@ from wmr_limit.io.atomic import (
     remove_folders,
     signals_deferred,
 )
-from wmr_limit.io.base import LogReader
+from wmr_limit.io.base import LogReader, samples_or_blocks
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
 from wmr_limit.replay import ReplayOptions, ReplayResult, collect_samples, replay
@@ -621,7 +621,7 @@ def replay_log(
     # lets go of them once they are on the grid: 37 MB for an hour at 100 Hz).  Arguments are
     # evaluated in order: start_ns is read after collect_samples's whole pass.
     result = replay(
-        collect_samples(reader.samples(), robot, source),
+        collect_samples(samples_or_blocks(reader), robot, source),
         robot,
         options,
         source=source,

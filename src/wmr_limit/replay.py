@@ -47,7 +47,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmr_limit.errors import ConfigError, LogReadError
-from wmr_limit.io.base import CommandSample, Sample, WheelSample
+from wmr_limit.io.base import (
+    CommandBlock,
+    CommandSample,
+    Sample,
+    SampleOrBlock,
+    StateBlock,
+    WheelSample,
+)
 from wmr_limit.kinematics import odometry
 from wmr_limit.limiter import LimiterOptions, WheelState
 from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
@@ -311,8 +318,14 @@ class TickRecord:
     pose_unl: FloatArray | None = None  # (ticks, 3): the unlimited pipeline's pose
 
 
-def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> CollectedSamples:
-    """Pack a reader's stream into arrays, sorted by time; warn about what was mended."""
+def collect_samples(
+    samples: Iterable[SampleOrBlock], robot: Robot, source: str
+) -> CollectedSamples:
+    """Pack a reader's stream into arrays, sorted by time; warn about what was mended.
+
+    ``samples`` may hold blocks (:func:`~wmr_limit.io.base.samples_or_blocks`): each is
+    taken as the samples it stands for.
+    """
     n = len(robot.wheels)
     cmd_t = array("d")
     cmd_v = array("d")
@@ -333,15 +346,25 @@ def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> Col
         elif type(sample) is WheelSample:
             t, angles, speeds = sample
             if len(angles) != n or len(speeds) != n:
-                raise LogReadError(
-                    f"a wheel-state record has {len(angles)} wheels but the robot has {n}"
-                    f" ({', '.join(robot.wheel_names)}); pass the matching --robot",
-                    path=source,
-                    where=f"t={t:.6f}",
-                )
+                raise _wheel_count_error(len(angles), robot, source, t)
             st_t.append(t)
             st_s.extend(angles)
             st_d.extend(speeds)
+        elif type(sample) is CommandBlock:
+            times, values = sample
+            values = np.asarray(values, dtype=np.float64).reshape(-1, 3)
+            kept = np.isfinite(times) & np.isfinite(values[:, 0] + values[:, 1] + values[:, 2])
+            dropped += int(kept.size - np.count_nonzero(kept))
+            cmd_t.frombytes(np.ascontiguousarray(times[kept], dtype=np.float64).tobytes())
+            cmd_v.frombytes(np.ascontiguousarray(values[kept], dtype=np.float64).tobytes())
+        elif type(sample) is StateBlock:
+            times, angles_block, speeds_block = sample
+            if angles_block.shape[1:] != (n,) or speeds_block.shape[1:] != (n,):
+                wheels = angles_block.shape[1] if angles_block.ndim == 2 else 0
+                raise _wheel_count_error(wheels, robot, source, float(times[0]))
+            st_t.frombytes(np.ascontiguousarray(times, dtype=np.float64).tobytes())
+            st_s.frombytes(np.ascontiguousarray(angles_block, dtype=np.float64).tobytes())
+            st_d.frombytes(np.ascontiguousarray(speeds_block, dtype=np.float64).tobytes())
     warnings: list[str] = []
     if dropped:
         warnings.append(f"dropped {dropped} commands with non-finite values")
@@ -355,6 +378,16 @@ def collect_samples(samples: Iterable[Sample], robot: Robot, source: str) -> Col
     if state_times.size:
         warnings += _missing_wheel_values(robot, steer, drive)
     return CollectedSamples(command_times, commands, state_times, steer, drive, warnings)
+
+
+def _wheel_count_error(wheels: int, robot: Robot, source: str, t: float) -> LogReadError:
+    n = len(robot.wheels)
+    return LogReadError(
+        f"a wheel-state record has {wheels} wheels but the robot has {n}"
+        f" ({', '.join(robot.wheel_names)}); pass the matching --robot",
+        path=source,
+        where=f"t={t:.6f}",
+    )
 
 
 def _missing_wheel_values(robot: Robot, steer: FloatArray, drive: FloatArray) -> list[str]:

@@ -34,8 +34,12 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = [
     "LITTLE_ENDIAN_CDR",
+    "JointStateBlock",
     "JointStateDecoder",
     "encode_joint_state",
     "encode_twist",
@@ -44,8 +48,15 @@ __all__ = [
     "msgdef_sections",
     "standard_layout",
     "twist",
+    "twist_block",
     "twist_stamped",
+    "twist_stamped_block",
 ]
+
+FloatArray = NDArray[np.float64]
+#: (names, position (messages, positions), velocity (messages, velocities)) of messages of
+#: one layout
+JointStateBlock = tuple[tuple[str, ...], FloatArray, FloatArray]
 
 LITTLE_ENDIAN_CDR = b"\x00\x01"
 #: The encapsulation header of what we write: plain CDR, little endian, no options.
@@ -143,6 +154,66 @@ def twist_stamped(data: bytes) -> tuple[float, float, float]:
     return lx, ly, az
 
 
+# -- many messages at once ----------------------------------------------------------------------
+#
+# The block decoders read the payloads of a run of messages (of one channel) as the rows of one
+# array, and give the same floats as the one-message decoders, bit for bit, or None when any
+# payload differs in size or form (the caller then decodes them one by one).
+
+
+_ENCAPSULATION_HEAD = np.frombuffer(LITTLE_ENDIAN_CDR, dtype=np.uint8)
+
+
+def _rows(payloads: Sequence[bytes]) -> tuple[bytes, NDArray[np.uint8]] | None:
+    """(the payloads joined, as rows of uint8) when all have one size and are little-endian
+    CDR; None otherwise."""
+    if not payloads or len(set(map(len, payloads))) != 1:
+        return None
+    joined = b"".join(payloads)
+    rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(payloads), len(payloads[0]))
+    if not (rows[:, :2] == _ENCAPSULATION_HEAD).all():
+        return None
+    return joined, rows
+
+
+def _floats(joined: bytes, rows: int, size: int, at: int, count: int) -> FloatArray:
+    """``count`` little-endian float64 at byte ``at`` of each of ``rows`` payloads of ``size``
+    bytes (a view of ``joined``; it may be unaligned)."""
+    if not count:
+        return np.empty((rows, 0))
+    view: FloatArray = np.ndarray(
+        (rows, count), dtype="<f8", buffer=joined, offset=at, strides=(size, 8)
+    )
+    return view
+
+
+def twist_block(payloads: Sequence[bytes]) -> FloatArray | None:
+    """(messages, 3): :func:`twist` of each payload, or None (see above)."""
+    found = _rows(payloads)
+    if found is None or found[1].shape[1] < _ORIGIN + _TWIST.size:
+        return None
+    joined, rows = found
+    return _floats(joined, rows.shape[0], rows.shape[1], _ORIGIN, 6)[:, [0, 1, 5]]
+
+
+def twist_stamped_block(payloads: Sequence[bytes]) -> FloatArray | None:
+    """(messages, 3): :func:`twist_stamped` of each payload, or None (see above; the frame
+    ids must have one length)."""
+    found = _rows(payloads)
+    if found is None or found[1].shape[1] < _ORIGIN + _STAMP_AND_FRAME.size:
+        return None
+    joined, rows = found
+    length_at = _FRAME_LENGTH_AT
+    if not (rows[:, length_at : length_at + 4] == rows[0, length_at : length_at + 4]).all():
+        return None
+    length = _U32.unpack_from(joined, length_at)[0]
+    position = _ORIGIN + _STAMP_AND_FRAME.size + length
+    position += -(position - _ORIGIN) % 8
+    if rows.shape[1] < position + _TWIST.size:
+        return None
+    return _floats(joined, rows.shape[0], rows.shape[1], position, 6)[:, [0, 1, 5]]
+
+
 def joint_state(
     data: bytes,
 ) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
@@ -184,6 +255,34 @@ class JointStateDecoder:
         self._head = data[_FRAME_LENGTH_AT : layout.head_end]
         self._size = len(data)
         return layout.names, *layout.arrays(data)
+
+    def block(self, payloads: Sequence[bytes]) -> JointStateBlock | None:
+        """What calls for each payload would return, as arrays, when every one has the
+        layout of the message parsed last (None otherwise, and nothing changes): the names,
+        and the positions and velocities as ``(messages, count)`` arrays (views of the joined
+        payloads)."""
+        layout = self._layout
+        if layout is None or len(payloads[0]) != self._size:
+            return None
+        found = _rows(payloads)
+        if found is None:
+            return None
+        joined, rows = found
+        head = np.frombuffer(self._head, dtype=np.uint8)
+        count_at = layout.velocity_count_at
+        count = np.frombuffer(_U32.pack(layout.velocity_count), dtype=np.uint8)
+        if not (
+            (rows[:, _FRAME_LENGTH_AT : layout.head_end] == head).all()
+            and (rows[:, count_at : count_at + 4] == count).all()
+        ):
+            return None
+        size = rows.shape[1]
+        messages = rows.shape[0]
+        return (
+            layout.names,
+            _floats(joined, messages, size, layout.position_at, layout.position_count),
+            _floats(joined, messages, size, layout.velocity_at, layout.velocity_count),
+        )
 
 
 _FRAME_LENGTH_AT = _ORIGIN + _SEC_NANOSEC.size

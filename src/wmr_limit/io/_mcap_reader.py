@@ -16,12 +16,16 @@ rosbag2 MCAP file anyway), so decoding, checks and counting stay the same for ev
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, cast
 
+import numpy as np
 from mcap.records import Channel, Schema
+from numpy.typing import NDArray
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io._logfile import LogFile, ReaderFiles
@@ -36,10 +40,13 @@ from wmr_limit.io._mcap_scan import (
 from wmr_limit.io.base import (
     MAX_ABS_SPEED,
     MAX_ABS_STEER,
+    CommandBlock,
     CommandSample,
     LogFormat,
     LogInfo,
     Sample,
+    SampleOrBlock,
+    StateBlock,
     TopicInfo,
     WheelSample,
     printable,
@@ -47,13 +54,17 @@ from wmr_limit.io.base import (
 from wmr_limit.robot import Robot
 
 __all__ = [
+    "BLOCK_MESSAGES",
     "NAME_CHECK_MESSAGES",
     "BadMessageError",
+    "CommandBlockDecoder",
     "CommandDecoder",
     "DrivePositions",
+    "FloatArray",
     "McapReaderBase",
     "Message",
     "SkipMessageError",
+    "StateBlockDecoder",
     "StateDecoder",
     "describe_topics",
 ]
@@ -62,6 +73,8 @@ __all__ = [
 #: reported as missing (earlier at the end of the log).  Waiting, rather than checking the
 #: first message, allows logs whose publishers split the joints over several messages.
 NAME_CHECK_MESSAGES = 100
+#: :meth:`McapReaderBase.sample_blocks` decodes this many messages of a file at a time.
+BLOCK_MESSAGES = 512
 
 _NANOSECONDS = 1_000_000_000
 _LISTED_TOPICS = 25
@@ -71,6 +84,14 @@ CommandDecoder = Callable[[bytes], tuple[float, float, float]]
 Message = tuple[Channel, Schema | None, int, bytes, int]
 #: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
 StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
+FloatArray = NDArray[np.float64]
+#: payloads of one channel -> ``(messages, 3)``: what the channel's CommandDecoder gives for
+#: each, or None when it cannot tell for all of them at once (they are decoded one by one)
+CommandBlockDecoder = Callable[[Sequence[bytes]], FloatArray | None]
+#: payloads of one channel -> (steer, drive), each ``(messages, robot wheels)``: what the
+#: channel's StateDecoder gives for each, or None (as above); only for payloads whose every
+#: value is there (no NaN for a missing joint, no drive positions for speeds)
+StateBlockDecoder = Callable[[Sequence[bytes]], tuple[FloatArray, FloatArray] | None]
 
 
 class DrivePositions(tuple[float, ...]):
@@ -352,6 +373,19 @@ class McapReaderBase(ReaderFiles):
     ) -> StateDecoder:
         raise NotImplementedError
 
+    def _command_decoders(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> tuple[CommandDecoder, CommandBlockDecoder | None]:
+        """The channel's command decoder and, where the reader has one, its block form (for
+        :meth:`sample_blocks`); by default none."""
+        return self._command_decoder(file_index, channel, schema), None
+
+    def _state_decoders(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> tuple[StateDecoder, StateBlockDecoder | None]:
+        """The channel's state decoder and its block form, as :meth:`_command_decoders`."""
+        return self._state_decoder(file_index, channel, schema), None
+
     def _expected_names(self) -> tuple[str, ...]:
         """The names each wheel-state message is matched by (joints or wheels)."""
         raise NotImplementedError
@@ -436,6 +470,28 @@ class McapReaderBase(ReaderFiles):
         Messages whose log time is earlier than the previous one on the same topic are
         skipped (counted in :attr:`warnings`), so each stream is non-decreasing in time.
         """
+        return cast(Iterator[Sample], self._stream(blocks=False))
+
+    def sample_blocks(self) -> Iterator[SampleOrBlock]:
+        """:meth:`samples`, with runs of messages decoded at once and given as blocks.
+
+        The records of each stream (commands, wheel states) are the same as those of
+        :meth:`samples`, value for value and in the same order; so are :attr:`warnings`,
+        :attr:`start_ns` and every error.  Between the two streams the order may differ: the
+        commands of a run of :data:`BLOCK_MESSAGES` messages (of a file) come before its
+        wheel states.  A run is one block per stream when each stream's messages there are
+        of one channel whose decoder reads them at once (the ROS 2 reader's, for plain
+        little-endian CDR in one layout) and none of them would be skipped; otherwise its
+        messages are decoded one by one, as by :meth:`samples`.  Under ``strict`` every
+        message is (an error must stop at the message that has it).
+
+        The scan reads a run ahead of its decoding: when a file has two problems that stop
+        the reading (a damaged chunk and a message that does not fit the robot, say) within
+        one run, the one found first may not be the first in the file.
+        """
+        return self._stream(blocks=not self._strict)
+
+    def _stream(self, *, blocks: bool) -> Iterator[SampleOrBlock]:
         self._check_open()
         self.warnings[:] = list(self._init_warnings)
         problems = Problems(self.path, self.warnings, strict=self._strict)
@@ -448,6 +504,9 @@ class McapReaderBase(ReaderFiles):
             topics, problems, validate_crc=self._validate_crc, firsts=firsts
         )
         for file_index, messages in streams:
+            if blocks:
+                yield from stream.blocks(file_index, messages)
+                continue
             for channel, schema, log_time, data, offset in messages:
                 if channel.topic == cmd_topic:
                     sample: Sample | None = command(
@@ -569,6 +628,16 @@ def _state_problem(steer: Sequence[float], drive: Sequence[float]) -> str | None
     return _ABSURD_STATE
 
 
+def _non_decreasing(times: list[int]) -> bool:
+    return all(map(operator.le, times, islice(times, 1, None)))
+
+
+def _seconds(times: list[int]) -> FloatArray:
+    """s of each log time in ns, as ``log_time / 1e9`` in Python (exact integers divided,
+    rounded once; numpy's int64 to float64 and a division would round twice)."""
+    return np.fromiter(map(_NANOSECONDS.__rtruediv__, times), dtype=np.float64, count=len(times))
+
+
 class _SamplePass:
     """One :meth:`McapReaderBase.samples` pass: a decoder per channel, the last log time per
     stream, the skip counts and the check that the configured names appear."""
@@ -578,6 +647,8 @@ class _SamplePass:
         self.skips = _Skips(problems)
         self.command_decoders: dict[tuple[int, int], CommandDecoder] = {}
         self.state_decoders: dict[tuple[int, int], StateDecoder] = {}
+        self.command_blocks: dict[tuple[int, int], CommandBlockDecoder | None] = {}
+        self.state_blocks: dict[tuple[int, int], StateBlockDecoder | None] = {}
         self.expected = reader._expected_names()
         self.seen_names: dict[str, None] = {}
         self.names_checked = False
@@ -602,8 +673,9 @@ class _SamplePass:
         decode = self.command_decoders.get((file_index, channel.id))
         if decode is None:
             self.reader._command_type(channel, schema)
-            decode = self.reader._command_decoder(file_index, channel, schema)
+            decode, block = self.reader._command_decoders(file_index, channel, schema)
             self.command_decoders[(file_index, channel.id)] = decode
+            self.command_blocks[(file_index, channel.id)] = block
         topic = channel.topic
         try:
             vx, vy, omega = decode(data)
@@ -635,8 +707,9 @@ class _SamplePass:
         decode = self.state_decoders.get((file_index, channel.id))
         if decode is None:
             self.reader._state_type(channel, schema)
-            decode = self.reader._state_decoder(file_index, channel, schema)
+            decode, block = self.reader._state_decoders(file_index, channel, schema)
             self.state_decoders[(file_index, channel.id)] = decode
+            self.state_blocks[(file_index, channel.id)] = block
         topic = channel.topic
         try:
             steer, drive, names = decode(data)
@@ -665,6 +738,109 @@ class _SamplePass:
         if not self.names_checked:
             self._note_names(names)
         return _new_tuple(WheelSample, (log_time / _NANOSECONDS, steer, drive))
+
+    # -- runs of messages at once (McapReaderBase.sample_blocks) ----------------------------
+
+    def blocks(self, file_index: int, messages: Iterable[Message]) -> Iterator[SampleOrBlock]:
+        """A file's messages as :meth:`command` and :meth:`state` give them, each run of
+        :data:`BLOCK_MESSAGES` as at most one block per stream where it can be."""
+        iterator = iter(messages)
+        cmd_topic = self.reader.command_topic
+        while True:
+            run = list(islice(iterator, BLOCK_MESSAGES))
+            if not run:
+                return
+            yield from self._run(file_index, run, cmd_topic)
+
+    def _run(self, file_index: int, run: list[Message], cmd_topic: str) -> Iterator[SampleOrBlock]:
+        cmd_channel: Channel | None = None
+        state_channel: Channel | None = None
+        one_cmd_channel = one_state_channel = True
+        cmd_times: list[int] = []
+        cmd_data: list[bytes] = []
+        state_times: list[int] = []
+        state_data: list[bytes] = []
+        for channel, _, log_time, data, _ in run:
+            if channel.topic == cmd_topic:
+                if channel is not cmd_channel:
+                    one_cmd_channel = cmd_channel is None
+                    cmd_channel = channel
+                cmd_times.append(log_time)
+                cmd_data.append(data)
+            else:
+                if channel is not state_channel:
+                    one_state_channel = state_channel is None
+                    state_channel = channel
+                state_times.append(log_time)
+                state_data.append(data)
+        commands = (
+            self._command_block(file_index, cmd_channel, cmd_times, cmd_data)
+            if cmd_channel is not None and one_cmd_channel
+            else None
+        )
+        states = (
+            self._state_block(file_index, state_channel, state_times, state_data)
+            if state_channel is not None and one_state_channel
+            else None
+        )
+        if (commands is None and cmd_data) or (states is None and state_data):
+            command, state = self.command, self.state
+            for channel, schema, log_time, data, offset in run:
+                if channel.topic == cmd_topic:
+                    if commands is not None:
+                        continue
+                    sample: Sample | None = command(
+                        file_index, channel, schema, log_time, data, offset
+                    )
+                elif states is not None:
+                    continue
+                else:
+                    sample = state(file_index, channel, schema, log_time, data, offset)
+                if sample is not None:
+                    yield sample
+        if commands is not None:
+            yield commands
+        if states is not None:
+            yield states
+
+    def _command_block(
+        self, file_index: int, channel: Channel, times: list[int], payloads: list[bytes]
+    ) -> CommandBlock | None:
+        """The commands of one channel as a block, when :meth:`command` would give each and
+        skip none; None otherwise (nothing changes then)."""
+        decode = self.command_blocks.get((file_index, channel.id))
+        if decode is None or times[0] < self.last_command or not _non_decreasing(times):
+            return None
+        values = decode(payloads)
+        if values is None or not (np.abs(values) <= MAX_ABS_SPEED).all():
+            return None  # (NaN compares False: a non-finite value fails here too)
+        self.last_command = times[-1]
+        return CommandBlock(_seconds(times), values)
+
+    def _state_block(
+        self, file_index: int, channel: Channel, times: list[int], payloads: list[bytes]
+    ) -> StateBlock | None:
+        """The wheel states of one channel as a block, as :meth:`_command_block`; only once
+        the configured names have been checked (implied today: a block holds every joint, in
+        a layout its decoder met, and noted, one message before; kept so that the names
+        check counts the same messages whatever a block decoder accepts)."""
+        decode = self.state_blocks.get((file_index, channel.id))
+        if (
+            decode is None
+            or not self.names_checked
+            or times[0] < self.last_state
+            or not _non_decreasing(times)
+        ):
+            return None
+        found = decode(payloads)
+        if found is None:
+            return None
+        steer, drive = found
+        # NaN is "no value" and passes, as in _state_problem; an infinite value does not.
+        if (np.abs(steer) > MAX_ABS_STEER).any() or (np.abs(drive) > MAX_ABS_SPEED).any():
+            return None
+        self.last_state = times[-1]
+        return StateBlock(_seconds(times), steer, drive)
 
     def _speeds_from_positions(
         self, positions: Sequence[float], log_time: int

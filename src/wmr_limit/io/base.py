@@ -28,24 +28,31 @@ CSV reader, which refuses non-finite cells, refuses it too.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Literal, NamedTuple, Protocol, TypeVar
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = [
     "MAX_ABS_SPEED",
     "MAX_ABS_STEER",
     "MAX_ABS_TIME",
+    "CommandBlock",
     "CommandSample",
     "LogFormat",
     "LogInfo",
     "LogReader",
     "Sample",
+    "SampleOrBlock",
+    "StateBlock",
     "TopicInfo",
     "WheelSample",
     "printable",
+    "samples_or_blocks",
 ]
 
 #: Largest |vx|, |vy| (m/s), |omega| (rad/s) of a command and |drive| (rad/s) of a wheel:
@@ -84,6 +91,38 @@ class WheelSample(NamedTuple):
 
 
 Sample = CommandSample | WheelSample
+
+
+class CommandBlock(NamedTuple):
+    """Consecutive commands of one stream, as arrays: ``times`` (k,) in s, ``values`` (k, 3)
+    of vx, vy (m/s) and omega (rad/s); the :class:`CommandSample` records they stand for,
+    value for value."""
+
+    times: NDArray[np.float64]
+    values: NDArray[np.float64]
+
+
+class StateBlock(NamedTuple):
+    """Consecutive wheel states of one stream, as arrays: ``times`` (k,) in s, ``steer`` and
+    ``drive`` (k, wheels) in rad and rad/s; the :class:`WheelSample` records they stand for."""
+
+    times: NDArray[np.float64]
+    steer: NDArray[np.float64]
+    drive: NDArray[np.float64]
+
+
+SampleOrBlock = CommandSample | WheelSample | CommandBlock | StateBlock
+
+
+def samples_or_blocks(reader: LogReader) -> Iterator[SampleOrBlock]:
+    """The reader's records for collecting them into arrays: its ``sample_blocks()`` where it
+    has one (a reader that decodes runs of messages at once), else :meth:`LogReader.samples`.
+
+    The records of each stream (commands, wheel states) come in the order :meth:`samples`
+    gives them; between the two streams the order may differ.
+    """
+    blocks: Callable[[], Iterator[SampleOrBlock]] | None = getattr(reader, "sample_blocks", None)
+    return blocks() if blocks is not None else reader.samples()
 
 
 @dataclass(frozen=True, slots=True)

@@ -61,10 +61,13 @@ from wmr_limit.errors import LogReadError
 from wmr_limit.io import _cdr
 from wmr_limit.io._logfile import LogFile
 from wmr_limit.io._mcap_reader import (
+    CommandBlockDecoder,
     CommandDecoder,
     DrivePositions,
+    FloatArray,
     McapReaderBase,
     SkipMessageError,
+    StateBlockDecoder,
     StateDecoder,
 )
 from wmr_limit.io._msgdefs import JOINT_STATE, TWIST, TWIST_STAMPED, normalize_ros_type
@@ -118,12 +121,20 @@ class FastDecoders:
             for the messages of one channel (it may keep what they share, their layout).
         applies: whether a payload is in the form they read (e.g. little-endian CDR); others
             go to the generic decoder.
+        twist_block, twist_stamped_block: payloads (one channel's) -> ``(messages, 3)``, as
+            ``twist`` and ``twist_stamped`` of each, or None where they cannot read them all
+            in one go (they are then decoded one by one); None: no such decoder.
+
+    A ``joint_state`` decoder that is a :class:`~wmr_limit.io._cdr.JointStateDecoder` reads
+    blocks of payloads too (:meth:`~wmr_limit.io._cdr.JointStateDecoder.block`).
     """
 
     twist: CommandDecoder
     twist_stamped: CommandDecoder
     joint_state: Callable[[], JointArrays]
     applies: Callable[[bytes], bool]
+    twist_block: CommandBlockDecoder | None = None
+    twist_stamped_block: CommandBlockDecoder | None = None
 
 
 def _little_endian_cdr(data: bytes) -> bool:
@@ -131,7 +142,14 @@ def _little_endian_cdr(data: bytes) -> bool:
 
 
 #: The decoders of :mod:`wmr_limit.io._cdr`, for plain little-endian CDR.
-CDR_FAST = FastDecoders(_cdr.twist, _cdr.twist_stamped, _cdr.JointStateDecoder, _little_endian_cdr)
+CDR_FAST = FastDecoders(
+    _cdr.twist,
+    _cdr.twist_stamped,
+    _cdr.JointStateDecoder,
+    _little_endian_cdr,
+    _cdr.twist_block,
+    _cdr.twist_stamped_block,
+)
 
 
 class McapRos2Reader(McapReaderBase):
@@ -302,19 +320,36 @@ class McapRos2Reader(McapReaderBase):
     def _command_decoder(
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> CommandDecoder:
+        return self._command_decoders(file_index, channel, schema)[0]
+
+    def _command_decoders(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> tuple[CommandDecoder, CommandBlockDecoder | None]:
         generic = self._generic_command(file_index, channel, schema)
         fast = self._fast_decoders(channel, schema)
         if fast is None:
-            return generic
-        stamped = schema is not None and normalize_ros_type(schema.name) == TWIST_STAMPED
-        return _checked(fast.twist_stamped if stamped else fast.twist, generic, fast.applies)
+            return generic, None
+        if schema is not None and normalize_ros_type(schema.name) == TWIST_STAMPED:
+            return _checked(fast.twist_stamped, generic, fast.applies, fast.twist_stamped_block)
+        return _checked(fast.twist, generic, fast.applies, fast.twist_block)
 
     def _state_decoder(
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> StateDecoder:
+        return self._state_decoders(file_index, channel, schema)[0]
+
+    def _state_decoders(
+        self, file_index: int, channel: Channel, schema: Schema | None
+    ) -> tuple[StateDecoder, StateBlockDecoder | None]:
         generic = self._generic_joint_arrays(file_index, channel, schema)
         fast = self._fast_decoders(channel, schema)
-        arrays = generic if fast is None else _checked(fast.joint_state(), generic, fast.applies)
+        arrays_block: Callable[[Sequence[bytes]], _cdr.JointStateBlock | None] | None = None
+        if fast is None:
+            arrays: JointArrays = generic
+        else:
+            joint_state = fast.joint_state()
+            block = joint_state.block if isinstance(joint_state, _cdr.JointStateDecoder) else None
+            arrays, arrays_block = _checked(joint_state, generic, fast.applies, block)
         steer_joints = self._steer_joints
         drive_joints = self._drive_joints
         cache: dict[tuple[str, ...], _JointLayout] = {}
@@ -353,7 +388,30 @@ class McapRos2Reader(McapReaderBase):
                 drive = DrivePositions(position[i] if i >= 0 else nan for i in drive_at)
             return steer, drive, names
 
-        return state
+        if arrays_block is None:
+            return state, None
+        read_block = arrays_block
+
+        def state_block(payloads: Sequence[bytes]) -> tuple[FloatArray, FloatArray] | None:
+            """What ``state`` gives for each payload, when they all have one layout that
+            holds every configured joint with a position and a velocity (None otherwise)."""
+            found = read_block(payloads)
+            if found is None:
+                return None
+            names, position, velocity = found
+            count = len(names)
+            layout = cache.get(names)
+            if (
+                layout is None
+                or position.shape[1] != count
+                or velocity.shape[1] != count
+                or min(layout.steer_at) < 0
+                or min(layout.drive_at) < 0
+            ):
+                return None
+            return position[:, layout.steer_at], velocity[:, layout.drive_at]
+
+        return state, state_block
 
     def _names_decoder(
         self, file_index: int, channel: Channel, schema: Schema | None
@@ -420,13 +478,22 @@ def find_joint_prefix(robot: Robot, names: Iterable[str]) -> str | None:
 
 
 _T = TypeVar("_T")
+_B = TypeVar("_B")
 
 
 def _checked(
-    fast: Callable[[bytes], _T], generic: Callable[[bytes], _T], applies: Callable[[bytes], bool]
-) -> Callable[[bytes], _T]:
+    fast: Callable[[bytes], _T],
+    generic: Callable[[bytes], _T],
+    applies: Callable[[bytes], bool],
+    block: Callable[[Sequence[bytes]], _B | None] | None = None,
+) -> tuple[Callable[[bytes], _T], Callable[[Sequence[bytes]], _B | None] | None]:
     """``fast`` for the payloads it ``applies`` to, once it has agreed with ``generic`` on the
-    channel's first message; ``generic`` for everything else (and for good if they differ)."""
+    channel's first message; ``generic`` for everything else (and for good if they differ).
+
+    And ``block`` (``fast`` over many payloads, None where it cannot read them all) as the
+    second: it answers only once ``fast`` is in use, so that it gives what the first would
+    give for each payload; None without ``block``.
+    """
     checked = False
     use_fast = True  # (closure variables: a dict's items were two lookups a message)
 
@@ -448,7 +515,14 @@ def _checked(
             return reference
         return generic(data)
 
-    return decode
+    if block is None:
+        return decode, None
+    fast_block = block
+
+    def decode_block(payloads: Sequence[bytes]) -> _B | None:
+        return fast_block(payloads) if checked and use_fast else None
+
+    return decode, decode_block
 
 
 def _same(a: object, b: object) -> bool:
