@@ -199,6 +199,10 @@ class LogReader(Protocol):
     open handle, with a read position of its own (calls may come one after another or
     interleave).  After :meth:`close` the attributes stay; reading raises ValueError.
 
+    A reader may also have ``sample_blocks()``: the same records with runs of them as
+    :class:`CommandBlock` and :class:`StateBlock` arrays (the MCAP readers do); code that
+    packs the records into arrays reads through :func:`samples_or_blocks`.
+
     Attributes:
         path: the file or rosbag2 folder.
         format: which adapter reads it.
