@@ -571,3 +571,85 @@ def test_bags_by_rosbags_are_read_in_blocks_as_one_by_one(tmp_path: Path, contai
     one_by_one, in_blocks, count = read_both(path)
     assert in_blocks == one_by_one
     assert (count > 0) == (container != "ros1")
+
+
+def write_payloads(
+    path: Path,
+    records: Iterable[tuple[str, bytes, int]],
+    *,
+    chunk_size: int = 0,
+    compression: CompressionType = CompressionType.NONE,
+) -> None:
+    """(topic, payload, log time ns) as Twist and JointState channels; unchunked unless
+    ``chunk_size``."""
+    with path.open("wb") as handle:
+        writer = Writer(
+            handle,
+            use_chunking=bool(chunk_size),
+            chunk_size=chunk_size or 1024,
+            compression=compression,
+        )
+        writer.start()
+        channels = {}
+        for topic, name, text in (
+            ("/cmd_vel", "geometry_msgs/msg/Twist", TWIST_MSGDEF),
+            ("/joint_states", "sensor_msgs/msg/JointState", JOINT_STATE_MSGDEF),
+        ):
+            schema = writer.register_schema(name, "ros2msg", text.encode())
+            channels[topic] = writer.register_channel(topic, "cdr", schema)
+        for topic, payload, stamp in records:
+            writer.add_message(channels[topic], log_time=stamp, data=payload, publish_time=stamp)
+        writer.finish()
+
+
+@pytest.mark.parametrize("every", [600, 1])
+def test_empty_payloads_are_skipped_as_one_by_one(tmp_path: Path, every: int) -> None:
+    """A command with an empty payload, alone in its run (commands every 6 s) or in a run of
+    them (every command from tick 700 to 1500 empty): skipped and counted, as one by one
+    (a block decoder given payloads too short for the CDR header answers None)."""
+
+    def records() -> Iterator[tuple[str, bytes, int]]:
+        for k in range(3000):
+            t = 1_000_000_000 + k * 10_000_000
+            if k % every == 0:
+                empty = k == 1200 if every > 1 else 700 <= k < 1500
+                yield "/cmd_vel", b"" if empty else _cdr.encode_twist(0.2, 0.0, 0.1), t
+            yield "/joint_states", _cdr.encode_joint_state(t, "", JOINTS, [0.1] * 8, [0.2] * 8), t
+
+    path = tmp_path / "log.mcap"
+    write_payloads(path, records())
+    one_by_one, in_blocks, count = read_both(path)
+    assert in_blocks == one_by_one
+    assert "cannot decode" in one_by_one[2][0]  # type: ignore[index]
+    assert count > 0
+    assert _cdr.twist_block([b""]) is None
+    assert _cdr.twist_stamped_block([b"", b""]) is None
+
+
+@pytest.mark.parametrize("nth", [2, 10, 14, 18])
+def test_the_first_error_is_the_one_in_file_order(tmp_path: Path, nth: int) -> None:
+    """A message that stops the reading (the names check, at the 100th state) and a chunk
+    that stops the scan (an unknown compression) in one run: the error raised is the one
+    first in the file, as one by one (the scan reads a run ahead)."""
+    names = list(JOINTS[:-1])  # one drive joint missing from every state
+
+    def records() -> Iterator[tuple[str, bytes, int]]:
+        for k in range(600):
+            t = 1_000_000_000 + k * 10_000_000
+            yield "/cmd_vel", _cdr.encode_twist(0.25, 0.0, float(k)), t
+            yield "/joint_states", _cdr.encode_joint_state(t, "", names, [0.1] * 7, [0.2] * 7), t
+
+    path = tmp_path / "log.mcap"
+    write_payloads(path, records(), chunk_size=4096, compression=CompressionType.LZ4)
+    raw = bytearray(path.read_bytes())
+    at = -1
+    for _ in range(nth):
+        at = raw.index(b"\x03\x00\x00\x00lz4", at + 1)
+    raw[at + 6] = ord("X")
+    path.write_bytes(bytes(raw))
+    one_by_one, in_blocks, _ = read_both(path)
+    assert in_blocks == one_by_one
+    assert one_by_one[0] == "error"  # type: ignore[index]
+    if nth != 10:  # (chunk 10 holds about the 100th state)
+        expected = "compression 'lzX'" if nth == 2 else "no joints"
+        assert expected in one_by_one[1]  # type: ignore[index]

@@ -167,7 +167,7 @@ _ENCAPSULATION_HEAD = np.frombuffer(LITTLE_ENDIAN_CDR, dtype=np.uint8)
 def _rows(payloads: Sequence[bytes]) -> tuple[bytes, NDArray[np.uint8]] | None:
     """(the payloads joined, as rows of uint8) when all have one size and are little-endian
     CDR; None otherwise."""
-    if not payloads or len(set(map(len, payloads))) != 1:
+    if not payloads or len(payloads[0]) < len(_ENCAPSULATION) or len(set(map(len, payloads))) != 1:
         return None
     joined = b"".join(payloads)
     rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(payloads), len(payloads[0]))

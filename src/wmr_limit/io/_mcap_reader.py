@@ -236,6 +236,9 @@ class McapReaderBase(ReaderFiles):
 
     default_cmd_topic: ClassVar[str]
     default_state_topic: ClassVar[str]
+    #: Whether :meth:`_command_decoders` and :meth:`_state_decoders` can give block forms;
+    #: without, :meth:`sample_blocks` is :meth:`samples` (no run is read ahead).
+    has_block_decoders: ClassVar[bool] = False
     command_what: ClassVar[str]  # e.g. "geometry_msgs/msg/Twist or TwistStamped"
     state_what: ClassVar[str]
 
@@ -377,7 +380,9 @@ class McapReaderBase(ReaderFiles):
         self, file_index: int, channel: Channel, schema: Schema | None
     ) -> tuple[CommandDecoder, CommandBlockDecoder | None]:
         """The channel's command decoder and, where the reader has one, its block form (for
-        :meth:`sample_blocks`); by default none."""
+        :meth:`sample_blocks`); by default :meth:`_command_decoder`'s and none.  The sample
+        pass asks this one: a reader that overrides it must keep :meth:`_command_decoder`
+        its first half."""
         return self._command_decoder(file_index, channel, schema), None
 
     def _state_decoders(
@@ -485,11 +490,14 @@ class McapReaderBase(ReaderFiles):
         messages are decoded one by one, as by :meth:`samples`.  Under ``strict`` every
         message is (an error must stop at the message that has it).
 
-        The scan reads a run ahead of its decoding: when a file has two problems that stop
-        the reading (a damaged chunk and a message that does not fit the robot, say) within
-        one run, the one found first may not be the first in the file.
+        The scan reads up to a run ahead of the decoding. When it stops the reading inside a
+        run (a damaged chunk, say), the run's messages before are decoded one by one first,
+        so the error raised is the one :meth:`samples` raises. One difference remains, when
+        a message stops the reading (one that does not fit the robot, say): warnings of the
+        scan about the rest of its run (a CRC mismatch further on) may already be in
+        :attr:`warnings` beside the error.
         """
-        return self._stream(blocks=not self._strict)
+        return self._stream(blocks=self.has_block_decoders and not self._strict)
 
     def _stream(self, *, blocks: bool) -> Iterator[SampleOrBlock]:
         self._check_open()
@@ -747,10 +755,30 @@ class _SamplePass:
         iterator = iter(messages)
         cmd_topic = self.reader.command_topic
         while True:
-            run = list(islice(iterator, BLOCK_MESSAGES))
+            run: list[Message] = []
+            try:
+                run.extend(islice(iterator, BLOCK_MESSAGES))
+            except BaseException:
+                # The scan stopped inside the run: its messages before that go first, one by
+                # one, so that an error among them is raised, as samples() raises it, before
+                # the scan's.
+                yield from self._one_by_one(file_index, run, cmd_topic)
+                raise
             if not run:
                 return
             yield from self._run(file_index, run, cmd_topic)
+
+    def _one_by_one(
+        self, file_index: int, run: list[Message], cmd_topic: str
+    ) -> Iterator[SampleOrBlock]:
+        command, state = self.command, self.state
+        for channel, schema, log_time, data, offset in run:
+            if channel.topic == cmd_topic:
+                sample: Sample | None = command(file_index, channel, schema, log_time, data, offset)
+            else:
+                sample = state(file_index, channel, schema, log_time, data, offset)
+            if sample is not None:
+                yield sample
 
     def _run(self, file_index: int, run: list[Message], cmd_topic: str) -> Iterator[SampleOrBlock]:
         cmd_channel: Channel | None = None

@@ -126,7 +126,8 @@ class FastDecoders:
             in one go (they are then decoded one by one); None: no such decoder.
 
     A ``joint_state`` decoder that is a :class:`~wmr_limit.io._cdr.JointStateDecoder` reads
-    blocks of payloads too (:meth:`~wmr_limit.io._cdr.JointStateDecoder.block`).
+    blocks of payloads too (:meth:`~wmr_limit.io._cdr.JointStateDecoder.block`).  The block
+    decoders check the payloads' form themselves (``applies`` is not asked of each).
     """
 
     twist: CommandDecoder
@@ -176,6 +177,7 @@ class McapRos2Reader(McapReaderBase):
 
     default_cmd_topic = "/cmd_vel"
     default_state_topic = "/joint_states"
+    has_block_decoders = True  # for plain little-endian CDR (CDR_FAST)
     command_what = f"{TWIST} or {TWIST_STAMPED} (cdr)"
     state_what = f"{JOINT_STATE} (cdr)"
 

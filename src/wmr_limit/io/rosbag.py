@@ -395,6 +395,7 @@ class Ros1BagReader(_RosbagsReader):
     """
 
     wire: ClassVar[Literal["cdr", "ros1"]] = "ros1"
+    has_block_decoders = False  # ROS1_FAST has no block forms
     container = "ROS 1 bag"
     no_crc = "a ROS 1 bag carries no checksums"
     command_what = f"{TWIST} or {TWIST_STAMPED} (ros1)"
