@@ -71,6 +71,11 @@ def _is_opcode(opcode: int) -> bool:
     return 0x01 <= opcode <= 0x0F or opcode >= 0x80
 
 
+#: :func:`_is_opcode` as a set, for the per-record loop of :func:`_chunk_spans` (the call was
+#: a fifth of that loop).
+_OPCODES = frozenset(opcode for opcode in range(0x100) if _is_opcode(opcode))
+
+
 _READ_OPCODES = frozenset(
     {Opcode.CHUNK, Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.DATA_END, Opcode.FOOTER}
 )
@@ -590,17 +595,20 @@ def _chunk_spans(data: bytes) -> list[tuple[int, int, int]]:
     spans: list[tuple[int, int, int]] = []
     position = 0
     end = len(data)
-    head = _RECORD_HEAD
+    unpack_head = _RECORD_HEAD.unpack_from
+    head_size = _RECORD_HEAD.size
+    opcodes = _OPCODES
+    append = spans.append
     while position < end:
-        if end - position < head.size:
-            spans.append((-1, position, end))
+        if end - position < head_size:
+            append((-1, position, end))
             break
-        opcode, length = head.unpack_from(data, position)
-        start = position + head.size
-        if length > end - start or not _is_opcode(opcode):
-            spans.append((-1, position, end))
+        opcode, length = unpack_head(data, position)
+        start = position + head_size
+        if length > end - start or opcode not in opcodes:
+            append((-1, position, end))
             break
-        spans.append((opcode, start, start + length))
+        append((opcode, start, start + length))
         position = start + length
     return spans
 
