@@ -758,10 +758,10 @@ class _SamplePass:
             run: list[Message] = []
             try:
                 run.extend(islice(iterator, BLOCK_MESSAGES))
-            except BaseException:
+            except Exception:
                 # The scan stopped inside the run: its messages before that go first, one by
                 # one, so that an error among them is raised, as samples() raises it, before
-                # the scan's.
+                # the scan's.  (Not for an interrupt: it must stay what is raised.)
                 yield from self._one_by_one(file_index, run, cmd_topic)
                 raise
             if not run:
