@@ -10,6 +10,7 @@ from numpy.testing import assert_allclose
 
 from ros_messages import joint_state as joint_state
 from ros_messages import twist as twist
+from wmr_limit.io._msgdefs import TWIST_STAMPED_MSGDEF
 from wmr_limit.io.base import CommandSample, Sample, WheelSample
 from wmr_limit.io.detect import open_log
 from wmr_limit.robot import Robot, paper_robot
@@ -108,6 +109,7 @@ JOINT_STATE_DEF = (
 STRING_DEF = "string data\n"
 DEFS = {
     "geometry_msgs/msg/Twist": TWIST_DEF,
+    "geometry_msgs/msg/TwistStamped": TWIST_STAMPED_MSGDEF,
     "sensor_msgs/msg/JointState": JOINT_STATE_DEF,
     "std_msgs/msg/String": STRING_DEF,
 }

@@ -14,15 +14,14 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from iohelpers import DEFS, JOINTS, ROBOT
+from iohelpers import DEFS, JOINTS, ROBOT, write_ros2
 from mcap.writer import CompressionType, Writer
-from mcap_ros2.writer import Writer as Ros2Writer
 
 from ros_messages import joint_state, twist
 from wmr_limit.errors import LogReadError
 from wmr_limit.io import _cdr
 from wmr_limit.io._mcap_reader import BLOCK_MESSAGES, NAME_CHECK_MESSAGES
-from wmr_limit.io._msgdefs import JOINT_STATE_MSGDEF, TWIST_MSGDEF, TWIST_STAMPED_MSGDEF
+from wmr_limit.io._msgdefs import JOINT_STATE_MSGDEF, TWIST_MSGDEF
 from wmr_limit.io.base import (
     CommandBlock,
     CommandSample,
@@ -35,7 +34,6 @@ from wmr_limit.io.detect import open_log
 from wmr_limit.replay import collect_samples
 
 STEER, DRIVE = JOINTS[:4], JOINTS[4:]
-TS_DEF = DEFS | {"geometry_msgs/msg/TwistStamped": TWIST_STAMPED_MSGDEF}
 
 
 def expand(stream: Iterable[SampleOrBlock]) -> tuple[list[CommandSample], list[WheelSample]]:
@@ -177,18 +175,6 @@ def messages(
         state_time = t - 3 * back // 2 if event == "back_state" else t
         state_time = cmd_time if event == "same_time" else state_time
         yield "/joint_states", "sensor_msgs/msg/JointState", message, state_time
-
-
-def write_ros2(path: Path, stream: Iterable[tuple[str, str, dict[str, Any], int]]) -> None:
-    """Through mcap_ros2's writer (an independent encoder), in small chunks."""
-    with path.open("wb") as handle:
-        writer = Ros2Writer(handle, chunk_size=16384, compression=CompressionType.NONE)
-        schemas: dict[str, Any] = {}
-        for topic, type_name, message, stamp in stream:
-            if type_name not in schemas:
-                schemas[type_name] = writer.register_msgdef(type_name, TS_DEF[type_name])
-            writer.write_message(topic, schemas[type_name], message, log_time=stamp)
-        writer.finish()
 
 
 # -- the block decoders of _cdr ----------------------------------------------------------------
@@ -380,7 +366,7 @@ def write_unchunked(
             counts[topic] += 1
             other = bool(swapped) and counts[topic] % swapped == 0
             if (topic, other) not in channels:
-                text = TS_DEF[type_name]
+                text = DEFS[type_name]
                 if other:
                     text = swapped_state if topic == "/joint_states" else swapped_twist
                 schema = writer.register_schema(type_name, "ros2msg", text.encode())

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from wmr_limit.io.base import FloatArray
+
 __all__ = [
     "LITTLE_ENDIAN_CDR",
     "JointStateBlock",
@@ -53,7 +55,6 @@ __all__ = [
     "twist_stamped_block",
 ]
 
-FloatArray = NDArray[np.float64]
 #: (names, position (messages, positions), velocity (messages, velocities)) of messages of
 #: one layout
 JointStateBlock = tuple[tuple[str, ...], FloatArray, FloatArray]

@@ -25,7 +25,6 @@ from typing import ClassVar, cast
 
 import numpy as np
 from mcap.records import Channel, Schema
-from numpy.typing import NDArray
 
 from wmr_limit.errors import LogReadError
 from wmr_limit.io._logfile import LogFile, ReaderFiles
@@ -42,6 +41,7 @@ from wmr_limit.io.base import (
     MAX_ABS_STEER,
     CommandBlock,
     CommandSample,
+    FloatArray,
     LogFormat,
     LogInfo,
     Sample,
@@ -84,7 +84,6 @@ CommandDecoder = Callable[[bytes], tuple[float, float, float]]
 Message = tuple[Channel, Schema | None, int, bytes, int]
 #: payload -> (steer per robot wheel in rad, drive per robot wheel in rad/s, names present)
 StateDecoder = Callable[[bytes], tuple[tuple[float, ...], tuple[float, ...], Sequence[str]]]
-FloatArray = NDArray[np.float64]
 #: payloads of one channel -> ``(messages, 3)``: what the channel's CommandDecoder gives for
 #: each, or None when it cannot tell for all of them at once (they are decoded one by one)
 CommandBlockDecoder = Callable[[Sequence[bytes]], FloatArray | None]
@@ -506,7 +505,6 @@ class McapReaderBase(ReaderFiles):
         stream = _SamplePass(self, problems)
         cmd_topic = self.command_topic
         topics = frozenset({cmd_topic, self.state_topic} if self.has_wheel_states else {cmd_topic})
-        command, state = stream.command, stream.state
         firsts: list[int] = []
         streams = self._message_streams(
             topics, problems, validate_crc=self._validate_crc, firsts=firsts
@@ -514,16 +512,8 @@ class McapReaderBase(ReaderFiles):
         for file_index, messages in streams:
             if blocks:
                 yield from stream.blocks(file_index, messages)
-                continue
-            for channel, schema, log_time, data, offset in messages:
-                if channel.topic == cmd_topic:
-                    sample: Sample | None = command(
-                        file_index, channel, schema, log_time, data, offset
-                    )
-                else:
-                    sample = state(file_index, channel, schema, log_time, data, offset)
-                if sample is not None:
-                    yield sample
+            else:
+                yield from stream.one_by_one(file_index, messages, cmd_topic)
         stream.finish()
         self.start_ns = min(firsts) if firsts else None
 
@@ -762,17 +752,18 @@ class _SamplePass:
                 # The scan stopped inside the run: its messages before that go first, one by
                 # one, so that an error among them is raised, as samples() raises it, before
                 # the scan's.  (Not for an interrupt: it must stay what is raised.)
-                yield from self._one_by_one(file_index, run, cmd_topic)
+                yield from self.one_by_one(file_index, run, cmd_topic)
                 raise
             if not run:
                 return
             yield from self._run(file_index, run, cmd_topic)
 
-    def _one_by_one(
-        self, file_index: int, run: list[Message], cmd_topic: str
-    ) -> Iterator[SampleOrBlock]:
+    def one_by_one(
+        self, file_index: int, messages: Iterable[Message], cmd_topic: str
+    ) -> Iterator[Sample]:
+        """The messages as :meth:`command` and :meth:`state` give them, each alone."""
         command, state = self.command, self.state
-        for channel, schema, log_time, data, offset in run:
+        for channel, schema, log_time, data, offset in messages:
             if channel.topic == cmd_topic:
                 sample: Sample | None = command(file_index, channel, schema, log_time, data, offset)
             else:
@@ -811,21 +802,11 @@ class _SamplePass:
             if state_channel is not None and one_state_channel
             else None
         )
-        if (commands is None and cmd_data) or (states is None and state_data):
-            command, state = self.command, self.state
-            for channel, schema, log_time, data, offset in run:
-                if channel.topic == cmd_topic:
-                    if commands is not None:
-                        continue
-                    sample: Sample | None = command(
-                        file_index, channel, schema, log_time, data, offset
-                    )
-                elif states is not None:
-                    continue
-                else:
-                    sample = state(file_index, channel, schema, log_time, data, offset)
-                if sample is not None:
-                    yield sample
+        if commands is None and states is None:
+            yield from self.one_by_one(file_index, run, cmd_topic)
+        elif commands is None or states is None:
+            alone = [m for m in run if (m[0].topic == cmd_topic) == (commands is None)]
+            yield from self.one_by_one(file_index, alone, cmd_topic)
         if commands is not None:
             yield commands
         if states is not None:

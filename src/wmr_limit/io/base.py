@@ -43,6 +43,7 @@ __all__ = [
     "MAX_ABS_TIME",
     "CommandBlock",
     "CommandSample",
+    "FloatArray",
     "LogFormat",
     "LogInfo",
     "LogReader",
@@ -71,6 +72,7 @@ MAX_ABS_TIME = 1e11
 LogFormat = Literal["csv", "mcap-json", "mcap-ros2", "rosbag2", "rosbag2-sqlite3", "ros1", "wpilog"]
 
 _Reader = TypeVar("_Reader", bound="LogReader")
+FloatArray = NDArray[np.float64]
 
 
 class CommandSample(NamedTuple):
@@ -98,17 +100,17 @@ class CommandBlock(NamedTuple):
     of vx, vy (m/s) and omega (rad/s); the :class:`CommandSample` records they stand for,
     value for value."""
 
-    times: NDArray[np.float64]
-    values: NDArray[np.float64]
+    times: FloatArray
+    values: FloatArray
 
 
 class StateBlock(NamedTuple):
     """Consecutive wheel states of one stream, as arrays: ``times`` (k,) in s, ``steer`` and
     ``drive`` (k, wheels) in rad and rad/s; the :class:`WheelSample` records they stand for."""
 
-    times: NDArray[np.float64]
-    steer: NDArray[np.float64]
-    drive: NDArray[np.float64]
+    times: FloatArray
+    steer: FloatArray
+    drive: FloatArray
 
 
 SampleOrBlock = CommandSample | WheelSample | CommandBlock | StateBlock
