@@ -33,11 +33,13 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "package": ("__init__",),
 }
 THIRD_PARTY: dict[str, set[str]] = {
-    "base": {"numpy", "tomli", "tomllib"},  # tomllib: not stdlib on 3.10 (see _compat)
+    # tomllib: not stdlib on 3.10 (see _compat); zstandard: the diagnostics helper's frames
+    # (_jsontext compresses them, run decompresses them; mcap's own dependency).
+    "base": {"numpy", "tomli", "tomllib", "zstandard"},
     "core": {"numpy", "tomli"},
     "io": {"numpy", "mcap", "mcap_ros2", "rosbags", "tomli", "yaml", "zstandard", "lz4"},
     "engine": {"numpy"},
-    "outputs": {"numpy", "pandas", "mcap", "tomli"},
+    "outputs": {"numpy", "pandas", "mcap", "tomli", "zstandard"},
     "plotting": {"numpy", "pandas", "matplotlib"},
     "batch": {"numpy", "pandas", "dask", "distributed", "fsspec", "tomli"},
     "package": {"numpy"},

@@ -14,6 +14,8 @@ from wmr_limit.pilot import PilotMode
 from wmr_limit.replay import (
     CollectedSamples,
     ReplayOptions,
+    StateSource,
+    TicksDone,
     collect_samples,
     hold_commands,
     hold_states,
@@ -291,3 +293,48 @@ def test_the_pilot_option_is_checked() -> None:
     with pytest.raises(ConfigError, match="must be one of track, none") as err:
         ReplayOptions(pilot="magic").validate()  # type: ignore[arg-type]
     assert err.value.key == "pilot"
+
+
+@pytest.mark.parametrize("mode", ["sim", "log"])
+def test_on_ticks_is_told_of_every_tick_in_order_with_the_traces_values(mode: str) -> None:
+    """The blocks told to ``on_ticks`` while the loop runs cover the ticks once each, in
+    order, and hold the values the trace then holds, bit for bit (a writer takes them
+    before the replay returns); they cannot be written to."""
+    from wmr_limit import replay as replay_module
+
+    commands, states = fig9_log(ROBOT)
+    long = [c._replace(t=c.t + lap * 30.0) for lap in range(8) for c in commands] + [
+        s._replace(t=s.t + lap * 30.0) for lap in range(8) for s in states
+    ]
+    told: list[TicksDone] = []
+    result = replay(
+        iter(long), ROBOT, ReplayOptions(state_source=StateSource(mode)), on_ticks=told.append
+    )
+    trace = result.trace
+    assert trace.ticks > 2 * replay_module._LOOP_BLOCK  # blocks of the loop, and a part one
+    assert [d.start for d in told] == [0, *(d.stop for d in told[:-1])]
+    assert told[-1].stop == trace.ticks and {d.total for d in told} == {trace.ticks}
+    for name in (
+        "t", "feasible", "modified", "icr_distance", "violation", "limiter_us",
+        "steer_lo", "steer_hi", "steer_set",
+    ):  # fmt: skip
+        joined = np.concatenate([getattr(d, name) for d in told])
+        expected = getattr(trace, name)
+        assert joined.dtype == expected.dtype and joined.shape == expected.shape, name
+        assert joined.tobytes() == expected.tobytes(), name  # bit for bit, NaN included
+    assert [c for d in told for c in d.case] == list(trace.case)
+    with pytest.raises(ValueError, match="read-only"):
+        told[0].steer_set[0, 0] = 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        told[0].t[0] = 0.0
+
+
+def test_without_on_ticks_the_replay_is_the_same() -> None:
+    commands, states = fig9_log(ROBOT)
+    told: list[object] = []
+    with_it = replay(iter([*commands, *states]), ROBOT, on_ticks=told.append).trace
+    without = replay(iter([*commands, *states]), ROBOT).trace
+    assert told
+    for name, values in without.columns():
+        if name != "limiter_us":
+            np.testing.assert_array_equal(dict(with_it.columns())[name], values, err_msg=name)

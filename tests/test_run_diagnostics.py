@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -143,12 +144,13 @@ def test_a_helper_that_fails_part_way_is_replaced(
     real = _jsontext.read_frame
     frames: list[int] = []
 
-    def failing(stream: Any) -> list[bytes] | None:
+    def failing(stream: Any) -> _jsontext.Frame | None:
         frames.append(1)
         frame = real(stream)
         if len(frames) < 2 or frame is None:
             return frame
-        return None if failure == "ends" else frame[:-1]  # the end, or a frame one short
+        # The end, or a frame one byte short of the lengths it announces.
+        return None if failure == "ends" else frame._replace(body=frame.body[:-1])
 
     monkeypatch.setattr(_jsontext, "read_frame", failing)
     monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 100)
@@ -199,7 +201,6 @@ def test_the_helper_is_used_only_where_it_pays(monkeypatch: pytest.MonkeyPatch) 
 def test_a_run_written_with_the_helper_is_byte_for_byte_the_same(
     tmp_path: Any, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pathlib import Path
 
     from wmr_limit.batch import LogRequest, replay_request
     from wmr_limit.replay import ReplayOptions
@@ -236,4 +237,187 @@ def test_a_stuck_helper_is_ended_not_waited_for(monkeypatch: pytest.MonkeyPatch)
         assert list(helper.messages()) == reference(FIG9)
     assert helper.from_helper == 0
     assert process is not None and process.returncode is not None
+    assert helper_threads() == []
+
+
+# -- the helper fed while the replay's loop runs (DiagnosticsFeed) ---------------------------
+
+SAMPLE_LOG = (
+    __import__("pathlib").Path(__file__).resolve().parents[1] / "sample_logs" / "fig9_ros2.mcap"
+)
+
+
+def fed_replay(
+    monkeypatch: pytest.MonkeyPatch, *, pays: bool = True, loop_block: int = 100
+) -> tuple[Any, ReplayResult, Any, run.DiagnosticsFeed]:
+    """The sample log replayed with a feed as its ``on_ticks``, the loop's blocks
+    ``loop_block`` ticks long; the feed is left open (the caller closes it)."""
+    from wmr_limit import replay as replay_module
+    from wmr_limit.batch import LogRequest, replay_request
+    from wmr_limit.replay import ReplayOptions
+
+    monkeypatch.setattr(replay_module, "_LOOP_BLOCK", loop_block)
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0 if pays else 10**9)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    feed = run.DiagnosticsFeed(ROBOT.wheel_names)
+    try:
+        reader, result, stats = replay_request(
+            LogRequest(SAMPLE_LOG, ROBOT, ReplayOptions()), on_ticks=feed.add
+        )
+    except BaseException:
+        feed.close()
+        raise
+    return reader, result, stats, feed
+
+
+def run_files(out: Any) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in out.iterdir() if p.name != "run.json"}
+
+
+def test_a_run_fed_while_replaying_is_byte_for_byte_the_same(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The same result written with the feed's helper (which formatted every block of the
+    loop, compressed) and without it: the same files."""
+    reader, result, stats, feed = fed_replay(monkeypatch)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        process = helper._process
+        for name, diagnostics in (("fed", feed), ("here", None)):
+            (tmp_path / name).mkdir()
+            run.write_run(
+                tmp_path / name, SAMPLE_LOG, reader, result, stats, diagnostics=diagnostics
+            )
+        assert helper.from_helper == -(-result.ticks // 100) > 3  # every block, from the helper
+    assert run_files(tmp_path / "fed") == run_files(tmp_path / "here")
+    assert process is not None and process.returncode is not None
+    assert helper_threads() == []
+
+
+def test_the_fed_helpers_messages_are_json_dumps(monkeypatch: pytest.MonkeyPatch) -> None:
+    _, result, _, feed = fed_replay(monkeypatch, loop_block=7)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        assert list(helper.messages()) == reference(result)
+        assert helper.from_helper == -(-result.ticks // 7)
+
+
+def test_a_feed_declines_where_a_helper_does_not_pay(monkeypatch: pytest.MonkeyPatch) -> None:
+    _, result, _, feed = fed_replay(monkeypatch, pays=False)
+    with feed:
+        assert feed.helper_for(result) is None
+        assert feed._helper is None  # none was started
+
+
+def test_a_feed_of_another_replay_is_not_used(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A feed whose blocks are not the result's ticks (another replay, a changed value, a
+    block missing) is passed over: the result's own diagnostics are written."""
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert feed.helper_for(FIG9) is None  # another replay: other ticks
+        trace = dataclasses.replace(result.trace, violation=result.trace.violation.copy())
+        trace.violation[-1] += 1e-9
+        assert feed.helper_for(dataclasses.replace(result, trace=trace)) is None
+        assert feed._helper is not None
+        feed._helper._blocks.pop()  # a block short
+        assert feed.helper_for(result) is None
+        feed._helper._blocks.pop(0)  # blocks shifted
+        assert feed.helper_for(result) is None
+
+
+@pytest.mark.parametrize("failure", ["ends", "garbles"])
+def test_a_fed_helper_that_fails_part_way_is_replaced(
+    failure: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from wmr_limit import _jsontext
+
+    real = _jsontext.read_frame
+    frames: list[int] = []
+
+    def failing(stream: Any) -> _jsontext.Frame | None:
+        frames.append(1)
+        frame = real(stream)
+        if len(frames) != 3 or frame is None:
+            return frame
+        # The end, or a compressed body that does not decompress.
+        return None if failure == "ends" else frame._replace(body=frame.body[:8] + b"\0" * 8)
+
+    monkeypatch.setattr(_jsontext, "read_frame", failing)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        assert list(helper.messages()) == reference(result)
+        assert helper.from_helper == 2
+    assert helper_threads() == []
+
+
+def test_an_interrupted_replay_ends_the_fed_helper(monkeypatch: pytest.MonkeyPatch) -> None:
+    from wmr_limit import replay as replay_module
+    from wmr_limit.replay import TicksDone
+
+    monkeypatch.setattr(replay_module, "_LOOP_BLOCK", 50)
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    commands, states = fig9_log(ROBOT)
+    with pytest.raises(KeyboardInterrupt), run.DiagnosticsFeed(ROBOT.wheel_names) as feed:
+
+        def on_ticks(done: TicksDone) -> None:
+            feed.add(done)
+            if done.start >= 150:
+                raise KeyboardInterrupt
+
+        replay(iter([*commands, *states]), ROBOT, on_ticks=on_ticks)
+    assert feed._helper is not None
+    process = feed._helper._process
+    assert process is None or process.returncode is not None
+    assert helper_threads() == []
+
+
+def test_blocks_are_given_before_the_messages_are_taken() -> None:
+    helper = run._DiagnosticsHelper(FIG9)
+    with helper, pytest.raises(ValueError, match="after end"):
+        helper.add(next(run._diagnostic_blocks(FIG9)))
+    fed = run._DiagnosticsHelper.fed_while_replaying(ROBOT.wheel_names)
+    with fed, pytest.raises(ValueError, match="before end"):
+        next(fed.messages())
+
+
+def test_replay_to_folder_formats_the_diagnostics_while_replaying(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`wmr-limit replay`'s path: the feed's helper wrote every message of commands.mcap's
+    diagnostics channel, one a tick, as JSON."""
+    from mcap.reader import make_reader
+
+    from wmr_limit import replay as replay_module
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.replay import ReplayOptions
+
+    monkeypatch.setattr(replay_module, "_LOOP_BLOCK", 64)
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    used: list[run._DiagnosticsHelper | None] = []
+    real = run.DiagnosticsFeed.helper_for
+
+    def spied(self: run.DiagnosticsFeed, result: ReplayResult) -> run._DiagnosticsHelper | None:
+        used.append(real(self, result))
+        return used[-1]
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "helper_for", spied)
+    stats = replay_to_folder(LogRequest(SAMPLE_LOG, ROBOT, ReplayOptions()), tmp_path / "run")
+    assert len(used) == 1 and used[0] is not None
+    assert used[0].from_helper == -(-stats["ticks"] // 64)
+    with (tmp_path / "run" / "commands.mcap").open("rb") as stream:
+        messages = [
+            json.loads(m.data)
+            for _, channel, m in make_reader(stream).iter_messages()
+            if channel.topic == "/wmr/limiter"
+        ]
+    assert len(messages) == stats["ticks"]
+    assert [m["t"] for m in messages] == sorted(m["t"] for m in messages)
     assert helper_threads() == []

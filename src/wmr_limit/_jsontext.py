@@ -7,12 +7,17 @@ does not help, a second process does (issue 14).  :func:`block_messages` is the 
 formatter, used in the replaying process (:func:`wmr_limit.run._diagnostics`) and in the
 helper alike, so both give the same bytes.
 
-The helper is this file run by path (``python -I .../_jsontext.py``: it imports numpy and
-the standard library only, not the package, so it starts in a tenth of a second and formats
-with this very code).  Its standard input carries pickles: the message template, then one
-:data:`Block` after another, then None; for each block it writes one frame to its standard
-output: the message count (u32), every message's length (u32 each), the messages.  It never
-touches a file; it ends at the None, at the end of its input, or when it is killed.
+The helper is this file run by path (``python -I .../_jsontext.py``: it imports numpy,
+zstandard when asked to compress, and the standard library only, not the package, so it
+starts in a tenth of a second and formats with this very code).  Its standard input carries
+pickles: the message template and whether to compress, then one :data:`Block` after
+another, then None; for each block it writes one frame to its standard output: the message
+count (u32), the body's size (u32), every message's length (u32 each), then the body: the
+messages one after another, as one zstd frame when compressing.  (Compressed, a block's
+messages take a third of their size: a replay feeding the helper while its loop runs keeps
+every frame until ``commands.mcap`` is written, 50 MB for an hour at 100 Hz instead of
+150 MB.)  It never touches a file; it ends at the None, at the end of its input, or when it
+is killed.
 """
 
 from __future__ import annotations
@@ -24,11 +29,20 @@ import signal
 import struct
 import sys
 from collections.abc import Sequence
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Block", "block_messages", "message_template", "read_frame", "serve", "write_frame"]
+__all__ = [
+    "Block",
+    "Frame",
+    "block_messages",
+    "frame_messages",
+    "message_template",
+    "read_frame",
+    "serve",
+    "write_frame",
+]
 
 Block = tuple[Any, ...]
 """One block of ticks: t, feasible, modified, case, icr_distance, violation, limiter_us
@@ -36,6 +50,7 @@ Block = tuple[Any, ...]
 cases a sequence of text."""
 
 _COUNT = struct.Struct("<I")
+_FRAME_HEAD = struct.Struct("<II")  # message count, body size
 _FLAGS = ("false", "true")
 
 
@@ -85,28 +100,53 @@ def _json_rows(texts: list[str], width: int) -> list[str]:
     return [",".join(texts[i : i + width]) for i in range(0, len(texts), width)]
 
 
-def write_frame(stream: IO[bytes], messages: list[bytes]) -> None:
-    """One block's messages as a frame (see the module docstring)."""
+class Frame(NamedTuple):
+    """One block's messages as the helper sent them (see the module docstring)."""
+
+    message_count: int
+    lengths: bytes  # u32 each, little-endian
+    body: bytes  # the messages joined, zstd-compressed when the helper compresses
+
+
+def write_frame(stream: IO[bytes], messages: list[bytes], compressor: Any = None) -> None:
+    """One block's messages as a frame, the body compressed by ``compressor`` (a
+    ``zstandard.ZstdCompressor``) when given."""
     lengths = np.fromiter(map(len, messages), dtype="<u4", count=len(messages))
-    stream.write(_COUNT.pack(len(messages)) + lengths.tobytes() + b"".join(messages))
+    body = b"".join(messages)
+    if compressor is not None:
+        body = compressor.compress(body)
+    stream.write(_FRAME_HEAD.pack(len(messages), len(body)) + lengths.tobytes() + body)
     stream.flush()
 
 
-def read_frame(stream: IO[bytes]) -> list[bytes] | None:
-    """The messages of the next frame; None at the end of the stream or a cut frame."""
-    head = _read_exactly(stream, _COUNT.size)
+def read_frame(stream: IO[bytes]) -> Frame | None:
+    """The next frame as it came; None at the end of the stream or a cut frame."""
+    head = _read_exactly(stream, _FRAME_HEAD.size)
     if head is None:
         return None
-    (count,) = _COUNT.unpack(head)
-    raw = _read_exactly(stream, 4 * count)
-    if raw is None:
+    count, size = _FRAME_HEAD.unpack(head)
+    lengths = _read_exactly(stream, 4 * count)
+    body = _read_exactly(stream, size) if lengths is not None else None
+    if lengths is None or body is None:
         return None
-    ends = np.cumsum(np.frombuffer(raw, dtype="<u4"), dtype=np.int64).tolist()
-    data = _read_exactly(stream, ends[-1] if ends else 0)
-    if data is None:
+    return Frame(count, lengths, body)
+
+
+def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None:
+    """The messages of ``frame`` (its body decompressed by ``decompressor``, a
+    ``zstandard.ZstdDecompressor``, when given); None where the body does not hold the
+    messages its lengths announce (a garbled frame)."""
+    body = frame.body
+    if decompressor is not None:
+        try:
+            body = decompressor.decompress(body)
+        except Exception:  # zstandard's own ZstdError, and whatever a garbled frame raises
+            return None
+    ends = np.cumsum(np.frombuffer(frame.lengths, dtype="<u4"), dtype=np.int64).tolist()
+    if len(ends) != frame.message_count or (ends[-1] if ends else 0) != len(body):
         return None
     starts = [0, *ends[:-1]]
-    return [data[a:b] for a, b in zip(starts, ends, strict=True)]
+    return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
 def _read_exactly(stream: IO[bytes], size: int) -> bytes | None:
@@ -122,8 +162,14 @@ def _read_exactly(stream: IO[bytes], size: int) -> bytes | None:
 
 
 def serve(source: IO[bytes], sink: IO[bytes]) -> None:
-    """The helper's work: a template, then blocks, each answered by its frame, until None."""
-    template = pickle.load(source)
+    """The helper's work: a template and whether to compress, then blocks, each answered by
+    its frame, until None."""
+    template, compress = pickle.load(source)
+    compressor = None
+    if compress:
+        import zstandard  # (only here: the helper that does not compress starts without it)
+
+        compressor = zstandard.ZstdCompressor(level=1)
     while True:
         try:
             block = pickle.load(source)
@@ -131,7 +177,7 @@ def serve(source: IO[bytes], sink: IO[bytes]) -> None:
             return
         if block is None:
             return
-        write_frame(sink, block_messages(template, block))
+        write_frame(sink, block_messages(template, block), compressor)
 
 
 if __name__ == "__main__":

@@ -77,10 +77,11 @@ from wmr_limit.io.atomic import (
 from wmr_limit.io.base import LogReader, samples_or_blocks
 from wmr_limit.io.csv_log import CsvOptions
 from wmr_limit.methods import Method
-from wmr_limit.replay import ReplayOptions, ReplayResult, collect_samples, replay
+from wmr_limit.replay import ReplayOptions, ReplayResult, TicksDone, collect_samples, replay
 from wmr_limit.robot import Robot
 from wmr_limit.run import (
     RUN_FILES,
+    DiagnosticsFeed,
     file_sha256,
     input_state,
     is_run_folder,
@@ -612,10 +613,16 @@ def open_request(request: LogRequest) -> LogReader:
 
 
 def replay_log(
-    reader: LogReader, robot: Robot, options: ReplayOptions, *, progress: Progress | None = None
+    reader: LogReader,
+    robot: Robot,
+    options: ReplayOptions,
+    *,
+    progress: Progress | None = None,
+    on_ticks: Callable[[TicksDone], None] | None = None,
 ) -> tuple[ReplayResult, LogStats]:
     """Replay an opened log and compute its statistics (no files written); the reader's
-    warnings come first in the result's and the statistics' warnings."""
+    warnings come first in the result's and the statistics' warnings.  ``on_ticks``: see
+    :func:`~wmr_limit.replay.replay`."""
     source = str(reader.path)
     # One expression, so that no name here holds the samples while the loop runs (the replay
     # lets go of them once they are on the grid: 37 MB for an hour at 100 Hz).  Arguments are
@@ -627,6 +634,7 @@ def replay_log(
         source=source,
         progress=progress,
         start_ns=reader.start_ns,
+        on_ticks=on_ticks,
     )
     result.warnings[:0] = reader.warnings
     stats = compute_stats(result)
@@ -635,16 +643,21 @@ def replay_log(
 
 
 def replay_request(
-    request: LogRequest, *, progress: Progress | None = None
+    request: LogRequest,
+    *,
+    progress: Progress | None = None,
+    on_ticks: Callable[[TicksDone], None] | None = None,
 ) -> tuple[LogReader, ReplayResult, LogStats]:
     """Open and replay one log in memory; the reader (closed: its attributes describe the
-    input), the trace and the statistics.
+    input), the trace and the statistics.  ``on_ticks``: see :func:`~wmr_limit.replay.replay`.
 
     Raises:
         LogReadError: also when ``request.strict`` is set and the log needed recovery.
     """
     with open_request(request) as reader:
-        result, stats = replay_log(reader, request.robot, request.options, progress=progress)
+        result, stats = replay_log(
+            reader, request.robot, request.options, progress=progress, on_ticks=on_ticks
+        )
     if request.strict and reader.warnings:
         raise LogReadError(
             f"{reader.warnings[0]} (and `strict` is set; drop it to accept the recovery)",
@@ -677,9 +690,13 @@ def replay_to_folder(
     """
     if isinstance(request.log, Url) or isinstance(out, Url):
         return urls.replay_to_folder(request, out, force=force, progress=progress)
-    with claim_out_dir(out, [request.log, *inputs], force=force):
+    with (
+        claim_out_dir(out, [request.log, *inputs], force=force),
+        # commands.mcap's diagnostics are formatted on the second core while the loop runs.
+        DiagnosticsFeed(request.robot.wheel_names) as feed,
+    ):
         before = input_state(request.log)
-        reader, result, stats = replay_request(request, progress=progress)
+        reader, result, stats = replay_request(request, progress=progress, on_ticks=feed.add)
         try:
             digest = file_sha256(request.log)
         except OSError as err:
@@ -694,7 +711,7 @@ def replay_to_folder(
             )
             result.warnings.append(changed)
             stats["warnings"] = [*stats.get("warnings", []), changed]
-        write_run(out, request.log, reader, result, stats, input_sha256=digest)
+        write_run(out, request.log, reader, result, stats, input_sha256=digest, diagnostics=feed)
     return stats
 
 

@@ -61,7 +61,7 @@ from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
 from wmr_limit.pilot import PilotMode, make_pose
 from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
-from wmr_limit.ticks import LOOP_WHEEL_SERIES, LoopBlock, run_loop
+from wmr_limit.ticks import LOOP_WHEEL_SERIES, LoopBlock, LoopRecord, run_loop
 from wmr_limit.trace import Trace
 
 __all__ = [
@@ -74,6 +74,7 @@ __all__ = [
     "StateSource",
     "TickGrid",
     "TickRecord",
+    "TicksDone",
     "assemble_trace",
     "collect_samples",
     "hold_commands",
@@ -214,6 +215,39 @@ class ReplayCounts:
     servo_saturated_ticks_unlimited: int
     cases: dict[str, int]
     flags: dict[str, int]
+
+
+@dataclass(frozen=True, slots=True)
+class TicksDone:
+    """Ticks the loop has finished, told to :func:`replay`'s ``on_ticks`` while it goes on
+    (a writer can start on them: ``commands.mcap``'s diagnostics are formatted on another
+    core meanwhile, issue 14).
+
+    The arrays are the trace's own memory for these ticks (read-only views: the values the
+    result's :class:`~wmr_limit.trace.Trace` will hold, bit for bit).
+
+    Attributes:
+        start, stop: the ticks ``start <= k < stop`` (0 is the replay's first tick).
+        total: the replay's ticks in all.
+        t: s since the log's first message, one per tick (the trace's ``t``).
+        feasible, modified, case: the limiter's answer, one per tick.
+        icr_distance, violation, limiter_us: see :class:`~wmr_limit.trace.Trace`.
+        steer_lo, steer_hi, steer_set: rad, ``(ticks, wheels)``.
+    """
+
+    start: int
+    stop: int
+    total: int
+    t: FloatArray
+    feasible: NDArray[np.bool_]
+    modified: NDArray[np.bool_]
+    case: list[str]
+    icr_distance: FloatArray
+    violation: FloatArray
+    limiter_us: FloatArray
+    steer_lo: FloatArray
+    steer_hi: FloatArray
+    steer_set: FloatArray
 
 
 @dataclass(slots=True)
@@ -453,6 +487,7 @@ def replay(
     source: str = "<log>",
     progress: ProgressCallback | None = None,
     start_ns: int | None = None,
+    on_ticks: Callable[[TicksDone], None] | None = None,
 ) -> ReplayResult:
     """Replay a log through the limited and the unlimited pipeline.
 
@@ -470,6 +505,8 @@ def replay(
         start_ns: log time, ns, of the log's first message (the reader's
             :attr:`~wmr_limit.io.base.LogReader.start_ns`), ``t = 0`` of the result; None:
             the earliest sample's time.
+        on_ticks: told of the finished ticks every block of the loop
+            (:class:`TicksDone`), in tick order, all of them by the time this returns.
 
     Raises:
         LogReadError: no commands, no wheel states in ``log`` mode, absurd timestamps.
@@ -504,6 +541,7 @@ def replay(
         measured.initial() if measured is not None else WheelState.at_rest(len(robot.wheels)),
         measured if options.state_source == "log" else None,
         progress,
+        on_block=_ticks_done(on_ticks, ticks, len(robot.wheels)) if on_ticks is not None else None,
     )
     trace = assemble_trace(robot, ticks, desired, measured, record)
     counts = ReplayCounts(
@@ -516,6 +554,45 @@ def replay(
     )
     warnings = [*sample_warnings, *_count_warnings(counts, options)]
     return ReplayResult(robot, options, robot.period, start_ns, grid.first, trace, counts, warnings)
+
+
+def _ticks_done(
+    on_ticks: Callable[[TicksDone], None], times: FloatArray, wheels: int
+) -> Callable[[LoopRecord, int], None]:
+    """The loop's ``on_block``: each newly packed range of ticks as a :class:`TicksDone`."""
+    done_before = 0
+
+    def on_block(record: LoopRecord, done: int) -> None:
+        nonlocal done_before
+        start, done_before = done_before, done
+        series = record.series
+
+        def view(values: FloatArray, width: int = 1) -> FloatArray:
+            values = values[start * width : done * width]  # a view
+            if width > 1:
+                values = values.reshape(-1, width)
+            values.flags.writeable = False
+            return values
+
+        on_ticks(
+            TicksDone(
+                start=start,
+                stop=done,
+                total=times.size,
+                t=view(times),
+                feasible=np.array(record.feasible[start:done], dtype=np.bool_),
+                modified=np.array(record.modified[start:done], dtype=np.bool_),
+                case=record.cases[start:done],
+                icr_distance=view(series["distance"]),
+                violation=view(series["violation"]),
+                limiter_us=view(series["limiter_us"]),
+                steer_lo=view(series["steer_lo"], wheels),
+                steer_hi=view(series["steer_hi"], wheels),
+                steer_set=view(series["steer_set"], wheels),
+            )
+        )
+
+    return on_block
 
 
 def _require_samples(data: CollectedSamples, options: ReplayOptions, source: str) -> None:
@@ -722,6 +799,8 @@ def run_ticks(
     initial: WheelState,
     log_states: MeasuredStates | None,
     progress: ProgressCallback | None = None,
+    *,
+    on_block: Callable[[LoopRecord, int], None] | None = None,
 ) -> TickRecord:
     """The per-tick loop: both pipelines, tick by tick (the replay's hot path).
 
@@ -735,7 +814,7 @@ def run_ticks(
 
     The loop itself is :func:`wmr_limit.ticks.run_loop`, part of the compiled kernel
     (:mod:`wmr_limit.kernel`); this hands it its inputs :data:`_LOOP_BLOCK` ticks at a time
-    and packs its record into arrays.
+    and packs its record into arrays; ``on_block`` is the loop's (told of each packed block).
     """
     count = desired.shape[0]
     n = len(robot.wheels)
@@ -761,7 +840,9 @@ def run_ticks(
             )
             yield desired[part].tolist(), states, poses
 
-    loop = run_loop(robot, limiter.step, options.servo, blocks(), count, initial, progress)
+    loop = run_loop(
+        robot, limiter.step, options.servo, blocks(), count, initial, progress, on_block
+    )
     out = loop.series
 
     def scalar(name: str) -> FloatArray:

@@ -42,7 +42,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -67,7 +67,7 @@ from wmr_limit.kernel import kernel_status
 from wmr_limit.kinematics import Twist
 from wmr_limit.limiter import Limiter, StepResult, WheelState, limit_command
 from wmr_limit.region import Region
-from wmr_limit.replay import ReplayOptions, ReplayResult
+from wmr_limit.replay import ReplayOptions, ReplayResult, TicksDone
 from wmr_limit.robot import Robot, parse_robot, robot_to_toml
 from wmr_limit.stats import LogStats
 from wmr_limit.trace import FloatArray, Trace, trace_columns
@@ -81,6 +81,7 @@ __all__ = [
     "RUN_FILES",
     "STAGING_MARKER",
     "STAGING_PREFIX",
+    "DiagnosticsFeed",
     "RunFolder",
     "file_sha256",
     "input_state",
@@ -248,23 +249,28 @@ _DIAGNOSTICS_BLOCK = 4096
 """Ticks of ``/wmr/limiter`` messages formatted at a time (about 4 MB of text)."""
 
 
+def _diagnostic_columns(trace: Trace) -> _jsontext.Block:
+    """The trace's columns that the diagnostics give, in a block's order."""
+    return (
+        trace.t,
+        trace.feasible,
+        trace.modified,
+        trace.case,
+        trace.icr_distance,
+        trace.violation,
+        trace.limiter_us,
+        trace.steer_lo,
+        trace.steer_hi,
+        trace.steer_set,
+    )
+
+
 def _diagnostic_blocks(result: ReplayResult) -> Iterator[_jsontext.Block]:
     """The trace's diagnostics columns, :data:`_DIAGNOSTICS_BLOCK` ticks at a time."""
-    trace = result.trace
-    for start in range(0, trace.ticks, _DIAGNOSTICS_BLOCK):
+    columns = _diagnostic_columns(result.trace)
+    for start in range(0, result.trace.ticks, _DIAGNOSTICS_BLOCK):
         part = slice(start, start + _DIAGNOSTICS_BLOCK)
-        yield (
-            trace.t[part],
-            trace.feasible[part],
-            trace.modified[part],
-            trace.case[part],
-            trace.icr_distance[part],
-            trace.violation[part],
-            trace.limiter_us[part],
-            trace.steer_lo[part],
-            trace.steer_hi[part],
-            trace.steer_set[part],
-        )
+        yield tuple(column[part] for column in columns)
 
 
 def _diagnostics(result: ReplayResult) -> Iterator[bytes]:
@@ -319,42 +325,86 @@ _RUN_HELPER = (
 
 class _DiagnosticsHelper:
     """The diagnostics of :func:`_diagnostics`, formatted by a helper process on another core
-    (:mod:`wmr_limit._jsontext` run as a script) while this one writes the other files and
-    packs the messages; the same bytes.
+    (:mod:`wmr_limit._jsontext` run as a script) while this one does other work; the same
+    bytes.
 
-    Started when it pays (:meth:`pays`); a helper that cannot start, or that ends or sends
-    something unreadable part-way, is replaced by formatting the remaining blocks here, so
-    the messages are the same whatever it does.  One thread feeds it the blocks, one reads
-    its frames into a bounded queue.  :meth:`close` (the ``with`` block's end) kills it and
+    Two ways to use it: made from a finished ``result`` (formatting while this process
+    writes the other files), or :meth:`fed_while_replaying` (:class:`DiagnosticsFeed`: given
+    each block of ticks as the replay's loop finishes it, so that the formatting overlaps the
+    loop; its frames come compressed, as they are kept until ``commands.mcap`` is written).
+    A helper that cannot start, or that ends or sends something unreadable part-way, is
+    replaced by formatting the remaining blocks here, so the messages are the same whatever
+    it does.  One thread feeds it the blocks, one reads its frames into a queue (bounded when
+    they are read as they come).  :meth:`close` (the ``with`` block's end) kills it and
     waits for it and both threads: it writes no file, and none of it outlives the run.
     """
 
     def __init__(self, result: ReplayResult, *, force: bool = False) -> None:
-        self._template = _jsontext.message_template(result.trace.wheel_names)
-        self._blocks = list(_diagnostic_blocks(result))
-        self._frames: queue.Queue[list[bytes] | None] = queue.Queue(_HELPER_AHEAD)
-        self._process: subprocess.Popen[bytes] | None = None
-        self._threads: list[threading.Thread] = []
-        self.from_helper = 0  # blocks the helper formatted (for the tests)
+        self._setup(_jsontext.message_template(result.trace.wheel_names), compress=False)
         if force or self.pays(result):
             self._start()
+        for block in _diagnostic_blocks(result):
+            self.add(block)
+        self.end()
+
+    @classmethod
+    def fed_while_replaying(cls, wheel_names: Sequence[str]) -> _DiagnosticsHelper:
+        """A helper started now, given its blocks by :meth:`add` and :meth:`end`."""
+        helper = cls.__new__(cls)
+        helper._setup(_jsontext.message_template(wheel_names), compress=True)
+        helper._start()
+        return helper
+
+    def _setup(self, template: str, *, compress: bool) -> None:
+        self._template = template
+        self._compress = compress
+        self._blocks: list[_jsontext.Block] = []
+        self._inbox: queue.SimpleQueue[_jsontext.Block | None] = queue.SimpleQueue()
+        self._frames: queue.Queue[_jsontext.Frame | None] = queue.Queue(
+            0 if compress else _HELPER_AHEAD
+        )
+        self._decompressor: Any = None
+        self._process: subprocess.Popen[bytes] | None = None
+        self._threads: list[threading.Thread] = []
+        self._ended = False
+        self.from_helper = 0  # blocks the helper formatted (for the tests)
+
+    @property
+    def ticks(self) -> int:
+        """The ticks of the blocks given so far."""
+        return sum(len(block[0]) for block in self._blocks)
+
+    def holds(self, columns: Sequence[Any]) -> bool:
+        """Whether the blocks given are, one after another, exactly ``columns`` (a
+        :data:`~wmr_limit._jsontext.Block` of the whole run), value for value."""
+        start = 0
+        for block in self._blocks:
+            stop = start + len(block[0])
+            for given, column in zip(block, columns, strict=True):
+                part = column[start:stop]
+                if isinstance(given, list) or isinstance(part, list):
+                    if list(given) != list(part):
+                        return False
+                elif not np.array_equal(given, part, equal_nan=given.dtype.kind == "f"):
+                    return False
+            start = stop
+        return start == len(columns[0])
 
     @staticmethod
     def pays(result: ReplayResult) -> bool:
-        """Whether a helper would finish sooner: a long enough run, a second CPU, and this
-        process not one of several replaying side by side (a worker of a pool or cluster,
-        which keep every CPU busy already)."""
-        return (
-            result.trace.ticks >= _HELPER_MIN_TICKS
-            and _usable_cpus() >= 2
-            and multiprocessing.parent_process() is None
-            and not getattr(sys, "frozen", False)  # (a frozen app's executable is the app)
-        )
+        """Whether a helper would finish sooner for ``result``: see :func:`_helper_pays`."""
+        return _helper_pays(result.trace.ticks)
 
     def _start(self) -> None:
         source = _jsontext.__file__
         if not source or not source.endswith(".py"):
             return  # (no source to run: formatted here)
+        if self._compress:
+            try:
+                import zstandard
+            except ImportError:
+                return  # formatted here instead
+            self._decompressor = zstandard.ZstdDecompressor()
         try:
             self._process = subprocess.Popen(
                 [sys.executable, "-I", "-c", _RUN_HELPER, source],
@@ -373,15 +423,30 @@ class _DiagnosticsHelper:
             self.close()
             raise
 
+    def add(self, block: _jsontext.Block) -> None:
+        """The next block of ticks (to the helper, where there is one)."""
+        if self._ended:
+            raise ValueError("no block can be added after end()")
+        self._blocks.append(block)
+        if self._process is not None:
+            self._inbox.put(block)
+
+    def end(self) -> None:
+        """No more blocks."""
+        if not self._ended:
+            self._ended = True
+            self._inbox.put(None)
+
     def _feed(self) -> None:
         process = self._process
         assert process is not None and process.stdin is not None
         try:
             with process.stdin as sink:
-                pickle.dump(self._template, sink, protocol=pickle.HIGHEST_PROTOCOL)
-                for block in self._blocks:
-                    pickle.dump(block, sink, protocol=pickle.HIGHEST_PROTOCOL)
-                pickle.dump(None, sink)
+                dump = pickle.dump
+                dump((self._template, self._compress), sink, protocol=pickle.HIGHEST_PROTOCOL)
+                while (block := self._inbox.get()) is not None:
+                    dump(block, sink, protocol=pickle.HIGHEST_PROTOCOL)
+                dump(None, sink)
         except (OSError, ValueError):  # the helper ended (or was ended): formatted here
             pass
 
@@ -389,7 +454,7 @@ class _DiagnosticsHelper:
         process = self._process
         assert process is not None and process.stdout is not None
         try:
-            for _ in self._blocks:
+            while True:
                 frame = _jsontext.read_frame(process.stdout)
                 self._frames.put(frame)
                 if frame is None:
@@ -398,17 +463,22 @@ class _DiagnosticsHelper:
             self._frames.put(None)
 
     def messages(self) -> Iterator[bytes]:
-        """Every tick's message, in order."""
+        """Every tick's message, in order (after :meth:`end`)."""
+        if not self._ended:
+            raise ValueError("messages() before end(): the blocks are not all given")
         for index, block in enumerate(self._blocks):
             frame = self._next_frame() if self._process is not None else None
-            if frame is None or len(frame) != len(block[0]):
+            messages = (
+                _jsontext.frame_messages(frame, self._decompressor) if frame is not None else None
+            )
+            if messages is None or len(messages) != len(block[0]):
                 # For good: a helper that failed once is not trusted again, and is ended now
                 # rather than left formatting blocks nobody reads until the run's end.
                 self._end_helper()
                 yield from _format_blocks(self._template, self._blocks[index:])
                 return
             self.from_helper += 1
-            yield from frame
+            yield from messages
 
     def _end_helper(self) -> None:
         process = self._process
@@ -416,7 +486,7 @@ class _DiagnosticsHelper:
             with contextlib.suppress(OSError):
                 process.kill()
 
-    def _next_frame(self) -> list[bytes] | None:
+    def _next_frame(self) -> _jsontext.Frame | None:
         """The helper's next frame; None if it has none, or none within
         :data:`_HELPER_PATIENCE_S` (a stuck helper is ended, never waited for)."""
         try:
@@ -428,6 +498,7 @@ class _DiagnosticsHelper:
         """End the helper and both threads (at once; they only format)."""
         self._end_helper()
         process, self._process = self._process, None
+        self._inbox.put(None)  # (a feeder still waiting for blocks ends)
         if process is not None:
             process.wait()
             for stream in (process.stdin, process.stdout):
@@ -449,6 +520,80 @@ class _DiagnosticsHelper:
         self.close()
 
 
+def _helper_pays(ticks: int) -> bool:
+    """Whether a helper would finish sooner: a long enough run, a second CPU, and this
+    process not one of several replaying side by side (a worker of a pool or cluster, which
+    keep every CPU busy already)."""
+    return (
+        ticks >= _HELPER_MIN_TICKS
+        and _usable_cpus() >= 2
+        and multiprocessing.parent_process() is None
+        and not getattr(sys, "frozen", False)  # (a frozen app's executable is the app)
+    )
+
+
+class DiagnosticsFeed:
+    """``commands.mcap``'s diagnostics formatted on another core while the replay's loop
+    still runs (issue 14): give :meth:`add` as :func:`~wmr_limit.replay.replay`'s
+    ``on_ticks``, then the feed to :func:`write_run`.
+
+    The helper starts at the first block, where it pays (:func:`_helper_pays`: long enough,
+    a second CPU, not a worker); otherwise, or where the blocks turn out not to be the
+    result's, :func:`write_run` formats as without a feed: the same bytes either way.  Use
+    it as a ``with`` block around the replay and the writing: its end ends the helper.
+    """
+
+    def __init__(self, wheel_names: Sequence[str]) -> None:
+        self._wheel_names = tuple(wheel_names)
+        self._helper: _DiagnosticsHelper | None = None
+        self._declined = False
+
+    def add(self, done: TicksDone) -> None:
+        """The replay's ``on_ticks``: the block's diagnostics to the helper."""
+        if self._declined:
+            return
+        if self._helper is None:
+            if done.start != 0 or not _helper_pays(done.total):
+                self._declined = True
+                return
+            self._helper = _DiagnosticsHelper.fed_while_replaying(self._wheel_names)
+        self._helper.add(
+            (
+                done.t,
+                done.feasible,
+                done.modified,
+                done.case,
+                done.icr_distance,
+                done.violation,
+                done.limiter_us,
+                done.steer_lo,
+                done.steer_hi,
+                done.steer_set,
+            )
+        )
+
+    def helper_for(self, result: ReplayResult) -> _DiagnosticsHelper | None:
+        """The helper holding ``result``'s diagnostics; None where there is none (not
+        started, or its blocks are not those of ``result``'s ticks)."""
+        helper = self._helper
+        if helper is None or tuple(result.trace.wheel_names) != self._wheel_names:
+            return None
+        if not helper.holds(list(_diagnostic_columns(result.trace))):
+            return None
+        helper.end()
+        return helper
+
+    def close(self) -> None:
+        if self._helper is not None:
+            self._helper.close()
+
+    def __enter__(self) -> DiagnosticsFeed:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def write_run(
     out: Path,
     log: Path,
@@ -458,6 +603,7 @@ def write_run(
     *,
     extra: dict[str, Any] | None = None,
     input_sha256: str | None = None,
+    diagnostics: DiagnosticsFeed | None = None,
 ) -> None:
     """Write a run folder (see the module docstring) into the existing folder ``out``.
 
@@ -472,6 +618,8 @@ def write_run(
     Args:
         input_sha256: the SHA-256 of the bytes replayed, when the caller took it (and made
             sure the log did not change meanwhile); None: hash ``log`` now.
+        diagnostics: the feed that was the replay's ``on_ticks``, whose helper may have
+            formatted the diagnostics already (the same bytes as without).
 
     Raises:
         OutputError: a file cannot be written (full, read-only, ...), or an earlier run's
@@ -490,7 +638,7 @@ def write_run(
         with signals_deferred():
             stage = make_staging_folder(out)
         with fsyncs_later():  # staged: seen only once published, after every fsync
-            _write_files(stage, log, reader, result, stats, extra, input_sha256)
+            _write_files(stage, log, reader, result, stats, extra, input_sha256, diagnostics)
         with signals_deferred():
             _publish(stage, out)
     except OutputError as err:
@@ -583,11 +731,14 @@ def _write_files(
     stats: LogStats,
     extra: dict[str, Any] | None,
     input_sha256: str,
+    feed: DiagnosticsFeed | None,
 ) -> None:
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
 
-    # The diagnostics' helper starts first: it imports while trace.csv is written.
-    with _DiagnosticsHelper(result) as helper:
+    # The diagnostics' helper starts first (unless the replay's loop fed one already): it
+    # imports while trace.csv is written.
+    fed = feed.helper_for(result) if feed is not None else None
+    with fed if fed is not None else _DiagnosticsHelper(result) as helper:
         trace = result.trace
         log_times = result.log_times_ns()
         # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there

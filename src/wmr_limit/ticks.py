@@ -117,6 +117,7 @@ def run_loop(
     count: int,
     initial: WheelState,
     progress: Callable[[int, int], None] | None = None,
+    on_block: Callable[[LoopRecord, int], None] | None = None,
 ) -> LoopRecord:
     """Both pipelines over ``count`` ticks, given a block of ticks at a time.
 
@@ -133,7 +134,9 @@ def run_loop(
     ``initial``.  With ``reference_path`` each pipeline's command is its pilot's
     (:func:`~wmr_limit.pilot.pilot_command`, as :class:`~wmr_limit.pilot.PilotLaw`) on its
     own odometry; without it the command is the row itself.  ``limiter_us`` is the wall
-    time of each ``step`` call (us).
+    time of each ``step`` call (us).  ``on_block(record, done)``, when given, is called
+    after each block is packed: the record's series hold their first ``done`` ticks, and
+    those values do not change after (a writer may take them while the loop goes on).
 
     Raises:
         ValueError: the blocks hold more or fewer than ``count`` ticks.
@@ -238,6 +241,8 @@ def run_loop(
         if k > count:
             break
         _pack(out, record)
+        if on_block is not None:
+            on_block(record, k)
     if k != count:
         raise ValueError(f"the blocks hold {k} ticks, not {count}")
     record.close(count)
