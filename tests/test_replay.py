@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -307,26 +308,35 @@ def test_on_ticks_is_told_of_every_tick_in_order_with_the_traces_values(mode: st
         s._replace(t=s.t + lap * 30.0) for lap in range(8) for s in states
     ]
     told: list[TicksDone] = []
+
+    def on_ticks(done: TicksDone) -> None:  # the values as they are when told (copies)
+        assert not done.steer_set.flags.writeable and not done.t.flags.writeable
+        told.append(
+            dataclasses.replace(
+                done,
+                **{name: np.array(getattr(done, name)) for name in TICKS_DONE_ARRAYS},
+            )
+        )
+
     result = replay(
-        iter(long), ROBOT, ReplayOptions(state_source=StateSource(mode)), on_ticks=told.append
+        iter(long), ROBOT, ReplayOptions(state_source=StateSource(mode)), on_ticks=on_ticks
     )
     trace = result.trace
     assert trace.ticks > 2 * replay_module._LOOP_BLOCK  # blocks of the loop, and a part one
     assert [d.start for d in told] == [0, *(d.stop for d in told[:-1])]
     assert told[-1].stop == trace.ticks and {d.total for d in told} == {trace.ticks}
-    for name in (
-        "t", "feasible", "modified", "icr_distance", "violation", "limiter_us",
-        "steer_lo", "steer_hi", "steer_set",
-    ):  # fmt: skip
+    for name in TICKS_DONE_ARRAYS:
         joined = np.concatenate([getattr(d, name) for d in told])
         expected = getattr(trace, name)
         assert joined.dtype == expected.dtype and joined.shape == expected.shape, name
         assert joined.tobytes() == expected.tobytes(), name  # bit for bit, NaN included
     assert [c for d in told for c in d.case] == list(trace.case)
-    with pytest.raises(ValueError, match="read-only"):
-        told[0].steer_set[0, 0] = 0.0
-    with pytest.raises(ValueError, match="read-only"):
-        told[0].t[0] = 0.0
+
+
+TICKS_DONE_ARRAYS = (
+    "t", "feasible", "modified", "icr_distance", "violation", "limiter_us",
+    "steer_lo", "steer_hi", "steer_set",
+)  # fmt: skip
 
 
 def test_without_on_ticks_the_replay_is_the_same() -> None:

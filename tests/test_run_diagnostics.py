@@ -285,6 +285,8 @@ def test_a_run_fed_while_replaying_is_byte_for_byte_the_same(
         assert helper is not None
         process = helper._process
         for name, diagnostics in (("fed", feed), ("here", None)):
+            if diagnostics is None:
+                monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 10**9)  # formatted in this process
             (tmp_path / name).mkdir()
             run.write_run(
                 tmp_path / name, SAMPLE_LOG, reader, result, stats, diagnostics=diagnostics
@@ -311,25 +313,32 @@ def test_a_feed_declines_where_a_helper_does_not_pay(monkeypatch: pytest.MonkeyP
         assert feed._helper is None  # none was started
 
 
-def test_a_feed_of_another_replay_is_not_used(
-    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """A feed whose blocks are not the result's ticks (another replay, a changed value, a
-    block missing) is passed over: the result's own diagnostics are written."""
+@pytest.mark.parametrize("change", ["another replay", "a value", "a block short", "shifted"])
+def test_a_feed_of_other_ticks_is_not_used(change: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A feed whose blocks are not the result's ticks is passed over (and its helper ended):
+    the result's own diagnostics are written."""
     _, result, _, feed = fed_replay(monkeypatch)
     with feed:
-        assert feed.helper_for(FIG9) is None  # another replay: other ticks
-        trace = dataclasses.replace(result.trace, violation=result.trace.violation.copy())
-        trace.violation[-1] += 1e-9
-        assert feed.helper_for(dataclasses.replace(result, trace=trace)) is None
-        assert feed._helper is not None
-        feed._helper._blocks.pop()  # a block short
+        helper = feed._helper
+        assert helper is not None
+        process = helper._process
+        if change == "another replay":
+            result = FIG9  # other ticks
+        elif change == "a value":
+            trace = dataclasses.replace(result.trace, violation=result.trace.violation.copy())
+            trace.violation[-1] += 1e-9
+            result = dataclasses.replace(result, trace=trace)
+        elif change == "a block short":
+            helper._sums.pop()
+        else:
+            helper._sums.pop(0)
         assert feed.helper_for(result) is None
-        feed._helper._blocks.pop(0)  # blocks shifted
-        assert feed.helper_for(result) is None
+        assert feed._helper is None
+        assert process is not None and process.wait(timeout=10) is not None
+    assert helper_threads() == []
 
 
-@pytest.mark.parametrize("failure", ["ends", "garbles"])
+@pytest.mark.parametrize("failure", ["ends", "garbles", "lengths"])
 def test_a_fed_helper_that_fails_part_way_is_replaced(
     failure: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -343,8 +352,14 @@ def test_a_fed_helper_that_fails_part_way_is_replaced(
         frame = real(stream)
         if len(frames) != 3 or frame is None:
             return frame
-        # The end, or a compressed body that does not decompress.
-        return None if failure == "ends" else frame._replace(body=frame.body[:8] + b"\0" * 8)
+        if failure == "ends":
+            return None
+        if failure == "garbles":  # a compressed body that does not decompress
+            return frame._replace(body=frame.body[:8] + b"\0" * 8)
+        # A body that decompresses, but to fewer bytes than the lengths announce.
+        lengths = np.frombuffer(frame.lengths, dtype="<u4").copy()
+        lengths[-1] += 1
+        return frame._replace(lengths=lengths.tobytes())
 
     monkeypatch.setattr(_jsontext, "read_frame", failing)
     _, result, _, feed = fed_replay(monkeypatch)
@@ -364,17 +379,20 @@ def test_an_interrupted_replay_ends_the_fed_helper(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0)
     monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
     commands, states = fig9_log(ROBOT)
+    started: list[Any] = []
     with pytest.raises(KeyboardInterrupt), run.DiagnosticsFeed(ROBOT.wheel_names) as feed:
 
         def on_ticks(done: TicksDone) -> None:
             feed.add(done)
+            if not started:
+                assert feed._helper is not None
+                started.append(feed._helper._process)
             if done.start >= 150:
                 raise KeyboardInterrupt
 
         replay(iter([*commands, *states]), ROBOT, on_ticks=on_ticks)
-    assert feed._helper is not None
-    process = feed._helper._process
-    assert process is None or process.returncode is not None
+    assert started and started[0] is not None
+    assert started[0].returncode is not None  # ended with the feed
     assert helper_threads() == []
 
 
@@ -421,3 +439,125 @@ def test_replay_to_folder_formats_the_diagnostics_while_replaying(
     assert len(messages) == stats["ticks"]
     assert [m["t"] for m in messages] == sorted(m["t"] for m in messages)
     assert helper_threads() == []
+
+
+def test_a_feed_whose_trace_changed_in_place_is_not_used(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The blocks are the trace's own memory: a value changed in place after the replay
+    (here 0.0 to -0.0, which the text tells apart and numpy's equality does not) is seen,
+    the fed helper is ended, and the run holds the values as they are now."""
+    reader, result, stats, feed = fed_replay(monkeypatch)
+    with feed:
+        helper = feed._helper
+        assert helper is not None
+        process = helper._process
+        zeros = np.flatnonzero(result.trace.violation == 0.0)
+        assert zeros.size > 0
+        result.trace.violation[zeros[-1]] = -0.0
+        assert feed.helper_for(result) is None
+        assert process is not None and process.wait(timeout=10) is not None
+        assert helper_threads() == []
+        (tmp_path / "run").mkdir()
+        run.write_run(tmp_path / "run", SAMPLE_LOG, reader, result, stats, diagnostics=feed)
+    from mcap.reader import make_reader
+
+    with (tmp_path / "run" / "commands.mcap").open("rb") as stream:
+        texts = [
+            m.data
+            for _, channel, m in make_reader(stream).iter_messages()
+            if channel.topic == "/wmr/limiter"
+        ]
+    assert len(texts) == result.ticks
+    assert [k for k, text in enumerate(texts) if b'"violation":-0.0,' in text] == [zeros[-1]]
+
+
+def test_a_fed_helper_that_could_not_start_or_died_is_passed_over(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """No zstandard for the helper's frames, or a helper killed during the replay: the feed
+    gives no helper (write_run formats as without a feed, with its own helper if it pays)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "zstandard", None)  # import zstandard fails
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert feed._helper is not None and feed._helper._process is None
+        assert feed.helper_for(result) is None
+    monkeypatch.delitem(sys.modules, "zstandard")
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert feed._helper is not None and feed._helper._process is not None
+        feed._helper._process.kill()
+        feed._helper._process.wait()
+        assert feed.helper_for(result) is None
+    assert helper_threads() == []
+
+
+def test_a_frame_of_no_messages_reads_back() -> None:
+    import io
+
+    import zstandard
+
+    from wmr_limit import _jsontext
+
+    for compressor, decompressor in (
+        (None, None),
+        (zstandard.ZstdCompressor(write_checksum=True), zstandard.ZstdDecompressor()),
+    ):
+        for messages in ([], [b""], [b"a", b"", b"bc"]):
+            stream = io.BytesIO()
+            _jsontext.write_frame(stream, messages, compressor)
+            stream.seek(0)
+            frame = _jsontext.read_frame(stream)
+            assert frame is not None
+            assert _jsontext.frame_messages(frame, decompressor) == messages
+            assert _jsontext.read_frame(stream) is None  # the end
+
+
+def test_a_feed_told_first_of_later_ticks_starts_no_helper(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Given the ticks from the middle on (a feed attached late), no helper starts: the
+    first ticks' diagnostics would be missing from its blocks."""
+    from wmr_limit.replay import TicksDone
+
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    trace = FIG9.trace
+    late = TicksDone(
+        start=10,
+        stop=trace.ticks,
+        total=trace.ticks,
+        t=trace.t[10:],
+        feasible=trace.feasible[10:],
+        modified=trace.modified[10:],
+        case=list(trace.case[10:]),
+        icr_distance=trace.icr_distance[10:],
+        violation=trace.violation[10:],
+        limiter_us=trace.limiter_us[10:],
+        steer_lo=trace.steer_lo[10:],
+        steer_hi=trace.steer_hi[10:],
+        steer_set=trace.steer_set[10:],
+    )
+    with run.DiagnosticsFeed(ROBOT.wheel_names) as feed:
+        feed.add(late)
+        assert feed._helper is None
+        assert feed.helper_for(FIG9) is None
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "getpriority"), reason="no process priorities")
+def test_the_helper_runs_below_the_replaying_process() -> None:
+    """Fed while the loop runs, the helper must not take turns with the loop on a busy
+    machine (the loop times each limiter call): it lowers its own priority by 10."""
+    import os
+    import time
+
+    ours = os.getpriority(os.PRIO_PROCESS, 0)
+    helper = run._DiagnosticsHelper.fed_while_replaying(ROBOT.wheel_names)
+    with helper:
+        process = helper._process
+        assert process is not None
+        deadline = time.monotonic() + 20
+        while os.getpriority(os.PRIO_PROCESS, process.pid) == ours:
+            assert time.monotonic() < deadline, "the helper's priority did not change"
+            time.sleep(0.01)
+        assert os.getpriority(os.PRIO_PROCESS, process.pid) == min(ours + 10, 19)

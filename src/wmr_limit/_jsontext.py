@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import pickle
 import signal
 import struct
@@ -49,7 +50,6 @@ Block = tuple[Any, ...]
 (one value a tick each), steer_lo, steer_hi, steer_set (ticks x wheels); numpy arrays, the
 cases a sequence of text."""
 
-_COUNT = struct.Struct("<I")
 _FRAME_HEAD = struct.Struct("<II")  # message count, body size
 _FLAGS = ("false", "true")
 
@@ -145,7 +145,7 @@ def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None
     ends = np.cumsum(np.frombuffer(frame.lengths, dtype="<u4"), dtype=np.int64).tolist()
     if len(ends) != frame.message_count or (ends[-1] if ends else 0) != len(body):
         return None
-    starts = [0, *ends[:-1]]
+    starts = [0, *ends][:-1]
     return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
@@ -169,7 +169,8 @@ def serve(source: IO[bytes], sink: IO[bytes]) -> None:
     if compress:
         import zstandard  # (only here: the helper that does not compress starts without it)
 
-        compressor = zstandard.ZstdCompressor(level=1)
+        # With the frame's checksum: a body damaged on the way does not decompress.
+        compressor = zstandard.ZstdCompressor(level=1, write_checksum=True)
     while True:
         try:
             block = pickle.load(source)
@@ -184,5 +185,10 @@ if __name__ == "__main__":
     # Ctrl-C at a terminal reaches the whole process group: the replaying process handles
     # it (and ends this one); a broken pipe ends this one quietly.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Below the replaying process: fed while the replay's loop runs, this one is to use a
+    # core that is free, not to take turns with the loop on a busy machine (that loop times
+    # each limiter call).
+    with contextlib.suppress(AttributeError, OSError):  # (no os.nice on Windows)
+        os.nice(10)
     with contextlib.suppress(BrokenPipeError, EOFError):
         serve(sys.stdin.buffer, sys.stdout.buffer)

@@ -223,8 +223,9 @@ class TicksDone:
     (a writer can start on them: ``commands.mcap``'s diagnostics are formatted on another
     core meanwhile, issue 14).
 
-    The arrays are the trace's own memory for these ticks (read-only views: the values the
-    result's :class:`~wmr_limit.trace.Trace` will hold, bit for bit).
+    The float arrays are the trace's own memory for these ticks (read-only views), the
+    flags and cases copies of them: the values the result's :class:`~wmr_limit.trace.Trace`
+    will hold, bit for bit.
 
     Attributes:
         start, stop: the ticks ``start <= k < stop`` (0 is the replay's first tick).

@@ -42,9 +42,10 @@ import subprocess
 import sys
 import tempfile
 import threading
+import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 
@@ -359,6 +360,7 @@ class _DiagnosticsHelper:
         self._template = template
         self._compress = compress
         self._blocks: list[_jsontext.Block] = []
+        self._sums: list[_BlockSums] = []  # each block's, as given (_block_sums)
         self._inbox: queue.SimpleQueue[_jsontext.Block | None] = queue.SimpleQueue()
         self._frames: queue.Queue[_jsontext.Frame | None] = queue.Queue(
             0 if compress else _HELPER_AHEAD
@@ -369,24 +371,18 @@ class _DiagnosticsHelper:
         self._ended = False
         self.from_helper = 0  # blocks the helper formatted (for the tests)
 
-    @property
-    def ticks(self) -> int:
-        """The ticks of the blocks given so far."""
-        return sum(len(block[0]) for block in self._blocks)
-
     def holds(self, columns: Sequence[Any]) -> bool:
-        """Whether the blocks given are, one after another, exactly ``columns`` (a
-        :data:`~wmr_limit._jsontext.Block` of the whole run), value for value."""
+        """Whether the blocks given were, one after another, exactly ``columns`` (a
+        :data:`~wmr_limit._jsontext.Block` of the whole run), bit for bit (``-0.0`` is not
+        ``0.0`` in the text), as they were when given: a block is the trace's own memory,
+        so a value changed in place since is seen by its checksum."""
         start = 0
-        for block in self._blocks:
-            stop = start + len(block[0])
-            for given, column in zip(block, columns, strict=True):
-                part = column[start:stop]
-                if isinstance(given, list) or isinstance(part, list):
-                    if list(given) != list(part):
-                        return False
-                elif not np.array_equal(given, part, equal_nan=given.dtype.kind == "f"):
-                    return False
+        for sums in self._sums:
+            if start >= len(columns[0]):
+                return False
+            stop = start + sums.ticks
+            if _block_sums(tuple(column[start:stop] for column in columns)) != sums:
+                return False
             start = stop
         return start == len(columns[0])
 
@@ -419,6 +415,8 @@ class _DiagnosticsHelper:
                 thread = threading.Thread(target=target, name="wmr-limit-diagnostics", daemon=True)
                 thread.start()
                 self._threads.append(thread)
+        except RuntimeError:  # "can't start new thread": formatted here instead
+            self.close()
         except BaseException:
             self.close()
             raise
@@ -428,8 +426,16 @@ class _DiagnosticsHelper:
         if self._ended:
             raise ValueError("no block can be added after end()")
         self._blocks.append(block)
+        self._sums.append(_block_sums(block))
         if self._process is not None:
             self._inbox.put(block)
+
+    @property
+    def started(self) -> bool:
+        """Whether a helper process was started, not closed, and has not ended before
+        :meth:`end` (after it, a helper ends once it has sent every frame)."""
+        process = self._process
+        return process is not None and (self._ended or process.poll() is None)
 
     def end(self) -> None:
         """No more blocks."""
@@ -520,6 +526,25 @@ class _DiagnosticsHelper:
         self.close()
 
 
+class _BlockSums(NamedTuple):
+    """What :meth:`_DiagnosticsHelper.holds` compares of a block: its tick count and, per
+    column, its dtype, shape and the CRC-32 of its bytes (the texts as a list)."""
+
+    ticks: int
+    columns: tuple[object, ...]
+
+
+def _block_sums(block: _jsontext.Block) -> _BlockSums:
+    columns: list[object] = []
+    for column in block:
+        if isinstance(column, np.ndarray) and column.dtype != object:
+            data = np.ascontiguousarray(column).data
+            columns.append((column.dtype.str, column.shape, zlib.crc32(data)))
+        else:
+            columns.append([str(c) for c in column])
+    return _BlockSums(len(block[0]), tuple(columns))
+
+
 def _helper_pays(ticks: int) -> bool:
     """Whether a helper would finish sooner: a long enough run, a second CPU, and this
     process not one of several replaying side by side (a worker of a pool or cluster, which
@@ -556,7 +581,10 @@ class DiagnosticsFeed:
             if done.start != 0 or not _helper_pays(done.total):
                 self._declined = True
                 return
-            self._helper = _DiagnosticsHelper.fed_while_replaying(self._wheel_names)
+            # Held back: an interrupt between the helper's start and its name being kept
+            # would leave it for the garbage collector to end.
+            with signals_deferred():
+                self._helper = _DiagnosticsHelper.fed_while_replaying(self._wheel_names)
         self._helper.add(
             (
                 done.t,
@@ -576,16 +604,26 @@ class DiagnosticsFeed:
         """The helper holding ``result``'s diagnostics; None where there is none (not
         started, or its blocks are not those of ``result``'s ticks)."""
         helper = self._helper
-        if helper is None or tuple(result.trace.wheel_names) != self._wheel_names:
+        if helper is None:
             return None
-        if not helper.holds(list(_diagnostic_columns(result.trace))):
+        if (
+            not helper.started  # (could not start, or ended: formatted as without a feed)
+            or tuple(result.trace.wheel_names) != self._wheel_names
+            or not helper.holds(_diagnostic_columns(result.trace))
+        ):
+            # Ended now: it is not to format on beside write_run's own, nor to keep its
+            # frames until the feed's end.
+            self.close()
             return None
         helper.end()
         return helper
 
     def close(self) -> None:
-        if self._helper is not None:
-            self._helper.close()
+        """End the helper (if any); the feed takes no more blocks."""
+        helper, self._helper = self._helper, None
+        self._declined = True
+        if helper is not None:
+            helper.close()
 
     def __enter__(self) -> DiagnosticsFeed:
         return self
