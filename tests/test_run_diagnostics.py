@@ -546,8 +546,8 @@ def test_a_feed_told_first_of_later_ticks_starts_no_helper(monkeypatch: pytest.M
 
 @pytest.mark.skipif(not hasattr(__import__("os"), "getpriority"), reason="no process priorities")
 def test_the_helper_runs_below_the_replaying_process() -> None:
-    """Fed while the loop runs, the helper must not take turns with the loop on a busy
-    machine (the loop times each limiter call): it lowers its own priority by 10."""
+    """Fed while the loop runs, the helper must not take turns with the loop (which times
+    each limiter call): on Linux it takes the idle policy, elsewhere the lowest priority."""
     import os
     import time
 
@@ -556,8 +556,90 @@ def test_the_helper_runs_below_the_replaying_process() -> None:
     with helper:
         process = helper._process
         assert process is not None
+
+        def lowered() -> bool:
+            assert process is not None
+            if hasattr(os, "SCHED_IDLE"):
+                return bool(os.sched_getscheduler(process.pid) == os.SCHED_IDLE)
+            return bool(os.getpriority(os.PRIO_PROCESS, process.pid) == min(ours + 19, 19))
+
         deadline = time.monotonic() + 20
-        while os.getpriority(os.PRIO_PROCESS, process.pid) == ours:
+        while not lowered():
             assert time.monotonic() < deadline, "the helper's priority did not change"
             time.sleep(0.01)
-        assert os.getpriority(os.PRIO_PROCESS, process.pid) == min(ours + 10, 19)
+
+
+def test_while_the_loop_runs_no_thread_serves_the_helper(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fed, the helper's pipes are served between the loop's blocks by this thread (no
+    thread asks for the GIL during a timed limiter call); the threads start at the end."""
+    from wmr_limit.replay import TicksDone
+
+    seen: list[tuple[bool, list[str]]] = []
+    real = run.DiagnosticsFeed.add
+
+    def add(self: run.DiagnosticsFeed, done: TicksDone) -> None:
+        real(self, done)
+        assert self._helper is not None
+        seen.append((self._helper._pumping, helper_threads()))
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "add", add)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert len(seen) > 3 and all(pumping and not threads for pumping, threads in seen)
+        helper = feed.helper_for(result)
+        assert helper is not None and not helper._pumping
+        assert len(helper_threads()) == 2
+        assert list(helper.messages()) == reference(result)
+        assert helper.from_helper == len(seen)
+    assert helper_threads() == []
+
+
+@pytest.mark.parametrize("where", ["no non-blocking pipes", "pipes that will not block again"])
+def test_pipes_that_cannot_be_pumped_change_nothing(
+    where: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where the pipes cannot be made non-blocking, the threads serve them from the start;
+    where they cannot be made blocking again, the helper is ended: the same messages."""
+    real = run._set_blocking
+
+    def refusing(process: Any, *, blocking: bool) -> bool:
+        if blocking == (where == "pipes that will not block again"):
+            return False
+        return real(process, blocking=blocking)
+
+    monkeypatch.setattr(run, "_set_blocking", refusing)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        helper = feed._helper
+        assert helper is not None
+        assert helper._pumping == (where == "pipes that will not block again")
+        fed = feed.helper_for(result)
+        assert fed is helper
+        assert list(helper.messages()) == reference(result)
+        blocks = -(-result.ticks // 100)
+        assert helper.from_helper == (0 if where == "pipes that will not block again" else blocks)
+    assert helper_threads() == []
+
+
+def test_a_helper_killed_while_the_loop_runs_changes_nothing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The pipes of a helper killed mid-replay break (its input) or end (its output): the
+    replay goes on, and the feed gives no helper."""
+    from wmr_limit.replay import TicksDone
+
+    real = run.DiagnosticsFeed.add
+
+    def add(self: run.DiagnosticsFeed, done: TicksDone) -> None:
+        real(self, done)
+        assert self._helper is not None and self._helper._process is not None
+        if done.start == 200:
+            self._helper._process.kill()
+            self._helper._process.wait()
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "add", add)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert result.ticks > 300
+        assert feed.helper_for(result) is None
+    assert helper_threads() == []

@@ -30,7 +30,7 @@ import signal
 import struct
 import sys
 from collections.abc import Sequence
-from typing import IO, Any, NamedTuple
+from typing import IO, Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -100,6 +100,12 @@ def _json_rows(texts: list[str], width: int) -> list[str]:
     return [",".join(texts[i : i + width]) for i in range(0, len(texts), width)]
 
 
+class Readable(Protocol):
+    """What frames are read from: a binary stream's ``read``."""
+
+    def read(self, size: int, /) -> bytes: ...
+
+
 class Frame(NamedTuple):
     """One block's messages as the helper sent them (see the module docstring)."""
 
@@ -119,7 +125,7 @@ def write_frame(stream: IO[bytes], messages: list[bytes], compressor: Any = None
     stream.flush()
 
 
-def read_frame(stream: IO[bytes]) -> Frame | None:
+def read_frame(stream: Readable) -> Frame | None:
     """The next frame as it came; None at the end of the stream or a cut frame."""
     head = _read_exactly(stream, _FRAME_HEAD.size)
     if head is None:
@@ -149,7 +155,7 @@ def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None
     return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
-def _read_exactly(stream: IO[bytes], size: int) -> bytes | None:
+def _read_exactly(stream: Readable, size: int) -> bytes | None:
     chunks: list[bytes] = []
     left = size
     while left:
@@ -186,9 +192,13 @@ if __name__ == "__main__":
     # it (and ends this one); a broken pipe ends this one quietly.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Below the replaying process: fed while the replay's loop runs, this one is to use a
-    # core that is free, not to take turns with the loop on a busy machine (that loop times
-    # each limiter call).
-    with contextlib.suppress(AttributeError, OSError):  # (no os.nice on Windows)
-        os.nice(10)
+    # core that is free, never to take turns with the loop (which times each limiter call):
+    # Linux's idle policy runs it only on a CPU that has nothing else to do; elsewhere, the
+    # lowest priority.
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # type: ignore[attr-defined,unused-ignore]
+    except (AttributeError, OSError):
+        with contextlib.suppress(AttributeError, OSError):  # (no os.nice on Windows)
+            os.nice(19)
     with contextlib.suppress(BrokenPipeError, EOFError):
         serve(sys.stdin.buffer, sys.stdout.buffer)

@@ -361,7 +361,7 @@ class _DiagnosticsHelper:
         self._compress = compress
         self._blocks: list[_jsontext.Block] = []
         self._sums: list[_BlockSums] = []  # each block's, as given (_block_sums)
-        self._inbox: queue.SimpleQueue[_jsontext.Block | None] = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()  # pickled blocks
         self._frames: queue.Queue[_jsontext.Frame | None] = queue.Queue(
             0 if compress else _HELPER_AHEAD
         )
@@ -369,6 +369,13 @@ class _DiagnosticsHelper:
         self._process: subprocess.Popen[bytes] | None = None
         self._threads: list[threading.Thread] = []
         self._ended = False
+        # Fed while the loop runs: the pipes are served here, between the loop's blocks, by
+        # non-blocking calls (_pump), and the threads start only at end().  (A thread woken
+        # by its pipe asks for the GIL, which the compiled loop gives up only now and then,
+        # sometimes inside a timed limiter call: 10-25 of an hour's calls took 4-8 ms.)
+        self._pumping = False
+        self._unsent = bytearray(pickle.dumps((template, compress), protocol=_PICKLE))
+        self._received = bytearray()  # the helper's output read while pumping
         self.from_helper = 0  # blocks the helper formatted (for the tests)
 
     def holds(self, columns: Sequence[Any]) -> bool:
@@ -410,6 +417,18 @@ class _DiagnosticsHelper:
             )
         except OSError:
             return  # formatted here instead
+        _widen_pipes(self._process)
+        if self._compress and _set_blocking(self._process, blocking=False):
+            self._pumping = True
+            self._pump()
+        else:
+            self._start_threads()
+
+    def _start_threads(self) -> None:
+        """The feeder (given what is not sent yet) and the drainer."""
+        if self._unsent:
+            self._inbox.put(bytes(self._unsent))
+            self._unsent.clear()
         try:
             for target in (self._feed, self._drain):
                 thread = threading.Thread(target=target, name="wmr-limit-diagnostics", daemon=True)
@@ -421,6 +440,25 @@ class _DiagnosticsHelper:
             self.close()
             raise
 
+    def _pump(self) -> None:
+        """Send what the helper's input takes and read what its output holds, without
+        waiting (pumping mode, between the loop's blocks)."""
+        process = self._process
+        assert process is not None and process.stdin is not None and process.stdout is not None
+        try:
+            while self._unsent:
+                del self._unsent[: os.write(process.stdin.fileno(), self._unsent)]
+        except BlockingIOError:
+            pass
+        except OSError:  # the helper ended: its blocks are formatted here
+            self._unsent.clear()
+            self._end_helper()
+        try:
+            while chunk := os.read(process.stdout.fileno(), _PIPE_BYTES):
+                self._received += chunk
+        except OSError:  # BlockingIOError: nothing more now; another: the drainer sees it
+            pass
+
     def add(self, block: _jsontext.Block) -> None:
         """The next block of ticks (to the helper, where there is one)."""
         if self._ended:
@@ -428,7 +466,12 @@ class _DiagnosticsHelper:
         self._blocks.append(block)
         self._sums.append(_block_sums(block))
         if self._process is not None:
-            self._inbox.put(block)
+            pickled = pickle.dumps(block, protocol=_PICKLE)
+            if self._pumping:
+                self._unsent += pickled
+                self._pump()
+            else:
+                self._inbox.put(pickled)
 
     @property
     def started(self) -> bool:
@@ -439,29 +482,38 @@ class _DiagnosticsHelper:
 
     def end(self) -> None:
         """No more blocks."""
-        if not self._ended:
-            self._ended = True
-            self._inbox.put(None)
+        if self._ended:
+            return
+        self._ended = True
+        if self._pumping:
+            self._pumping = False
+            process = self._process
+            if process is not None and _set_blocking(process, blocking=True):
+                self._start_threads()
+            else:
+                self.close()  # (its pipes would not wait: formatted here)
+        self._inbox.put(None)
 
     def _feed(self) -> None:
         process = self._process
         assert process is not None and process.stdin is not None
         try:
             with process.stdin as sink:
-                dump = pickle.dump
-                dump((self._template, self._compress), sink, protocol=pickle.HIGHEST_PROTOCOL)
-                while (block := self._inbox.get()) is not None:
-                    dump(block, sink, protocol=pickle.HIGHEST_PROTOCOL)
-                dump(None, sink)
+                while (pickled := self._inbox.get()) is not None:
+                    sink.write(pickled)
+                    sink.flush()
+                pickle.dump(None, sink)
         except (OSError, ValueError):  # the helper ended (or was ended): formatted here
             pass
 
     def _drain(self) -> None:
         process = self._process
         assert process is not None and process.stdout is not None
+        stream = _Prefixed(bytes(self._received), process.stdout)  # (read while pumping)
+        self._received.clear()
         try:
             while True:
-                frame = _jsontext.read_frame(process.stdout)
+                frame = _jsontext.read_frame(stream)
                 self._frames.put(frame)
                 if frame is None:
                     return
@@ -524,6 +576,61 @@ class _DiagnosticsHelper:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_PICKLE = pickle.HIGHEST_PROTOCOL
+
+
+class _Prefixed:
+    """A stream's ``read``, with ``prefix`` read first."""
+
+    def __init__(self, prefix: bytes, stream: Any) -> None:
+        self._prefix = memoryview(prefix)
+        self._stream = stream
+
+    def read(self, size: int) -> bytes:
+        if self._prefix:
+            taken, self._prefix = self._prefix[:size], self._prefix[size:]
+            return bytes(taken)
+        return bytes(self._stream.read(size))
+
+
+def _set_blocking(process: subprocess.Popen[bytes], *, blocking: bool) -> bool:
+    """Make the helper's pipes block or not; False where the system cannot."""
+    try:
+        for stream in (process.stdin, process.stdout):
+            assert stream is not None
+            os.set_blocking(stream.fileno(), blocking)
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True
+
+
+_PIPE_BYTES = 1 << 20
+"""The helper's pipes, where the system lets them be widened (Linux; its default limit for
+a user is 1 MiB): a block's pickle (about 0.3 MB) and a frame then pass in one system call."""
+
+
+def _widen_pipes(process: subprocess.Popen[bytes]) -> None:
+    """Widen the helper's pipes to :data:`_PIPE_BYTES` where the system allows it.
+
+    Why it matters: while the replay's loop runs, the pipes are served only between the
+    loop's blocks (:meth:`_DiagnosticsHelper._pump`).  With the default 64 KiB a block's
+    pickle did not fit, nor the frames of the blocks in between, and the helper, waiting on
+    its pipes, had formatted a third of an hour's blocks when the loop ended; with 1 MiB,
+    all of them.
+    """
+    try:
+        import fcntl
+    except ImportError:  # (Windows)
+        return
+    set_size = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux
+    if set_size is None:
+        return
+    for stream in (process.stdin, process.stdout):
+        if stream is not None:
+            with contextlib.suppress(OSError, ValueError):
+                fcntl.fcntl(stream.fileno(), set_size, _PIPE_BYTES)
 
 
 class _BlockSums(NamedTuple):
