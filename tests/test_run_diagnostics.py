@@ -643,3 +643,27 @@ def test_a_helper_killed_while_the_loop_runs_changes_nothing(
         assert result.ticks > 300
         assert feed.helper_for(result) is None
     assert helper_threads() == []
+
+
+def test_whole_frames_are_taken_from_the_front_of_a_buffer() -> None:
+    import io
+
+    from wmr_limit import _jsontext
+
+    stream = io.BytesIO()
+    blocks = [[b"a", b"bc"], [], [b"def"]]
+    ends = [0]  # where each frame ends in the stream
+    for messages in blocks:
+        _jsontext.write_frame(stream, messages)
+        ends.append(stream.tell())
+    data = stream.getvalue()
+    for cut in range(len(data) + 1):
+        buffer = bytearray(data[:cut])
+        taken = _jsontext.take_frames(buffer)
+        whole = max(i for i, end in enumerate(ends) if end <= cut)
+        assert [_jsontext.frame_messages(f) for f in taken] == blocks[:whole]
+        assert buffer == data[ends[whole] : cut]  # a frame's start stays
+        buffer += data[cut:]
+        rest = _jsontext.take_frames(buffer)
+        assert [_jsontext.frame_messages(f) for f in taken + rest] == blocks
+        assert buffer == bytearray()

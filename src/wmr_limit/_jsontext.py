@@ -42,6 +42,7 @@ __all__ = [
     "message_template",
     "read_frame",
     "serve",
+    "take_frames",
     "write_frame",
 ]
 
@@ -136,6 +137,24 @@ def read_frame(stream: Readable) -> Frame | None:
     if lengths is None or body is None:
         return None
     return Frame(count, lengths, body)
+
+
+def take_frames(buffer: bytearray) -> list[Frame]:
+    """The whole frames at the start of ``buffer``, removed from it (a frame's beginning
+    stays for the next call)."""
+    frames: list[Frame] = []
+    position = 0
+    while len(buffer) - position >= _FRAME_HEAD.size:
+        count, size = _FRAME_HEAD.unpack_from(buffer, position)
+        start = position + _FRAME_HEAD.size
+        body = start + 4 * count
+        end = body + size
+        if len(buffer) < end:
+            break
+        frames.append(Frame(count, bytes(buffer[start:body]), bytes(buffer[body:end])))
+        position = end
+    del buffer[:position]
+    return frames
 
 
 def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None:

@@ -375,7 +375,7 @@ class _DiagnosticsHelper:
         # sometimes inside a timed limiter call: 10-25 of an hour's calls took 4-8 ms.)
         self._pumping = False
         self._unsent = bytearray(pickle.dumps((template, compress), protocol=_PICKLE))
-        self._received = bytearray()  # the helper's output read while pumping
+        self._received = bytearray()  # the helper's output read while pumping, not a frame yet
         self.from_helper = 0  # blocks the helper formatted (for the tests)
 
     def holds(self, columns: Sequence[Any]) -> bool:
@@ -458,6 +458,8 @@ class _DiagnosticsHelper:
                 self._received += chunk
         except OSError:  # BlockingIOError: nothing more now; another: the drainer sees it
             pass
+        for frame in _jsontext.take_frames(self._received):
+            self._frames.put(frame)
 
     def add(self, block: _jsontext.Block) -> None:
         """The next block of ticks (to the helper, where there is one)."""
@@ -509,7 +511,8 @@ class _DiagnosticsHelper:
     def _drain(self) -> None:
         process = self._process
         assert process is not None and process.stdout is not None
-        stream = _Prefixed(bytes(self._received), process.stdout)  # (read while pumping)
+        # The start of a frame read while pumping (its whole frames are queued already).
+        stream = _Prefixed(bytes(self._received), process.stdout)
         self._received.clear()
         try:
             while True:
