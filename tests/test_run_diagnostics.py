@@ -585,7 +585,10 @@ def test_while_the_loop_runs_no_thread_serves_the_helper(monkeypatch: pytest.Mon
     monkeypatch.setattr(run.DiagnosticsFeed, "add", add)
     _, result, _, feed = fed_replay(monkeypatch)
     with feed:
-        assert len(seen) > 3 and all(pumping and not threads for pumping, threads in seen)
+        # Pumped while the loop runs; after its last block (the hash, the writing's start)
+        # the threads serve the pipes.
+        assert len(seen) > 3 and all(pumping and not threads for pumping, threads in seen[:-1])
+        assert seen[-1] == (False, ["wmr-limit-diagnostics"] * 2)
         helper = feed.helper_for(result)
         assert helper is not None and not helper._pumping
         assert len(helper_threads()) == 2
@@ -612,12 +615,55 @@ def test_pipes_that_cannot_be_pumped_change_nothing(
     with feed:
         helper = feed._helper
         assert helper is not None
-        assert helper._pumping == (where == "pipes that will not block again")
-        fed = feed.helper_for(result)
-        assert fed is helper
+        assert not helper._pumping
+        if where == "pipes that will not block again":  # ended at the loop's last block
+            assert helper._process is None
+            assert feed.helper_for(result) is None
+        else:
+            assert feed.helper_for(result) is helper
+            assert list(helper.messages()) == reference(result)
+            assert helper.from_helper == -(-result.ticks // 100)
+    assert helper_threads() == []
+
+
+@pytest.mark.parametrize("pipe", [4096, 3 * 4096])
+def test_narrow_pipes_pumped_give_the_same_messages(
+    pipe: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Pipes narrower than a block's pickle and a frame, pumped all the same: partial
+    writes, frames cut across reads and a frame's start left for the drainer; the same
+    messages, every block from the helper."""
+    monkeypatch.setattr(run, "_PIPE_BYTES", pipe)
+    monkeypatch.setattr(run, "_PUMP_MIN_BYTES", pipe)
+    _, result, _, feed = fed_replay(monkeypatch, loop_block=50)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
         assert list(helper.messages()) == reference(result)
-        blocks = -(-result.ticks // 100)
-        assert helper.from_helper == (0 if where == "pipes that will not block again" else blocks)
+        assert helper.from_helper == -(-result.ticks // 50)
+    assert helper_threads() == []
+
+
+def test_pipes_too_narrow_to_pump_are_served_by_the_threads(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(run, "_PUMP_MIN_BYTES", 1 << 40)  # wider than any pipe
+    seen: list[bool] = []
+    real = run.DiagnosticsFeed.add
+
+    def add(self: run.DiagnosticsFeed, done: Any) -> None:
+        real(self, done)
+        assert self._helper is not None
+        seen.append(self._helper._pumping)
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "add", add)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        assert seen and not any(seen)
+        helper = feed.helper_for(result)
+        assert helper is not None
+        assert list(helper.messages()) == reference(result)
+        assert helper.from_helper == -(-result.ticks // 100)
     assert helper_threads() == []
 
 

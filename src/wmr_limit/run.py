@@ -298,8 +298,10 @@ _HELPER_MIN_TICKS = 4 * _DIAGNOSTICS_BLOCK
 """Fewer ticks than this are formatted here: the helper's start (about 0.1 s) would cost
 more than it saves."""
 
-_HELPER_PATIENCE_S = 60.0
-"""s to wait for the helper's next block (a block takes it about 0.05 s, its start 0.2 s)."""
+_HELPER_PATIENCE_S = 5.0
+"""s to wait for the helper's next block (a block takes it about 0.05 s, its start 0.2 s);
+then it is ended and the rest formatted here.  Short: a helper starved on a machine whose
+every core is busy (it runs at the lowest priority) costs at most this once."""
 
 _HELPER_AHEAD = 8
 """Blocks of messages the helper may have ready before they are written (about 32 MB)."""
@@ -361,7 +363,8 @@ class _DiagnosticsHelper:
         self._compress = compress
         self._blocks: list[_jsontext.Block] = []
         self._sums: list[_BlockSums] = []  # each block's, as given (_block_sums)
-        self._inbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()  # pickled blocks
+        # Blocks, or bytes already pickled (while pumping), for the feeder.
+        self._inbox: queue.SimpleQueue[_jsontext.Block | bytearray | None] = queue.SimpleQueue()
         self._frames: queue.Queue[_jsontext.Frame | None] = queue.Queue(
             0 if compress else _HELPER_AHEAD
         )
@@ -417,8 +420,8 @@ class _DiagnosticsHelper:
             )
         except OSError:
             return  # formatted here instead
-        _widen_pipes(self._process)
-        if self._compress and _set_blocking(self._process, blocking=False):
+        wide = _widen_pipes(self._process) >= _PUMP_MIN_BYTES
+        if self._compress and wide and _set_blocking(self._process, blocking=False):
             self._pumping = True
             self._pump()
         else:
@@ -427,8 +430,8 @@ class _DiagnosticsHelper:
     def _start_threads(self) -> None:
         """The feeder (given what is not sent yet) and the drainer."""
         if self._unsent:
-            self._inbox.put(bytes(self._unsent))
-            self._unsent.clear()
+            self._inbox.put(self._unsent)  # (handed over, not copied)
+            self._unsent = bytearray()
         try:
             for target in (self._feed, self._drain):
                 thread = threading.Thread(target=target, name="wmr-limit-diagnostics", daemon=True)
@@ -468,12 +471,11 @@ class _DiagnosticsHelper:
         self._blocks.append(block)
         self._sums.append(_block_sums(block))
         if self._process is not None:
-            pickled = pickle.dumps(block, protocol=_PICKLE)
             if self._pumping:
-                self._unsent += pickled
+                self._unsent += pickle.dumps(block, protocol=_PICKLE)
                 self._pump()
             else:
-                self._inbox.put(pickled)
+                self._inbox.put(block)  # (pickled by the feeder: no copy waits here)
 
     @property
     def started(self) -> bool:
@@ -482,11 +484,9 @@ class _DiagnosticsHelper:
         process = self._process
         return process is not None and (self._ended or process.poll() is None)
 
-    def end(self) -> None:
-        """No more blocks."""
-        if self._ended:
-            return
-        self._ended = True
+    def stop_pumping(self) -> None:
+        """Hand the pipes to the threads (the loop is done: nothing serves them between
+        blocks any more)."""
         if self._pumping:
             self._pumping = False
             process = self._process
@@ -494,6 +494,13 @@ class _DiagnosticsHelper:
                 self._start_threads()
             else:
                 self.close()  # (its pipes would not wait: formatted here)
+
+    def end(self) -> None:
+        """No more blocks."""
+        if self._ended:
+            return
+        self._ended = True
+        self.stop_pumping()
         self._inbox.put(None)
 
     def _feed(self) -> None:
@@ -501,8 +508,11 @@ class _DiagnosticsHelper:
         assert process is not None and process.stdin is not None
         try:
             with process.stdin as sink:
-                while (pickled := self._inbox.get()) is not None:
-                    sink.write(pickled)
+                while (item := self._inbox.get()) is not None:
+                    if isinstance(item, bytearray):
+                        sink.write(item)
+                    else:
+                        pickle.dump(item, sink, protocol=_PICKLE)
                     sink.flush()
                 pickle.dump(None, sink)
         except (OSError, ValueError):  # the helper ended (or was ended): formatted here
@@ -515,13 +525,12 @@ class _DiagnosticsHelper:
         stream = _Prefixed(bytes(self._received), process.stdout)
         self._received.clear()
         try:
-            while True:
-                frame = _jsontext.read_frame(stream)
+            while (frame := _jsontext.read_frame(stream)) is not None:
                 self._frames.put(frame)
-                if frame is None:
-                    return
-        except (OSError, ValueError):
-            self._frames.put(None)
+        except (OSError, ValueError, MemoryError):  # (a garbled count asks for gigabytes)
+            pass
+        finally:
+            self._frames.put(None)  # the end, however it came
 
     def messages(self) -> Iterator[bytes]:
         """Every tick's message, in order (after :meth:`end`)."""
@@ -613,9 +622,14 @@ _PIPE_BYTES = 1 << 20
 """The helper's pipes, where the system lets them be widened (Linux; its default limit for
 a user is 1 MiB): a block's pickle (about 0.3 MB) and a frame then pass in one system call."""
 
+_PUMP_MIN_BYTES = _PIPE_BYTES
+"""Pipes narrower than this (macOS's 64 KiB, a refused widening) are served by the threads
+from the start: pumped between blocks, a block's pickle would take several blocks to pass."""
 
-def _widen_pipes(process: subprocess.Popen[bytes]) -> None:
-    """Widen the helper's pipes to :data:`_PIPE_BYTES` where the system allows it.
+
+def _widen_pipes(process: subprocess.Popen[bytes]) -> int:
+    """Widen the helper's pipes to :data:`_PIPE_BYTES` where the system allows it; the
+    size of the smaller one after (0: not known).
 
     Why it matters: while the replay's loop runs, the pipes are served only between the
     loop's blocks (:meth:`_DiagnosticsHelper._pump`).  With the default 64 KiB a block's
@@ -626,14 +640,21 @@ def _widen_pipes(process: subprocess.Popen[bytes]) -> None:
     try:
         import fcntl
     except ImportError:  # (Windows)
-        return
+        return 0
     set_size = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux
-    if set_size is None:
-        return
+    get_size = getattr(fcntl, "F_GETPIPE_SZ", None)
+    if set_size is None or get_size is None:
+        return 0
+    sizes = []
     for stream in (process.stdin, process.stdout):
         if stream is not None:
             with contextlib.suppress(OSError, ValueError):
                 fcntl.fcntl(stream.fileno(), set_size, _PIPE_BYTES)
+            try:
+                sizes.append(int(fcntl.fcntl(stream.fileno(), get_size)))
+            except (OSError, ValueError):
+                return 0
+    return min(sizes, default=0)
 
 
 class _BlockSums(NamedTuple):
@@ -695,7 +716,8 @@ class DiagnosticsFeed:
             # would leave it for the garbage collector to end.
             with signals_deferred():
                 self._helper = _DiagnosticsHelper.fed_while_replaying(self._wheel_names)
-        self._helper.add(
+        helper = self._helper
+        helper.add(
             (
                 done.t,
                 done.feasible,
@@ -709,6 +731,8 @@ class DiagnosticsFeed:
                 done.steer_set,
             )
         )
+        if done.stop == done.total:  # the loop's last block: the threads take the pipes
+            helper.stop_pumping()
 
     def helper_for(self, result: ReplayResult) -> _DiagnosticsHelper | None:
         """The helper holding ``result``'s diagnostics; None where there is none (not
