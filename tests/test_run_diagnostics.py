@@ -134,25 +134,37 @@ def test_a_helper_that_cannot_start_changes_nothing(monkeypatch: pytest.MonkeyPa
     assert helper.from_helper == 0
 
 
+def fail_at_frame(number: int, failure: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make the helper's ``number``-th frame (counted as they are taken, whichever way they
+    were read) fail: ``ends`` (none), ``garbles`` (a body that does not decompress, or one
+    byte short when not compressed) or ``lengths`` (lengths its body does not hold)."""
+    from wmr_limit import _jsontext
+
+    real = _jsontext.frame_messages
+    frames: list[int] = []
+
+    def failing(frame: _jsontext.Frame, decompressor: Any = None) -> list[bytes] | None:
+        frames.append(1)
+        if len(frames) != number:
+            return real(frame, decompressor)
+        if failure == "ends":
+            return None
+        if failure == "garbles":
+            body = frame.body[:8] + b"\0" * 8 if decompressor is not None else frame.body[:-1]
+            return real(frame._replace(body=body), decompressor)
+        lengths = np.frombuffer(frame.lengths, dtype="<u4").copy()
+        lengths[-1] += 1
+        return real(frame._replace(lengths=lengths.tobytes()), decompressor)
+
+    monkeypatch.setattr(_jsontext, "frame_messages", failing)
+
+
 @pytest.mark.parametrize("failure", ["ends", "garbles"])
 def test_a_helper_that_fails_part_way_is_replaced(
     failure: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The blocks from the failure on are formatted here: the same messages."""
-    from wmr_limit import _jsontext
-
-    real = _jsontext.read_frame
-    frames: list[int] = []
-
-    def failing(stream: Any) -> _jsontext.Frame | None:
-        frames.append(1)
-        frame = real(stream)
-        if len(frames) < 2 or frame is None:
-            return frame
-        # The end, or a frame one byte short of the lengths it announces.
-        return None if failure == "ends" else frame._replace(body=frame.body[:-1])
-
-    monkeypatch.setattr(_jsontext, "read_frame", failing)
+    fail_at_frame(2, failure, monkeypatch)
     monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 100)
     with run._DiagnosticsHelper(FIG9, force=True) as helper:
         process = helper._process
@@ -329,9 +341,9 @@ def test_a_feed_of_other_ticks_is_not_used(change: str, monkeypatch: pytest.Monk
             trace.violation[-1] += 1e-9
             result = dataclasses.replace(result, trace=trace)
         elif change == "a block short":
-            helper._sums.pop()
+            feed._sums.pop()
         else:
-            helper._sums.pop(0)
+            feed._sums.pop(0)
         assert feed.helper_for(result) is None
         assert feed._helper is None
         assert process is not None and process.wait(timeout=10) is not None
@@ -342,26 +354,7 @@ def test_a_feed_of_other_ticks_is_not_used(change: str, monkeypatch: pytest.Monk
 def test_a_fed_helper_that_fails_part_way_is_replaced(
     failure: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from wmr_limit import _jsontext
-
-    real = _jsontext.read_frame
-    frames: list[int] = []
-
-    def failing(stream: Any) -> _jsontext.Frame | None:
-        frames.append(1)
-        frame = real(stream)
-        if len(frames) != 3 or frame is None:
-            return frame
-        if failure == "ends":
-            return None
-        if failure == "garbles":  # a compressed body that does not decompress
-            return frame._replace(body=frame.body[:8] + b"\0" * 8)
-        # A body that decompresses, but to fewer bytes than the lengths announce.
-        lengths = np.frombuffer(frame.lengths, dtype="<u4").copy()
-        lengths[-1] += 1
-        return frame._replace(lengths=lengths.tobytes())
-
-    monkeypatch.setattr(_jsontext, "read_frame", failing)
+    fail_at_frame(3, failure, monkeypatch)
     _, result, _, feed = fed_replay(monkeypatch)
     with feed:
         helper = feed.helper_for(result)

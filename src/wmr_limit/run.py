@@ -250,8 +250,9 @@ _DIAGNOSTICS_BLOCK = 4096
 """Ticks of ``/wmr/limiter`` messages formatted at a time (about 4 MB of text)."""
 
 
-def _diagnostic_columns(trace: Trace) -> _jsontext.Block:
-    """The trace's columns that the diagnostics give, in a block's order."""
+def _diagnostic_columns(trace: Trace | TicksDone) -> _jsontext.Block:
+    """The columns that the diagnostics give, in a block's order, of a trace or of the
+    ticks the loop has done (the same names)."""
     return (
         trace.t,
         trace.feasible,
@@ -362,7 +363,6 @@ class _DiagnosticsHelper:
         self._template = template
         self._compress = compress
         self._blocks: list[_jsontext.Block] = []
-        self._sums: list[_BlockSums] = []  # each block's, as given (_block_sums)
         # Blocks, or bytes already pickled (while pumping), for the feeder.
         self._inbox: queue.SimpleQueue[_jsontext.Block | bytearray | None] = queue.SimpleQueue()
         self._frames: queue.Queue[_jsontext.Frame | None] = queue.Queue(
@@ -380,21 +380,6 @@ class _DiagnosticsHelper:
         self._unsent = bytearray(pickle.dumps((template, compress), protocol=_PICKLE))
         self._received = bytearray()  # the helper's output read while pumping, not a frame yet
         self.from_helper = 0  # blocks the helper formatted (for the tests)
-
-    def holds(self, columns: Sequence[Any]) -> bool:
-        """Whether the blocks given were, one after another, exactly ``columns`` (a
-        :data:`~wmr_limit._jsontext.Block` of the whole run), bit for bit (``-0.0`` is not
-        ``0.0`` in the text), as they were when given: a block is the trace's own memory,
-        so a value changed in place since is seen by its checksum."""
-        start = 0
-        for sums in self._sums:
-            if start >= len(columns[0]):
-                return False
-            stop = start + sums.ticks
-            if _block_sums(tuple(column[start:stop] for column in columns)) != sums:
-                return False
-            start = stop
-        return start == len(columns[0])
 
     @staticmethod
     def pays(result: ReplayResult) -> bool:
@@ -469,7 +454,6 @@ class _DiagnosticsHelper:
         if self._ended:
             raise ValueError("no block can be added after end()")
         self._blocks.append(block)
-        self._sums.append(_block_sums(block))
         if self._process is not None:
             if self._pumping:
                 self._unsent += pickle.dumps(block, protocol=_PICKLE)
@@ -604,7 +588,8 @@ class _Prefixed:
         if self._prefix:
             taken, self._prefix = self._prefix[:size], self._prefix[size:]
             return bytes(taken)
-        return bytes(self._stream.read(size))
+        data: bytes = self._stream.read(size)
+        return data
 
 
 def _set_blocking(process: subprocess.Popen[bytes], *, blocking: bool) -> bool:
@@ -658,8 +643,8 @@ def _widen_pipes(process: subprocess.Popen[bytes]) -> int:
 
 
 class _BlockSums(NamedTuple):
-    """What :meth:`_DiagnosticsHelper.holds` compares of a block: its tick count and, per
-    column, its dtype, shape and the CRC-32 of its bytes (the texts as a list)."""
+    """What :func:`_holds` compares of a block: its tick count and, per column, its dtype,
+    shape and the CRC-32 of its bytes (the texts as a list)."""
 
     ticks: int
     columns: tuple[object, ...]
@@ -674,6 +659,22 @@ def _block_sums(block: _jsontext.Block) -> _BlockSums:
         else:
             columns.append([str(c) for c in column])
     return _BlockSums(len(block[0]), tuple(columns))
+
+
+def _holds(given: Sequence[_BlockSums], columns: _jsontext.Block) -> bool:
+    """Whether the blocks ``given`` were, one after another, exactly ``columns`` (a
+    :data:`~wmr_limit._jsontext.Block` of the whole run), bit for bit (``-0.0`` is not
+    ``0.0`` in the text), as they were when given: a block is the trace's own memory, so a
+    value changed in place since is seen by its checksum."""
+    start = 0
+    for sums in given:
+        if start >= len(columns[0]):
+            return False
+        stop = start + sums.ticks
+        if _block_sums(tuple(column[start:stop] for column in columns)) != sums:
+            return False
+        start = stop
+    return start == len(columns[0])
 
 
 def _helper_pays(ticks: int) -> bool:
@@ -703,6 +704,7 @@ class DiagnosticsFeed:
         self._wheel_names = tuple(wheel_names)
         self._helper: _DiagnosticsHelper | None = None
         self._declined = False
+        self._sums: list[_BlockSums] = []  # each block's, as handed over (_holds)
 
     def add(self, done: TicksDone) -> None:
         """The replay's ``on_ticks``: the block's diagnostics to the helper."""
@@ -717,20 +719,9 @@ class DiagnosticsFeed:
             with signals_deferred():
                 self._helper = _DiagnosticsHelper.fed_while_replaying(self._wheel_names)
         helper = self._helper
-        helper.add(
-            (
-                done.t,
-                done.feasible,
-                done.modified,
-                done.case,
-                done.icr_distance,
-                done.violation,
-                done.limiter_us,
-                done.steer_lo,
-                done.steer_hi,
-                done.steer_set,
-            )
-        )
+        block = _diagnostic_columns(done)
+        self._sums.append(_block_sums(block))
+        helper.add(block)
         if done.stop == done.total:  # the loop's last block: the threads take the pipes
             helper.stop_pumping()
 
@@ -743,7 +734,7 @@ class DiagnosticsFeed:
         if (
             not helper.started  # (could not start, or ended: formatted as without a feed)
             or tuple(result.trace.wheel_names) != self._wheel_names
-            or not helper.holds(_diagnostic_columns(result.trace))
+            or not _holds(self._sums, _diagnostic_columns(result.trace))
         ):
             # Ended now: it is not to format on beside write_run's own, nor to keep its
             # frames until the feed's end.
