@@ -570,13 +570,13 @@ def test_full_disk_during_force_keeps_the_old_run(
     """Row 4 (disk full), by a write that fails half-way through the new run's files."""
     out = run_copy(a_run, tmp_path / "out")
     before = folder_sums(out)
-    real = run_module.write_trace_csv
+    real = run_module._CsvRows.finish
 
-    def full(path: Path, trace: object, chunk: int = 20_000) -> None:
-        real(path, trace, chunk)  # type: ignore[arg-type]
-        raise OSError(28, "No space left on device", str(path))
+    def full(self: run_module._CsvRows) -> None:  # trace.csv written, then the disk is full
+        real(self)
+        raise OSError(28, "No space left on device", "trace.csv")
 
-    monkeypatch.setattr(run_module, "write_trace_csv", full)
+    monkeypatch.setattr(run_module._CsvRows, "finish", full)
     result = cli("replay", SAMPLES / "fig9.mcap", "--out", out, "--force", "-q")
     assert result.exit_code == 2, result.output
     assert "No space left on device" in error_line(result)

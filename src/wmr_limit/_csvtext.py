@@ -25,17 +25,31 @@ half-integer (those cells are within 1e-6 and take the slow path).  ``X`` from `
 is checked by ``1e8 <= m < 1e9`` and moved by one where it is off; a mantissa rounded up
 to 10^9 becomes 10^8 at X + 1, as C does.  ``tests/test_csvtext.py`` checks the bytes
 against ``%``-formatting on random and adversarial values.
+
+Run as a script, this file is the helper process that formats a run's ``trace.csv`` on
+another core while the replaying process writes the other files (issue 14;
+:class:`wmr_limit.run._CsvRows` starts it as it starts :mod:`wmr_limit._jsontext`'s: by
+path, in an isolated interpreter, numpy and the standard library only).  Its standard input
+carries pickles: the cell formats and the rows formatted at a time, then one block of
+columns after another, then None; for each block it writes the block's row count and its
+text's size (two little-endian u64), then the text, to its standard output.  It never touches a
+file; it ends at the None, at the end of its input, or when it is killed.
 """
 
 from __future__ import annotations
 
+import contextlib
+import pickle
+import signal
+import struct
+import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["csv_rows"]
+__all__ = ["BLOCK_HEAD", "CsvTable", "block_text", "csv_rows", "serve"]
 
 _U8 = NDArray[np.uint8]
 _U64 = NDArray[np.uint64]
@@ -267,3 +281,53 @@ def _other_cells(array: NDArray[Any], format: str) -> _U8 | None:
         table[code, : len(data)] = np.frombuffer(data, dtype=np.uint8)
     table[:, -1] = ord(",")  # after the padding: the same byte in every row
     return np.take(table, codes, axis=0)
+
+
+class CsvTable(NamedTuple):
+    """A CSV file's contents: its header line (with the newline), its columns (equal
+    lengths) and each column's cell format (see :func:`csv_rows`)."""
+
+    header: str
+    columns: Sequence[NDArray[Any]]
+    formats: Sequence[str]
+
+
+def block_text(columns: Sequence[NDArray[Any]], formats: Sequence[str], chunk: int) -> bytes:
+    """:func:`csv_rows` of ``columns``, ``chunk`` rows at a time (small blocks keep its
+    arrays in the cache; the bytes do not depend on ``chunk``)."""
+    rows = len(columns[0]) if columns else 0
+    return b"".join(
+        csv_rows([c[start : start + chunk] for c in columns], formats)
+        for start in range(0, rows, chunk)
+    )
+
+
+#: What the helper writes before each block's text: its rows and the text's size in bytes.
+BLOCK_HEAD = struct.Struct("<QQ")
+
+
+def serve(source: IO[bytes], sink: IO[bytes]) -> None:
+    """The helper's work: the formats and the chunk, then blocks of columns, each answered
+    by its head and text, until None."""
+    formats, chunk = pickle.load(source)
+    while True:
+        try:
+            block = pickle.load(source)
+        except EOFError:
+            return
+        if block is None:
+            return
+        text = block_text(block, formats, chunk)
+        sink.write(BLOCK_HEAD.pack(len(block[0]) if block else 0, len(text)))
+        sink.write(text)
+        sink.flush()
+
+
+if __name__ == "__main__":
+    # Ctrl-C at a terminal reaches the whole process group: the replaying process handles
+    # it (and ends this one); a broken pipe ends this one quietly.  (No idle priority, as
+    # the diagnostics' helper takes: this one runs after the replay's loop, and the run
+    # waits for it.)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(BrokenPipeError, EOFError):
+        serve(sys.stdin.buffer, sys.stdout.buffer)

@@ -40,6 +40,7 @@ __all__ = [
     "block_messages",
     "frame_messages",
     "message_template",
+    "read_exactly",
     "read_frame",
     "serve",
     "take_frames",
@@ -128,12 +129,12 @@ def write_frame(stream: IO[bytes], messages: list[bytes], compressor: Any = None
 
 def read_frame(stream: Readable) -> Frame | None:
     """The next frame as it came; None at the end of the stream or a cut frame."""
-    head = _read_exactly(stream, _FRAME_HEAD.size)
+    head = read_exactly(stream, _FRAME_HEAD.size)
     if head is None:
         return None
     count, size = _FRAME_HEAD.unpack(head)
-    lengths = _read_exactly(stream, 4 * count)
-    body = _read_exactly(stream, size) if lengths is not None else None
+    lengths = read_exactly(stream, 4 * count)
+    body = read_exactly(stream, size) if lengths is not None else None
     if lengths is None or body is None:
         return None
     return Frame(count, lengths, body)
@@ -174,7 +175,8 @@ def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None
     return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
-def _read_exactly(stream: Readable, size: int) -> bytes | None:
+def read_exactly(stream: Readable, size: int) -> bytes | None:
+    """``size`` bytes of ``stream``; None where it ends before."""
     chunks: list[bytes] = []
     left = size
     while left:

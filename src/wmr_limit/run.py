@@ -45,14 +45,15 @@ import threading
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple, cast
+from typing import IO, TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 
+import wmr_limit._csvtext as _csvtext
 import wmr_limit._jsontext as _jsontext
 from wmr_limit import __version__
 from wmr_limit._compat import tomllib
-from wmr_limit._csvtext import csv_rows
+from wmr_limit._csvtext import CsvTable
 from wmr_limit.errors import LogReadError, OutputError
 from wmr_limit.io.atomic import (
     atomic_path,
@@ -92,6 +93,7 @@ __all__ = [
     "load_run",
     "region_at",
     "remove_staging_folder",
+    "trace_csv_table",
     "trace_frame",
     "write_run",
 ]
@@ -226,24 +228,169 @@ def _options_dict(options: ReplayOptions) -> dict[str, Any]:
 _CSV_FORMATS = {"float": "%.9g", "bool": "%d", "text": "%s"}
 
 
-def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
-    """Write the trace, ``chunk`` rows at a time: floats ``"%.9g"`` (9 significant digits),
-    flags ``0``/``1``, text as it is.
-
-    The rows are made by :func:`wmr_limit._csvtext.csv_rows`, which gives the bytes of
-    per-cell %-formatting with numpy on whole blocks of rows (formatting one row at a time
-    was a fifth of a long replay, issue 14); small blocks keep its arrays in the cache.
-    """
+def trace_csv_table(trace: Trace) -> CsvTable:
+    """``trace.csv``'s header, columns and cell formats: floats ``"%.9g"`` (9 significant
+    digits), flags ``0``/``1``, text as it is."""
     formats: list[str] = []
     for spec in trace_columns():
         if spec.optional and getattr(trace, spec.name) is None:
             continue
         formats += [_CSV_FORMATS[spec.kind]] * (len(trace.wheel_names) if spec.per_wheel else 1)
     names, columns = zip(*trace.columns(), strict=True)
-    with atomic_path(path) as temporary, temporary.open("wb") as out:
-        out.write((",".join(names) + "\n").encode("utf-8"))
-        for start in range(0, trace.ticks, chunk):
-            out.write(csv_rows([c[start : start + chunk] for c in columns], formats))
+    return CsvTable(",".join(names) + "\n", columns, tuple(formats))
+
+
+def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
+    """Write the trace (:func:`trace_csv_table`), ``chunk`` rows at a time.
+
+    The rows are made by :func:`wmr_limit._csvtext.csv_rows`, which gives the bytes of
+    per-cell %-formatting with numpy on whole blocks of rows (formatting one row at a time
+    was a fifth of a long replay, issue 14); small blocks keep its arrays in the cache.
+    (:func:`write_run` has them formatted by a helper process where that pays:
+    :class:`_CsvRows`.)
+    """
+    with (
+        atomic_path(path) as temporary,
+        temporary.open("wb") as out,
+        _CsvRows(out, trace_csv_table(trace), chunk=chunk) as rows,
+    ):
+        rows.finish()
+
+
+_CSV_BLOCK = 8192
+"""Rows of ``trace.csv`` the helper formats at a time (about 6 MB of text)."""
+
+
+class _CsvRows:
+    """A CSV file's header and rows written into ``out``: the rows formatted by a helper
+    process on another core (:mod:`wmr_limit._csvtext` run as a script) while this one
+    writes other files, or here; the same bytes.
+
+    Given ``helper`` (and rows), the helper starts when the ``with`` block is entered; one
+    thread feeds it the columns a block of rows at a time, one writes its text into ``out``
+    as it comes.  :meth:`finish` waits for them and formats here the blocks the helper did
+    not give: it could not start, ended, sent a block whose rows are not the block's, or
+    gave none for :data:`_HELPER_PATIENCE_S`.  A failed write (a full disk) comes out of
+    :meth:`finish` as itself.  The block's end kills the helper and waits for both
+    threads, so that nothing writes into ``out`` once it is closed.
+    """
+
+    def __init__(
+        self, out: IO[bytes], table: CsvTable, *, chunk: int = 512, helper: bool = False
+    ) -> None:
+        self._out = out
+        self._table = table
+        self._chunk = chunk
+        rows = len(table.columns[0]) if table.columns else 0
+        self._blocks = [
+            (start, min(start + _CSV_BLOCK, rows)) for start in range(0, rows, _CSV_BLOCK)
+        ]
+        self._helper = helper and bool(self._blocks)
+        self._process: subprocess.Popen[bytes] | None = None
+        self._threads: list[threading.Thread] = []
+        self.from_helper = 0  # blocks the helper formatted, in ``out`` (by the drainer)
+        self._failure: Exception | None = None  # the drainer's write
+
+    def __enter__(self) -> _CsvRows:
+        self._out.write(self._table.header.encode("utf-8"))
+        if self._helper:
+            self._out.flush()  # (the drainer writes after it)
+            try:
+                # Held back: an interrupt between the helper's start and its name being
+                # kept would leave it for the garbage collector to end.
+                with signals_deferred():
+                    self._process = _start_helper(_csvtext.__file__)
+                if self._process is not None:
+                    _widen_pipes(self._process)
+                    for target in (self._feed, self._drain):
+                        thread = threading.Thread(target=target, name="wmr-limit-csv")
+                        thread.daemon = True
+                        thread.start()
+                        self._threads.append(thread)
+            except RuntimeError:  # "can't start new thread": formatted here instead
+                self.close()
+            except BaseException:
+                self.close()
+                raise
+        return self
+
+    def finish(self) -> None:
+        """Every row in ``out``: the helper's, then the rest formatted here."""
+        drainer = self._threads[1] if len(self._threads) == 2 else None
+        if drainer is not None:
+            progress = -1
+            while drainer.is_alive():
+                if self.from_helper == progress:
+                    # No block for so long: ended (the drainer's read then ends).
+                    self._end_helper()
+                    drainer.join()
+                    break
+                progress = self.from_helper
+                drainer.join(_HELPER_PATIENCE_S)
+        self.close()
+        if self._failure is not None:
+            raise self._failure
+        for start, stop in self._blocks[self.from_helper :]:
+            columns = [column[start:stop] for column in self._table.columns]
+            self._out.write(_csvtext.block_text(columns, self._table.formats, self._chunk))
+
+    def _feed(self) -> None:
+        process = self._process
+        assert process is not None and process.stdin is not None
+        try:
+            with process.stdin as sink:
+                pickle.dump((self._table.formats, self._chunk), sink, protocol=_PICKLE)
+                for start, stop in self._blocks:
+                    block = tuple(np.ascontiguousarray(c[start:stop]) for c in self._table.columns)
+                    pickle.dump(block, sink, protocol=_PICKLE)
+                pickle.dump(None, sink)
+        except (OSError, ValueError):  # the helper ended (or was ended): formatted here
+            pass
+
+    def _drain(self) -> None:
+        process = self._process
+        assert process is not None and process.stdout is not None
+        stream = process.stdout
+        try:
+            for start, stop in self._blocks:
+                head = _jsontext.read_exactly(stream, _csvtext.BLOCK_HEAD.size)
+                if head is None:
+                    return
+                rows, size = _csvtext.BLOCK_HEAD.unpack(head)
+                text = _jsontext.read_exactly(stream, size) if rows == stop - start else None
+                if text is None or text.count(b"\n") != rows:
+                    return  # (garbled: this block and the rest are formatted here)
+                try:
+                    self._out.write(text)
+                except Exception as err:  # (finish raises it in the run's thread)
+                    self._failure = err
+                    return
+                self.from_helper += 1
+        except (OSError, ValueError, MemoryError):  # (a garbled size asks for gigabytes)
+            pass
+
+    def _end_helper(self) -> None:
+        process = self._process
+        if process is not None:
+            with contextlib.suppress(OSError):
+                process.kill()
+
+    def close(self) -> None:
+        """End the helper and wait for both threads."""
+        self._end_helper()
+        process, self._process = self._process, None
+        if process is not None:
+            process.wait()
+        while self._threads:
+            self._threads.pop().join()
+        if process is not None:
+            for stream in (process.stdin, process.stdout):
+                if stream is not None:
+                    with contextlib.suppress(OSError, ValueError):
+                        stream.close()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 _DIAGNOSTICS_BLOCK = 4096
@@ -327,6 +474,23 @@ _RUN_HELPER = (
 )
 
 
+def _start_helper(source: str | None) -> subprocess.Popen[bytes] | None:
+    """A helper process: the module file ``source`` run as a script (:data:`_RUN_HELPER`),
+    its standard input and output piped; None where there is no source file to run (a
+    frozen or compiled package) or the system refuses to start it."""
+    if not source or not source.endswith(".py"):
+        return None
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-I", "-c", _RUN_HELPER, source],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        return None
+
+
 class _DiagnosticsHelper:
     """The diagnostics of :func:`_diagnostics`, formatted by a helper process on another core
     (:mod:`wmr_limit._jsontext` run as a script) while this one does other work; the same
@@ -387,23 +551,14 @@ class _DiagnosticsHelper:
         return _helper_pays(result.trace.ticks)
 
     def _start(self) -> None:
-        source = _jsontext.__file__
-        if not source or not source.endswith(".py"):
-            return  # (no source to run: formatted here)
         if self._compress:
             try:
                 import zstandard
             except ImportError:
                 return  # formatted here instead
             self._decompressor = zstandard.ZstdDecompressor()
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-I", "-c", _RUN_HELPER, source],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.DEVNULL,
-            )
-        except OSError:
+        self._process = _start_helper(_jsontext.__file__)
+        if self._process is None:
             return  # formatted here instead
         wide = _widen_pipes(self._process) >= _PUMP_MIN_BYTES
         if self._compress and wide and _set_blocking(self._process, blocking=False):
@@ -908,28 +1063,34 @@ def _write_files(
         # is shifted to start at 0 (t in every file stays seconds since the log's start);
         # run.json says by how much.
         mcap_offset = -min(0, log_times[0]) if log_times else 0
-        # trace.csv first: the largest file, its fsync (fsyncs_later) then runs while the
-        # others are formatted.
-        write_trace_csv(stage / "trace.csv", trace)
         commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
-        writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
-        if reader.format in _ROS2_OUTPUT:
-            encoding, topic, message_type = (
-                "ros2",
-                f"{reader.command_topic}_limited",
-                reader.command_type,
+        # trace.csv, the largest file, is formatted by a helper (where it pays) while the
+        # commands files are written here.
+        with (
+            atomic_path(stage / "trace.csv") as trace_path,
+            trace_path.open("wb") as trace_out,
+            _CsvRows(trace_out, trace_csv_table(trace), helper=_helper_pays(trace.ticks)) as rows,
+        ):
+            writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
+            if reader.format in _ROS2_OUTPUT:
+                encoding, topic, message_type = (
+                    "ros2",
+                    f"{reader.command_topic}_limited",
+                    reader.command_type,
+                )
+            else:
+                encoding, topic = "json", "/wmr/cmd_limited"
+                message_type = "wmr_limit.ChassisCommand"
+            writers.write_commands_mcap(
+                stage / "commands.mcap",
+                encoding=encoding,
+                topic=topic,
+                message_type=message_type,
+                log_times_ns=[stamp + mcap_offset for stamp in log_times],
+                commands=commands,
+                diagnostics=helper.messages(),
             )
-        else:
-            encoding, topic, message_type = "json", "/wmr/cmd_limited", "wmr_limit.ChassisCommand"
-        writers.write_commands_mcap(
-            stage / "commands.mcap",
-            encoding=encoding,
-            topic=topic,
-            message_type=message_type,
-            log_times_ns=[stamp + mcap_offset for stamp in log_times],
-            commands=commands,
-            diagnostics=helper.messages(),
-        )
+            rows.finish()
     if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
         # On the input's clock (absolute log seconds), so that it lines up with the input.
         stamps = np.array([stamp + mcap_offset for stamp in log_times], dtype=np.float64)
