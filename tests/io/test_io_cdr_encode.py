@@ -103,6 +103,18 @@ def test_twist(vx: float, vy: float, omega: float) -> None:
     assert bits(planar(TS.deserialize_cdr(ours, TWIST))) == expected
 
 
+@given(st.lists(st.tuples(floats, floats, floats), max_size=20))
+def test_twists_at_once_are_each_twist(rows: list[tuple[float, float, float]]) -> None:
+    """The block encoder against the one-message one (itself checked against rosbags and
+    mcap_ros2 above): the same bytes, NaN payloads and -0.0 included."""
+    commands = np.array(rows, dtype=np.float64).reshape(len(rows), 3)
+    if rows:  # a NaN with payload bits set, and a negative zero, as well
+        commands[0, 0] = np.frombuffer(struct.pack("<Q", 0x7FF8_0000_DEAD_BEEF), "<f8")[0]
+        commands[-1, 2] = -0.0
+    expected = [_cdr.encode_twist(*row) for row in commands.tolist()]
+    assert _cdr.encode_twists(commands) == expected
+
+
 @given(stamp=stamps, frame=names, vx=floats, vy=floats, omega=floats)
 def test_twist_stamped(stamp: int, frame: str, vx: float, vy: float, omega: float) -> None:
     ours = _cdr.encode_twist_stamped(stamp, frame, vx, vy, omega)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -63,7 +64,11 @@ def bulk_bytes(
     batches: list[list[Message]],
     chunk_size: int,
     compression: Compression,
+    *,
+    batched: bool = False,
 ) -> bytes:
+    """The file :class:`ChunkedMcapWriter` writes, given the batches by ``add_messages`` or
+    (``batched``) by ``add_batch``."""
     stream = io.BytesIO()
     writer = ChunkedMcapWriter(
         stream,
@@ -74,9 +79,25 @@ def bulk_bytes(
         compression=compression,
     )
     for batch in batches:
-        writer.add_messages(iter(batch))
+        if batched:
+            writer.add_batch(*batch_fields(batch))
+        else:
+            writer.add_messages(iter(batch))
     writer.finish()
     return stream.getvalue()
+
+
+def batch_fields(
+    batch: list[Message],
+) -> tuple[list[int], list[int], list[int], list[int], list[bytes]]:
+    """A batch of messages as :meth:`ChunkedMcapWriter.add_batch` takes them."""
+    return (
+        [m[0] for m in batch],
+        [m[1] for m in batch],
+        [m[2] for m in batch],
+        [m[3] for m in batch],
+        [m[4] for m in batch],
+    )
 
 
 SCHEMAS: list[McapSchema | McapChannel] = [
@@ -135,6 +156,59 @@ def test_bytes_are_mcap_writers(file: File) -> None:
     definitions, batches, chunk_size, compression = file
     expected = mcap_writer_bytes(definitions, batches, chunk_size, compression)
     assert bulk_bytes(definitions, batches, chunk_size, compression) == expected
+    batched = bulk_bytes(definitions, batches, chunk_size, compression, batched=True)
+    assert batched == expected
+
+
+@settings(max_examples=100, deadline=None)
+@given(files(), st.data())
+def test_batches_split_anywhere_give_the_same_bytes(file: File, data: st.DataObject) -> None:
+    """add_batch and add_messages mixed, the messages cut into batches anywhere (a chunk
+    goes on from one batch into the next)."""
+    definitions, batches, chunk_size, compression = file
+    expected = mcap_writer_bytes(definitions, batches, chunk_size, compression)
+    messages = [m for batch in batches for m in batch]
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(messages)), max_size=6)))
+    pieces = [messages[a:b] for a, b in zip([0, *cuts], [*cuts, len(messages)], strict=True)]
+    stream = io.BytesIO()
+    writer = ChunkedMcapWriter(
+        stream,
+        profile="ros2",
+        library="wmr-limit",
+        definitions=definitions,
+        chunk_size=chunk_size,
+        compression=compression,
+    )
+    for piece in pieces:
+        if data.draw(st.booleans()):
+            writer.add_batch(*batch_fields(piece))
+        else:
+            writer.add_messages(iter(piece))
+    writer.finish()
+    assert stream.getvalue() == expected
+
+
+@pytest.mark.parametrize("over", [-1, 0, 1])
+def test_a_chunk_filled_to_its_size_exactly(over: int) -> None:
+    """A chunk closes after the message that takes it *over* its size, not the one that
+    fills it (records ending one byte short of, at, and one byte over the size)."""
+    definitions: list[McapSchema | McapChannel] = [SCHEMAS[0], McapChannel("/cmd", "cdr", 1)]
+    chunk_size = 400
+    probe = ChunkedMcapWriter(
+        io.BytesIO(), profile="ros2", library="wmr-limit", definitions=definitions
+    )
+    records = probe._count  # the schema and channel records open the first chunk
+    first = chunk_size - records - 31 + over  # 31: a message record's fixed part
+    messages = [(1, 0, 10, 10, b"a" * first), (1, 1, 20, 20, b"b" * 50), (1, 2, 30, 30, b"c")]
+    expected = mcap_writer_bytes(definitions, [messages], chunk_size, "none")
+    for batches in ([messages], [messages[:1], messages[1:]]):  # (a batch ending there, too)
+        for batched in (False, True):
+            written = bulk_bytes(definitions, batches, chunk_size, "none", batched=batched)
+            assert written == expected
+    summary = make_reader(io.BytesIO(expected)).get_summary()
+    assert summary is not None
+    # The first chunk ends with the first message only where that took it over its size.
+    assert summary.chunk_indexes[0].message_end_time == (10 if over == 1 else 20)
 
 
 def test_a_long_stream_in_many_chunks_reads_back() -> None:
@@ -180,6 +254,24 @@ def test_bad_input_is_refused() -> None:
     )
     with pytest.raises(ValueError, match="no channel 2"):
         writer.add_messages([(2, 0, 0, 0, b"")])
+    with pytest.raises(ValueError, match="no channel 2"):
+        writer.add_batch([1, 2], [0, 0], [0, 0], [0, 0], [b"", b""])
+    with pytest.raises(ValueError, match="no channel 0"):
+        writer.add_batch([0], [0], [0], [0], [b""])
+    with pytest.raises(ValueError, match="shape"):
+        writer.add_batch([1], [0, 1], [0], [0], [b""])
+    for fields in (
+        ([1], [2**32], [0], [0]),
+        ([1], [-1], [0], [0]),
+        ([1], [0], [2**64], [0]),
+        ([1], [0], [-1], [0]),
+        ([1], [0], [0], [2**64 + 5]),
+        ([1], [2**63], [0], [0]),
+    ):
+        with pytest.raises(struct.error, match="out of range"):
+            writer.add_batch(*fields, [b""])
+        with pytest.raises(struct.error):  # (the same refusal, one message at a time)
+            writer.add_messages([(*(f[0] for f in fields), b"")])  # type: ignore[arg-type]
     writer.finish()
     with pytest.raises(ValueError, match="finished already"):
         writer.finish()

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from numpy.typing import NDArray
 
 from wmr_limit.io.base import FloatArray
@@ -46,6 +47,7 @@ __all__ = [
     "encode_joint_state",
     "encode_twist",
     "encode_twist_stamped",
+    "encode_twists",
     "joint_state",
     "msgdef_sections",
     "standard_layout",
@@ -382,6 +384,20 @@ def encode_twist(vx: float, vy: float, omega: float) -> bytes:
     """A ``geometry_msgs/msg/Twist`` of a planar command: linear (vx, vy, 0) m/s, angular
     (0, 0, omega) rad/s."""
     return _ENCAPSULATION + _TWIST.pack(vx, vy, 0.0, 0.0, 0.0, omega)
+
+
+def encode_twists(commands: npt.NDArray[np.float64]) -> list[bytes]:
+    """:func:`encode_twist` of each row (vx, vy, omega) of ``commands``, all built at once
+    (the same bytes: the doubles are copied, never converted)."""
+    rows = len(commands)
+    size = len(_ENCAPSULATION) + _TWIST.size
+    values = np.zeros((rows, 6), dtype="<f8")
+    values[:, [0, 1, 5]] = commands
+    packed = np.empty((rows, size), dtype=np.uint8)
+    packed[:, : len(_ENCAPSULATION)] = np.frombuffer(_ENCAPSULATION, dtype=np.uint8)
+    packed[:, len(_ENCAPSULATION) :] = values.view(np.uint8).reshape(rows, _TWIST.size)
+    data = packed.tobytes()
+    return [data[start : start + size] for start in range(0, len(data), size)]
 
 
 def encode_twist_stamped(stamp: int, frame_id: str, vx: float, vy: float, omega: float) -> bytes:

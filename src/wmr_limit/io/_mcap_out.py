@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import BinaryIO, Literal
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["MAGIC", "ChunkedMcapWriter", "McapChannel", "McapSchema"]
 
@@ -35,6 +36,17 @@ _STATISTICS, _METADATA_INDEX, _SUMMARY_OFFSET, _DATA_END = 0x0B, 0x0D, 0x0E, 0x0
 
 #: opcode, record length, channel id, sequence, log time, publish time (then the payload).
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+#: The same, as numpy packs it (no padding: 31 bytes).
+_HEAD_DTYPE = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 
 Compression = Literal["none", "zstd", "lz4"]
@@ -267,6 +279,94 @@ class ChunkedMcapWriter:
         self._messages = messages_before + added
         self._start, self._end = start, end
 
+    def add_batch(
+        self,
+        channel_ids: npt.ArrayLike,
+        sequences: npt.ArrayLike,
+        log_times: npt.ArrayLike,
+        publish_times: npt.ArrayLike,
+        payloads: Sequence[bytes],
+    ) -> None:
+        """Add messages given field by field (one entry a message): the bytes that
+        :meth:`add_messages` writes for the same messages, with the records and indexes
+        built by numpy a chunk at a time instead of a message at a time.
+
+        Raises:
+            ValueError: an unknown channel id, fields of different lengths.
+            struct.error: a field out of its range (sequence: u32, times: u64).
+        """
+        count = len(payloads)
+        fields = [_field(channel_ids, count), _field(sequences, count)]
+        fields += [_field(log_times, count), _field(publish_times, count)]
+        ids, sequence, log_time, publish_time = fields
+        channels = len(self._channels)
+        if count == 0:
+            return
+        if ids.min() < 1 or ids.max() > channels:
+            bad = ids[(ids < 1) | (ids > channels)][0]
+            raise ValueError(f"no channel {bad} (there are {channels})")
+        _check_range(sequence, 2**32, "sequence")
+        _check_range(log_time, 2**64, "log time")
+        _check_range(publish_time, 2**64, "publish time")
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=count)
+        heads = np.empty(count, dtype=_HEAD_DTYPE)
+        heads["opcode"] = _MESSAGE
+        heads["length"] = lengths + _MESSAGE_FIXED
+        heads["channel"] = ids
+        heads["sequence"] = sequence
+        heads["log_time"] = log_time
+        heads["publish_time"] = publish_time
+        ends = np.cumsum(lengths + _MESSAGE_HEAD.size)  # of each record, from the batch's first
+        first = 0
+        while first < count:
+            before = int(ends[first - 1]) if first else 0
+            # The chunk closes after the first message that takes it over chunk_size.
+            last = int(np.searchsorted(ends, self._chunk_size - self._count + before, "right"))
+            stop = min(max(last, first) + 1, count)
+            self._add_records(heads[first:stop], payloads[first:stop], ends[first:stop] - before)
+            first = stop
+            if self._count > self._chunk_size:
+                self._close_chunk()
+
+    def _add_records(
+        self,
+        heads: npt.NDArray[np.void],
+        payloads: Sequence[bytes],
+        ends: npt.NDArray[np.int64],
+    ) -> None:
+        """Messages (their record heads, payloads, and where each record ends counted from
+        the first's start) into the chunk in progress (which they do not take over its size
+        but, perhaps, by the last)."""
+        packed = heads.tobytes()
+        size = _MESSAGE_HEAD.size
+        pieces: list[bytes] = [b""] * (2 * len(payloads))
+        pieces[0::2] = [packed[start : start + size] for start in range(0, len(packed), size)]
+        pieces[1::2] = payloads
+        # A record: opcode and length (9 bytes), then ``length`` bytes.
+        offsets = (ends - (heads["length"].astype(np.int64) + 9) + self._count).astype(np.uint64)
+        ids = heads["channel"]
+        times = heads["log_time"]
+        present, first_seen = np.unique(ids, return_index=True)
+        for channel_id in present[np.argsort(first_seen)].tolist():
+            mine = ids == channel_id
+            pairs = np.column_stack([times[mine], offsets[mine]]).ravel().tolist()
+            self._index.setdefault(channel_id, []).extend(pairs)
+            self._message_counts[channel_id] = self._message_counts.get(channel_id, 0) + int(
+                np.count_nonzero(mine)
+            )
+        low, high = int(times.min()), int(times.max())
+        if self._chunk_messages:
+            self._chunk_start = min(self._chunk_start, low)
+            self._chunk_end = max(self._chunk_end, high)
+        else:
+            self._chunk_start, self._chunk_end = low, high
+        self._start = min(self._start, low) if self._messages else low
+        self._end = max(self._end, high)
+        self._parts += pieces
+        self._count += int(ends[-1])
+        self._chunk_messages += len(payloads)
+        self._messages += len(payloads)
+
     def finish(self) -> None:
         """Close the last chunk and write the summary, footer and closing magic.  The stream
         is left open."""
@@ -399,3 +499,35 @@ class ChunkedMcapWriter:
     def _write(self, data: bytes) -> None:
         self._stream.write(data)
         self._offset += len(data)
+
+
+def _field(values: npt.ArrayLike, count: int) -> npt.NDArray[Any]:
+    """One of :meth:`ChunkedMcapWriter.add_batch`'s fields as integers (Python ints beyond
+    int64 as objects, checked by :func:`_check_range`)."""
+    try:
+        array = np.asarray(values, dtype=np.int64)
+    except OverflowError:
+        array = np.asarray(values, dtype=np.uint64) if _all_unsigned(values) else _objects(values)
+    if array.shape != (count,):
+        raise ValueError(f"a field of shape {array.shape} for {count} messages")
+    return array
+
+
+def _all_unsigned(values: npt.ArrayLike) -> bool:
+    try:
+        np.asarray(values, dtype=np.uint64)
+    except OverflowError:
+        return False
+    return True
+
+
+def _objects(values: npt.ArrayLike) -> npt.NDArray[Any]:
+    return np.array([int(v) for v in np.asarray(values, dtype=object).tolist()], dtype=object)
+
+
+def _check_range(values: npt.NDArray[Any], limit: int, name: str) -> None:
+    """struct.error (as :meth:`ChunkedMcapWriter.add_messages` raises) for a value outside
+    ``0 <= value < limit``."""
+    low, high = int(values.min()), int(values.max())
+    if low < 0 or high >= limit:
+        raise struct.error(f"{name} out of range: {low if low < 0 else high}")

@@ -25,6 +25,7 @@ within 0.5 ns.  :func:`write_commands_mcap` also takes the log times as integer 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -376,19 +377,7 @@ def write_commands_mcap(
             McapSchema(LIMITER_DIAGNOSTICS, "jsonschema", schema_bytes(LIMITER_DIAGNOSTICS_SCHEMA)),
             McapChannel(DIAGNOSTICS_TOPIC, "json", 2),
         ]
-    encode = command.encode
-
-    def messages() -> Iterator[tuple[int, int, int, int, bytes]]:
-        # A block of rows at a time: a one-hour log's rows as Python floats are 58 MB.
-        for start in range(0, len(stamps), _ROW_BLOCK):
-            rows = cmd[start : start + _ROW_BLOCK].tolist()
-            end = start + len(rows)
-            for k, stamp, (vx, vy, omega) in zip(
-                range(start, end), stamps[start:end], rows, strict=True
-            ):
-                yield 1, k, stamp, stamp, encode(vx, vy, omega, stamp)
-                if pending.given:
-                    yield 2, k, stamp, stamp, pending.take(k)
+    channels = np.array([1, 2] if pending.given else [1], dtype=np.int64)
 
     # The bytes of mcap's Writer (tests/io/test_io_mcap_out.py), several times faster.
     with (
@@ -403,7 +392,24 @@ def write_commands_mcap(
             compression=compression,
         ) as writer,
     ):
-        writer.add_messages(messages())
+        # A block of ticks at a time: a one-hour log's messages as objects are 100s of MB.
+        for start in range(0, len(stamps), _ROW_BLOCK):
+            end = min(start + _ROW_BLOCK, len(stamps))
+            payloads = command.encode_block(cmd[start:end], stamps[start:end])
+            if pending.given:  # each tick's command, then its diagnostics
+                both = [b""] * (2 * len(payloads))
+                both[0::2] = payloads
+                both[1::2] = pending.take_block(start, end)
+                payloads = both
+            ticks = np.arange(start, end, dtype=np.int64)
+            times = np.array(stamps[start:end], dtype=np.uint64)
+            writer.add_batch(
+                np.tile(channels, end - start),
+                np.repeat(ticks, len(channels)),
+                np.repeat(times, len(channels)),
+                np.repeat(times, len(channels)),
+                payloads,
+            )
         pending.finish()
         writer.finish()
 
@@ -418,6 +424,19 @@ class _CommandFormat:
     message_encoding: str
     #: (vx, vy, omega, stamp in ns) -> payload
     encode: Callable[[float, float, float, int], bytes]
+    #: (rows of vx, vy, omega; their stamps in ns) -> their payloads, the bytes of ``encode``
+    #: (None: ``encode`` row by row)
+    encode_rows: Callable[[npt.NDArray[np.float64]], list[bytes]] | None = None
+
+    def encode_block(self, rows: npt.NDArray[np.float64], stamps: Sequence[int]) -> list[bytes]:
+        """The payloads of ``rows`` (vx, vy, omega) at ``stamps`` (ns)."""
+        if self.encode_rows is not None:
+            return self.encode_rows(rows)
+        encode = self.encode
+        return [
+            encode(vx, vy, omega, stamp)
+            for (vx, vy, omega), stamp in zip(rows.tolist(), stamps, strict=True)
+        ]
 
     @classmethod
     def of(cls, encoding: str, message_type: str) -> _CommandFormat:
@@ -448,6 +467,7 @@ class _CommandFormat:
             ROS2_MSGDEFS[kind].encode(),
             "cdr",
             _stamped_twist_cdr if stamped else _plain_twist_cdr,
+            None if stamped else _cdr.encode_twists,
         )
 
 
@@ -469,6 +489,16 @@ class _Diagnostics:
         if item is self._END:
             raise ValueError(f"diagnostics has {k} entries for {self._ticks} ticks")
         return item if isinstance(item, bytes) else _json_bytes(item)
+
+    def take_block(self, start: int, stop: int) -> list[bytes]:
+        """:meth:`take` of ticks ``start`` to ``stop``, taken in order."""
+        items: list[object] = [self._first] if start == 0 else []
+        items += itertools.islice(self._items, stop - start - len(items))
+        if len(items) < stop - start:
+            raise ValueError(
+                f"diagnostics has {start + len(items)} entries for {self._ticks} ticks"
+            )
+        return [item if isinstance(item, bytes) else _json_bytes(item) for item in items]
 
     def finish(self) -> None:
         """Check that no diagnostics are left over (ValueError)."""
