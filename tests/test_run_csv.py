@@ -8,6 +8,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from wmr_limit import run
@@ -40,7 +41,11 @@ def csv_threads() -> list[str]:
 
 
 def with_helper(out: Any) -> run._CsvRows:
-    with run._CsvRows(out, TABLE, helper=True) as rows:
+    return with_helper_table(out, TABLE)
+
+
+def with_helper_table(out: Any, table: CsvTable) -> run._CsvRows:
+    with run._CsvRows(out, table, helper=True) as rows:
         process = rows._process
         rows.finish()
     assert process is None or process.returncode is not None  # ended
@@ -137,23 +142,56 @@ def test_a_helper_that_fails_part_way_is_replaced(
 
 
 def test_a_stuck_helper_is_ended_not_waited_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
     monkeypatch.setattr(run, "_RUN_HELPER", "import time; time.sleep(120)")
     monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 0.3)
     out = io.BytesIO()
+    started = time.monotonic()
     assert with_helper(out).from_helper == 0
+    assert time.monotonic() - started < 10  # ended after its patience, not its 120 s
     assert out.getvalue() == EXPECTED
 
 
 def test_a_slow_helper_that_makes_progress_is_waited_for(monkeypatch: pytest.MonkeyPatch) -> None:
     """Patience is per block: a helper slower than it in all is not ended while each block
-    comes within it."""
-    slow = "import time\n" + "".join(f"time.sleep(0.4)\n{answer()}" for _ in range(BLOCKS))
-    monkeypatch.setattr(run, "_RUN_HELPER", fake_helper(slow))
-    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 1.0)  # (its start: about 0.2 s)
-    assert BLOCKS * 0.4 > 1.0
+    comes within it of the one before."""
+    slow = answer() + "".join(f"time.sleep(0.5)\n{answer()}" for _ in range(BLOCKS - 1))
+    monkeypatch.setattr(run, "_RUN_HELPER", fake_helper("import time\n" + slow))
+    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 1.5)  # (its start: about 0.2 s)
+    assert (BLOCKS - 1) * 0.5 > 1.5
     out = io.BytesIO()
     assert with_helper(out).from_helper == BLOCKS
     assert out.getvalue() == EXPECTED
+
+
+def test_a_helper_silent_after_some_blocks_is_ended(monkeypatch: pytest.MonkeyPatch) -> None:
+    import time
+
+    monkeypatch.setattr(run, "_RUN_HELPER", fake_helper(answer() + "import time; time.sleep(120)"))
+    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 0.5)
+    out = io.BytesIO()
+    started = time.monotonic()
+    assert with_helper(out).from_helper == 1
+    assert time.monotonic() - started < 10
+    assert out.getvalue() == EXPECTED
+
+
+def test_a_text_that_does_not_pickle_is_formatted_here(
+    recwarn: pytest.WarningsRecorder,
+) -> None:
+    """(A trace's text is str; a table of other objects still gets its bytes.)"""
+
+    class Local:
+        def __str__(self) -> str:
+            return "local"
+
+    texts = np.empty(3 * BLOCK, dtype=object)
+    texts[:] = [Local()] * len(texts)
+    table = CsvTable("x\n", [texts], ["%s"])
+    out = io.BytesIO()
+    assert with_helper_table(out, table).from_helper == 0
+    assert out.getvalue() == b"x\n" + b"local\n" * len(texts)
 
 
 class FullAfterHeader(io.BytesIO):
@@ -176,6 +214,9 @@ def test_a_failed_write_comes_out_of_finish(helper: bool) -> None:
         with pytest.raises(OSError, match="No space left on device"):
             rows.finish()
     assert rows.from_helper == 0
+    # With a helper, the failure was the drainer's, passed on (not the same write failing
+    # again here).
+    assert (rows._failure is not None) == helper
     assert process is None or process.returncode is not None
     assert csv_threads() == []
 

@@ -42,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
@@ -289,6 +290,7 @@ class _CsvRows:
         self._process: subprocess.Popen[bytes] | None = None
         self._threads: list[threading.Thread] = []
         self.from_helper = 0  # blocks the helper formatted, in ``out`` (by the drainer)
+        self._last_block = 0.0  # time.monotonic() of the helper's start or its last block
         self._failure: Exception | None = None  # the drainer's write
 
     def __enter__(self) -> _CsvRows:
@@ -296,17 +298,18 @@ class _CsvRows:
         if self._helper:
             self._out.flush()  # (the drainer writes after it)
             try:
-                # Held back: an interrupt between the helper's start and its name being
-                # kept would leave it for the garbage collector to end.
+                # Held back: an interrupt between the helper's (or a thread's) start and its
+                # name being kept would leave it running past close().
                 with signals_deferred():
                     self._process = _start_helper(_csvtext.__file__)
-                if self._process is not None:
-                    _widen_pipes(self._process)
-                    for target in (self._feed, self._drain):
-                        thread = threading.Thread(target=target, name="wmr-limit-csv")
-                        thread.daemon = True
-                        thread.start()
-                        self._threads.append(thread)
+                    if self._process is not None:
+                        _widen_pipes(self._process)
+                        self._last_block = time.monotonic()
+                        for target in (self._feed, self._drain):
+                            thread = threading.Thread(target=target, name="wmr-limit-csv")
+                            thread.daemon = True
+                            thread.start()
+                            self._threads.append(thread)
             except RuntimeError:  # "can't start new thread": formatted here instead
                 self.close()
             except BaseException:
@@ -317,16 +320,14 @@ class _CsvRows:
     def finish(self) -> None:
         """Every row in ``out``: the helper's, then the rest formatted here."""
         drainer = self._threads[1] if len(self._threads) == 2 else None
-        if drainer is not None:
-            progress = -1
-            while drainer.is_alive():
-                if self.from_helper == progress:
-                    # No block for so long: ended (the drainer's read then ends).
-                    self._end_helper()
-                    drainer.join()
-                    break
-                progress = self.from_helper
-                drainer.join(_HELPER_PATIENCE_S)
+        while drainer is not None and drainer.is_alive():
+            waited = time.monotonic() - self._last_block
+            if waited >= _HELPER_PATIENCE_S:
+                # No block for so long: ended (the drainer's read then ends).
+                self._end_helper()
+                drainer.join()
+                break
+            drainer.join(_HELPER_PATIENCE_S - waited)
         self.close()
         if self._failure is not None:
             raise self._failure
@@ -344,7 +345,9 @@ class _CsvRows:
                     block = tuple(np.ascontiguousarray(c[start:stop]) for c in self._table.columns)
                     pickle.dump(block, sink, protocol=_PICKLE)
                 pickle.dump(None, sink)
-        except (OSError, ValueError):  # the helper ended (or was ended): formatted here
+        # The helper ended (or was ended), or a text column holds what does not pickle:
+        # formatted here.
+        except Exception:
             pass
 
     def _drain(self) -> None:
@@ -366,6 +369,7 @@ class _CsvRows:
                     self._failure = err
                     return
                 self.from_helper += 1
+                self._last_block = time.monotonic()
         except (OSError, ValueError, MemoryError):  # (a garbled size asks for gigabytes)
             pass
 
@@ -573,10 +577,13 @@ class _DiagnosticsHelper:
             self._inbox.put(self._unsent)  # (handed over, not copied)
             self._unsent = bytearray()
         try:
-            for target in (self._feed, self._drain):
-                thread = threading.Thread(target=target, name="wmr-limit-diagnostics", daemon=True)
-                thread.start()
-                self._threads.append(thread)
+            with signals_deferred():  # (a thread started and not yet kept would outlive close)
+                for target in (self._feed, self._drain):
+                    thread = threading.Thread(
+                        target=target, name="wmr-limit-diagnostics", daemon=True
+                    )
+                    thread.start()
+                    self._threads.append(thread)
         except RuntimeError:  # "can't start new thread": formatted here instead
             self.close()
         except BaseException:

@@ -188,6 +188,39 @@ def test_batches_split_anywhere_give_the_same_bytes(file: File, data: st.DataObj
     assert stream.getvalue() == expected
 
 
+def test_times_and_sequences_at_the_top_of_their_ranges() -> None:
+    """u64 times from 2**63 up, given as numpy's uint64 (as write_commands_mcap gives them)
+    or as ints, and the largest sequence: the bytes of add_messages and of mcap's Writer."""
+    definitions: list[McapSchema | McapChannel] = [SCHEMAS[0], McapChannel("/cmd", "cdr", 1)]
+    top = 2**64 - 1
+    messages = [
+        (1, 0, 2**63, 2**63, b"a"),
+        (1, 2**32 - 1, top, top - 1, b"bb"),
+        (1, 5, 7, top, b""),
+    ]
+    expected = mcap_writer_bytes(definitions, [messages], 1024, "none")
+    assert bulk_bytes(definitions, [messages], 1024, "none", batched=True) == expected
+    stream = io.BytesIO()
+    writer = ChunkedMcapWriter(
+        stream,
+        profile="ros2",
+        library="wmr-limit",
+        definitions=definitions,
+        chunk_size=1024,
+        compression="none",
+    )
+    ids, sequences, log_times, publish_times, payloads = batch_fields(messages)
+    writer.add_batch(
+        np.array(ids, dtype=np.uint16),
+        np.array(sequences, dtype=np.uint32),
+        np.array(log_times, dtype=np.uint64),
+        np.array(publish_times, dtype=np.uint64),
+        payloads,
+    )
+    writer.finish()
+    assert stream.getvalue() == expected
+
+
 @pytest.mark.parametrize("over", [-1, 0, 1])
 def test_a_chunk_filled_to_its_size_exactly(over: int) -> None:
     """A chunk closes after the message that takes it *over* its size, not the one that
@@ -272,22 +305,34 @@ def test_bad_input_is_refused() -> None:
             writer.add_batch(*fields, [b""])
         with pytest.raises(struct.error):  # (the same refusal, one message at a time)
             writer.add_messages([(*(f[0] for f in fields), b"")])  # type: ignore[arg-type]
+    for not_integers in ([1.5], np.array([1.9]), ["7"]):
+        with pytest.raises(struct.error, match="not an integer"):
+            writer.add_batch([1], not_integers, [0], [0], [b""])  # type: ignore[arg-type]
+        with pytest.raises(struct.error, match="not an integer"):
+            writer.add_messages([(1, not_integers[0], 0, 0, b"")])  # type: ignore[list-item]
     writer.finish()
     with pytest.raises(ValueError, match="finished already"):
         writer.finish()
 
 
 @pytest.mark.parametrize(
-    ("encoding", "message_type"),
-    [("ros2", "geometry_msgs/msg/TwistStamped"), ("json", "wmr_limit.ChassisCommand")],
+    ("encoding", "message_type", "first"),
+    [
+        ("ros2", "geometry_msgs/msg/Twist", 0),
+        ("ros2", "geometry_msgs/msg/TwistStamped", 0),
+        ("json", "wmr_limit.ChassisCommand", 0),
+        # Log times from 2**63 ns up, to the last u64 (TwistStamped's int32 seconds cannot).
+        ("ros2", "geometry_msgs/msg/Twist", 2**63),
+        ("json", "wmr_limit.ChassisCommand", 2**64 - 1 - 10_000_000 * 2999),
+    ],
 )
 def test_commands_file_is_what_mcaps_writer_writes(
-    tmp_path: Path, encoding: str, message_type: str
+    tmp_path: Path, encoding: str, message_type: str, first: int
 ) -> None:
     """write_commands_mcap's file, rewritten record by record by mcap's Writer with the
     options it documents, gives the same bytes."""
     ticks = 3000
-    stamps = [10_000_000 * k for k in range(ticks)]
+    stamps = [first + 10_000_000 * k for k in range(ticks)]
     commands = np.column_stack(
         [np.sin(np.arange(ticks)), np.cos(np.arange(ticks)), 0.1 * np.arange(ticks)]
     )
@@ -331,6 +376,21 @@ def test_commands_file_is_what_mcaps_writer_writes(
     writer.finish()  # type: ignore[no-untyped-call]
     assert header is not None and header.library == "wmr-limit"
     assert again.getvalue() == written
+
+
+def test_log_times_beyond_u64_are_refused_with_the_value(tmp_path: Path) -> None:
+    for bad in (2**64, -1):
+        with pytest.raises(ValueError, match=f"got {bad} ns"):
+            writers.write_commands_mcap(
+                tmp_path / "commands.mcap",
+                encoding="json",
+                topic="/cmd_limited",
+                message_type="wmr_limit.ChassisCommand",
+                log_times_ns=[0, bad],
+                commands=np.zeros((2, 3)),
+                diagnostics=[],
+            )
+    assert not (tmp_path / "commands.mcap").exists()
 
 
 def _compressing_threads() -> list[str]:

@@ -16,12 +16,13 @@ CRCs.  The MCAP record layout is from the specification (https://mcap.dev/spec).
 
 from __future__ import annotations
 
+import operator
 import struct
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Literal
+from typing import Any, BinaryIO, Literal, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -502,27 +503,30 @@ class ChunkedMcapWriter:
 
 
 def _field(values: npt.ArrayLike, count: int) -> npt.NDArray[Any]:
-    """One of :meth:`ChunkedMcapWriter.add_batch`'s fields as integers (Python ints beyond
-    int64 as objects, checked by :func:`_check_range`)."""
-    try:
-        array = np.asarray(values, dtype=np.int64)
-    except OverflowError:
-        array = np.asarray(values, dtype=np.uint64) if _all_unsigned(values) else _objects(values)
+    """One of :meth:`ChunkedMcapWriter.add_batch`'s fields as an integer array: a numpy
+    integer array as it is, anything else value by value (struct.error for a value that is
+    not an integer, as ``struct.pack`` raises; ints beyond 64 bits as objects, which
+    :func:`_check_range` refuses)."""
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iu":
+        array: npt.NDArray[Any] = values
+    else:
+        try:
+            items = [operator.index(value) for value in cast(Iterable[Any], values)]
+        except TypeError as err:
+            raise struct.error(f"required argument is not an integer ({err})") from err
+        array = _integers(items)
     if array.shape != (count,):
         raise ValueError(f"a field of shape {array.shape} for {count} messages")
     return array
 
 
-def _all_unsigned(values: npt.ArrayLike) -> bool:
-    try:
-        np.asarray(values, dtype=np.uint64)
-    except OverflowError:
-        return False
-    return True
-
-
-def _objects(values: npt.ArrayLike) -> npt.NDArray[Any]:
-    return np.array([int(v) for v in np.asarray(values, dtype=object).tolist()], dtype=object)
+def _integers(items: list[int]) -> npt.NDArray[Any]:
+    for dtype in (np.int64, np.uint64):
+        try:
+            return np.array(items, dtype=dtype)
+        except OverflowError:
+            continue
+    return np.array(items, dtype=object)
 
 
 def _check_range(values: npt.NDArray[Any], limit: int, name: str) -> None:

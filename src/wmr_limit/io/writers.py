@@ -359,13 +359,14 @@ def write_commands_mcap(
         raise ValueError("give the log times as one of times (s) and log_times_ns (ns)")
     if log_times_ns is not None:
         stamps = [int(x) for x in log_times_ns]
-        if any(x < 0 for x in stamps):
-            raise ValueError("MCAP log times must be >= 0 ns")
         _, cmd = _as_columns(np.zeros(len(stamps)), commands)
     else:
         assert times is not None  # checked above
         t, cmd = _as_columns(times, commands)
         stamps = [_nanoseconds(x) for x in t.tolist()]
+    if stamps and not (min(stamps) >= 0 and max(stamps) < 2**64):
+        bad = next(x for x in stamps if not 0 <= x < 2**64)
+        raise ValueError(f"MCAP log times must be >= 0 ns and below 2**64 ns, got {bad} ns")
     command = _CommandFormat.of(encoding, message_type)
     pending = _Diagnostics(diagnostics, len(stamps))
     definitions: list[McapSchema | McapChannel] = [
@@ -402,7 +403,7 @@ def write_commands_mcap(
                 both[1::2] = pending.take_block(start, end)
                 payloads = both
             ticks = np.arange(start, end, dtype=np.int64)
-            times = np.array(stamps[start:end], dtype=np.uint64)
+            times = np.array(stamps[start:end], dtype=np.uint64)  # (checked above)
             writer.add_batch(
                 np.tile(channels, end - start),
                 np.repeat(ticks, len(channels)),
