@@ -261,6 +261,20 @@ def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
 _CSV_BLOCK = 8192
 """Rows of ``trace.csv`` the helper formats at a time (about 6 MB of text)."""
 
+_CSV_MAX_BLOCK_BYTES = 1 << 30
+"""More text than this for one block is a garbled size (a block's is about 6 MB)."""
+
+
+def _read_into(stream: Any, view: memoryview) -> bool:
+    """Fill ``view`` from ``stream`` (a binary file); False where the stream ends first."""
+    filled = 0
+    while filled < len(view):
+        count = stream.readinto(view[filled:])
+        if not count:
+            return False
+        filled += count
+    return True
+
 
 class _CsvRows:
     """A CSV file's header and rows written into ``out``: the rows formatted by a helper
@@ -343,7 +357,10 @@ class _CsvRows:
                 pickle.dump((self._table.formats, self._chunk), sink, protocol=_PICKLE)
                 for start, stop in self._blocks:
                     block = tuple(np.ascontiguousarray(c[start:stop]) for c in self._table.columns)
-                    pickle.dump(block, sink, protocol=_PICKLE)
+                    # Pickled whole, then written in one call: each of the write's system
+                    # calls lets go of the GIL and must wait for it again (up to the
+                    # switch interval, 5 ms, while this process formats commands.mcap).
+                    sink.write(pickle.dumps(block, protocol=_PICKLE))
                 pickle.dump(None, sink)
         # The helper ended (or was ended), or a text column holds what does not pickle:
         # formatted here.
@@ -354,15 +371,22 @@ class _CsvRows:
         process = self._process
         assert process is not None and process.stdout is not None
         stream = process.stdout
+        # One buffer for every block's text, grown to the largest: a new one a block, freed
+        # on this thread, stayed in its malloc arena (peak RSS +40 MB for an hour's run).
+        buffer = bytearray()
         try:
             for start, stop in self._blocks:
                 head = _jsontext.read_exactly(stream, _csvtext.BLOCK_HEAD.size)
                 if head is None:
                     return
                 rows, size = _csvtext.BLOCK_HEAD.unpack(head)
-                text = _jsontext.read_exactly(stream, size) if rows == stop - start else None
-                if text is None or text.count(b"\n") != rows:
+                if rows != stop - start or size > _CSV_MAX_BLOCK_BYTES:
                     return  # (garbled: this block and the rest are formatted here)
+                if len(buffer) < size:
+                    buffer = bytearray(size)
+                text = memoryview(buffer)[:size]
+                if not _read_into(stream, text) or buffer.count(b"\n", 0, size) != rows:
+                    return
                 try:
                     self._out.write(text)
                 except Exception as err:  # (finish raises it in the run's thread)
@@ -1093,7 +1117,8 @@ def _write_files(
                 encoding=encoding,
                 topic=topic,
                 message_type=message_type,
-                log_times_ns=[stamp + mcap_offset for stamp in log_times],
+                # (not a copy where nothing is shifted: an hour's ints are 14 MB)
+                log_times_ns=[t + mcap_offset for t in log_times] if mcap_offset else log_times,
                 commands=commands,
                 diagnostics=helper.messages(),
             )
