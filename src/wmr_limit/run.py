@@ -258,11 +258,14 @@ def write_trace_csv(path: Path, trace: Trace, chunk: int = 512) -> None:
         rows.finish()
 
 
-_CSV_BLOCK = 8192
-"""Rows of ``trace.csv`` the helper formats at a time (about 6 MB of text)."""
+_CSV_BLOCK = 4096
+"""Rows of ``trace.csv`` the helper formats at a time (about 3 MB of text).  Each block costs
+the feeding and draining threads a wait for the GIL (up to the switch interval, 5 ms),
+fewer blocks more memory: on the one-hour log 2,048 rows had write_run wait 0.6-1.2 s for
+the helper, 8,192 took the replay's peak RSS to 489-506 MB (4,096: 478-488)."""
 
 _CSV_MAX_BLOCK_BYTES = 1 << 30
-"""More text than this for one block is a garbled size (a block's is about 6 MB)."""
+"""More text than this for one block is a garbled size (a block's is about 3 MB)."""
 
 
 def _read_into(stream: Any, view: memoryview) -> bool:
@@ -372,7 +375,7 @@ class _CsvRows:
         assert process is not None and process.stdout is not None
         stream = process.stdout
         # One buffer for every block's text, grown to the largest: a new one a block, freed
-        # on this thread, stayed in its malloc arena (peak RSS +40 MB for an hour's run).
+        # on this thread, stayed in its malloc arena (peak RSS +10 MB for an hour's run).
         buffer = bytearray()
         try:
             for start, stop in self._blocks:
