@@ -7,8 +7,9 @@ replays it into a run folder ``--repeat`` times, each in this process, with time
 around the library's stages: reading (``collect_samples``, which consumes the reader:
 container scan and CDR decoding), the per-tick loop (``run_ticks``; inside it the limiter's
 own per-tick time from the trace's ``limiter_us``, the pilot's two calls a tick and the two
-servos' steps), assembling the trace, statistics, and writing (``trace.csv``,
-``commands.mcap`` with its ``/wmr/limiter`` diagnostics, the rest).  The wrappers inside the
+servos' steps), assembling the trace, statistics, and writing (``commands.csv``,
+``commands.mcap`` with its ``/wmr/limiter`` diagnostics, what ``trace.csv`` takes after
+them: formatted by a helper process meanwhile where that pays; the rest).  The wrappers inside the
 loop add about 0.1-0.2 us per call to the loop's time; the whole-replay figure is taken
 without them, in a run of its own.  Prints medians (seconds, and shares of the unwrapped
 replay).  On the compiled kernel the pilot and servo calls are not timed apart (compiled code
@@ -83,8 +84,11 @@ def phase_timers(totals: Totals) -> Iterator[None]:
         (replay, "assemble_trace", "assembly"),
         (batch, "compute_stats", "statistics"),
         (batch, "write_run", "writing"),
-        (run, "write_trace_csv", "writing: trace.csv"),
+        (writers, "write_commands_csv", "writing: commands.csv"),
         (writers, "write_commands_mcap", "writing: commands.mcap"),
+        # trace.csv is formatted by a helper process during the two above where it pays:
+        # this is the rest of it, after them (the wait for the helper, or all of it here).
+        (run._CsvRows, "finish", "writing: trace.csv, after"),
     ]
     with ExitStack() as stack:
         for owner, attribute, name in targets:
@@ -155,9 +159,10 @@ def main() -> None:
         "assembly",
         "statistics",
         "writing",
-        "writing: trace.csv",
+        "writing: commands.csv",
         "writing: commands.mcap",
         "writing: diagnostics",
+        "writing: trace.csv, after",
     ]
     timed_total = statistics.median(phases["timed replay"])
     print(f"the same with the timers: {timed_total:.2f} s; shares below are of that")
