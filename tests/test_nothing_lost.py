@@ -584,6 +584,44 @@ def test_full_disk_during_force_keeps_the_old_run(
     assert file_names(out) == set(OUTPUT_FILES)
 
 
+def test_a_signal_right_after_publishing_leaves_no_staging_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A SIGTERM (here: the interrupt it becomes) landing once the run is published, where a
+    clean-up would next hold signals back, must not leave the staging folder beside the
+    complete run (seen once in CI: `replay DIR | head -1`, a worker ended just then)."""
+    import contextlib
+
+    from wmr_limit.batch import LogRequest, replay_request
+    from wmr_limit.replay import ReplayOptions
+    from wmr_limit.robot import paper_robot
+
+    log = SAMPLES / "fig9_ros2.mcap"
+    reader, result, stats = replay_request(LogRequest(log, paper_robot(), ReplayOptions()))
+    published: list[bool] = []
+    real_publish, real_deferred = run_module._publish, run_module.signals_deferred
+
+    def publish(stage: Path, out: Path) -> None:
+        real_publish(stage, out)
+        published.append(True)
+
+    @contextlib.contextmanager
+    def deferred() -> Iterator[None]:
+        if published:  # the signal lands as the next block would hold it back
+            raise KeyboardInterrupt
+        with real_deferred():
+            yield
+
+    monkeypatch.setattr(run_module, "_publish", publish)
+    monkeypatch.setattr(run_module, "signals_deferred", deferred)
+    out = tmp_path / "out"
+    out.mkdir()
+    with contextlib.suppress(KeyboardInterrupt):
+        run_module.write_run(out, log, reader, result, stats)
+    assert published
+    assert file_names(out) == set(OUTPUT_FILES)  # the run, and nothing beside it
+
+
 def test_publishing_over_an_old_run_is_all_or_none(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -993,6 +993,10 @@ def write_run(
             _write_files(stage, log, reader, result, stats, extra, input_sha256, diagnostics)
         with signals_deferred():
             _publish(stage, out)
+            # The empty staging folder goes in the same block: a signal landing after it and
+            # before the clean-up below had set its handlers left it beside the run.
+            remove_staging_folder(stage)
+            stage = None
     except OutputError as err:
         if isinstance(err.__cause__, OSError):
             raise OutputError(_write_failed(err.__cause__, out)) from err.__cause__
