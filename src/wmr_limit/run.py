@@ -322,11 +322,7 @@ class _CsvRows:
                     if self._process is not None:
                         _widen_pipes(self._process)
                         self._last_block = time.monotonic()
-                        for target in (self._feed, self._drain):
-                            thread = threading.Thread(target=target, name="wmr-limit-csv")
-                            thread.daemon = True
-                            thread.start()
-                            self._threads.append(thread)
+                        _start_threads(self._threads, "wmr-limit-csv", self._feed, self._drain)
             except RuntimeError:  # "can't start new thread": formatted here instead
                 self.close()
             except BaseException:
@@ -505,6 +501,17 @@ _RUN_HELPER = (
 )
 
 
+def _start_threads(threads: list[threading.Thread], name: str, *targets: Any) -> None:
+    """Start a daemon thread for each of ``targets``, each kept in ``threads`` as it starts
+    (for the caller's close() to join), with SIGINT and SIGTERM held back: a thread started
+    and not yet kept would outlive close().  RuntimeError where one cannot start."""
+    with signals_deferred():
+        for target in targets:
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            threads.append(thread)
+
+
 def _start_helper(source: str | None) -> subprocess.Popen[bytes] | None:
     """A helper process: the module file ``source`` run as a script (:data:`_RUN_HELPER`),
     its standard input and output piped; None where there is no source file to run (a
@@ -604,13 +611,7 @@ class _DiagnosticsHelper:
             self._inbox.put(self._unsent)  # (handed over, not copied)
             self._unsent = bytearray()
         try:
-            with signals_deferred():  # (a thread started and not yet kept would outlive close)
-                for target in (self._feed, self._drain):
-                    thread = threading.Thread(
-                        target=target, name="wmr-limit-diagnostics", daemon=True
-                    )
-                    thread.start()
-                    self._threads.append(thread)
+            _start_threads(self._threads, "wmr-limit-diagnostics", self._feed, self._drain)
         except RuntimeError:  # "can't start new thread": formatted here instead
             self.close()
         except BaseException:
