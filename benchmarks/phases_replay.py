@@ -7,10 +7,10 @@ replays it into a run folder ``--repeat`` times, each in this process, with time
 around the library's stages: reading (``collect_samples``, which consumes the reader:
 container scan and CDR decoding), the per-tick loop (``run_ticks``; inside it the limiter's
 own per-tick time from the trace's ``limiter_us``, the pilot's two calls a tick and the two
-servos' steps), assembling the trace, statistics, and writing (``commands.csv``,
-``commands.mcap`` with its ``/wmr/limiter`` diagnostics, what ``trace.csv`` takes after
-them: formatted by a helper process meanwhile where that pays; the rest).  The wrappers inside the
-loop add about 0.1-0.2 us per call to the loop's time; the whole-replay figure is taken
+servos' steps), assembling the trace, statistics, and writing (``commands.csv``'s rows
+that the diagnostics' helper formatted already, ``commands.mcap`` with its ``/wmr/limiter``
+diagnostics and the other rows, what ``trace.csv`` takes after them: formatted by a helper
+process meanwhile where that pays; the rest).  The wrappers inside the loop add about 0.1-0.2 us per call to the loop's time; the whole-replay figure is taken
 without them, in a run of its own.  Prints medians (seconds, and shares of the unwrapped
 replay).  On the compiled kernel the pilot and servo calls are not timed apart (compiled code
 calls them directly); run it with ``WMR_LIMIT_PURE_PYTHON=1`` for those.  Always exits 0 (a
@@ -84,7 +84,10 @@ def phase_timers(totals: Totals) -> Iterator[None]:
         (replay, "assemble_trace", "assembly"),
         (batch, "compute_stats", "statistics"),
         (batch, "write_run", "writing"),
-        (writers, "write_commands_csv", "writing: commands.csv"),
+        # commands.csv's rows come with the diagnostics: those of the frames already here
+        # first (formatted by the helper during the loop, where one was fed), the rest
+        # while commands.mcap takes the messages (inside "diagnostics").
+        (run._DiagnosticsHelper, "write_ready_rows", "writing: commands.csv, ready rows"),
         (writers, "write_commands_mcap", "writing: commands.mcap"),
         # trace.csv is formatted by a helper process during the two above where it pays:
         # this is the rest of it, after them (the wait for the helper, or all of it here).
@@ -159,7 +162,7 @@ def main() -> None:
         "assembly",
         "statistics",
         "writing",
-        "writing: commands.csv",
+        "writing: commands.csv, ready rows",
         "writing: commands.mcap",
         "writing: diagnostics",
         "writing: trace.csv, after",

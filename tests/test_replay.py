@@ -228,6 +228,26 @@ def test_a_replay_starts_its_clock_at_the_logs_first_message() -> None:
     stamps = result.log_times_ns()
     assert stamps == [start + 50_000_000 * k for k in range(1, 20)]
     assert np.all(result.trace.vx_des == 0.2)  # every tick holds a fresh command
+    assert [result.log_time_ns(k) for k in range(result.ticks)] == stamps
+
+
+@pytest.mark.parametrize("start", [0, 1_700_000_000_003_000_000, 2**63 - 7, 2**64 - 10**9])
+@pytest.mark.parametrize("shift", [0, 5, -3])
+def test_log_times_as_an_array_are_the_ints(start: int, shift: int) -> None:
+    """The unsigned 64-bit log times are ``log_times_ns()`` plus the shift, exactly (also
+    across 2**63 and up to the last u64), or refused with the value where one falls out."""
+    commands = [CommandSample(0.05 * k, 0.2, 0.0, 0.0) for k in range(20)]
+    result = replay(iter(commands), ROBOT, ReplayOptions(pilot=PilotMode.NONE))
+    result = dataclasses.replace(result, start_ns=start, first_tick=3)
+    expected = [t + shift for t in result.log_times_ns()]
+    if all(0 <= t < 2**64 for t in expected):
+        times = result.log_times_ns_array(shift)
+        assert times.dtype == np.uint64
+        assert times.tolist() == expected
+    else:
+        bad = next(t for t in expected if not 0 <= t < 2**64)
+        with pytest.raises(ValueError, match=f"{bad} ns is outside"):
+            result.log_times_ns_array(shift)
 
 
 def test_a_sample_stamped_on_a_tick_is_held_at_that_tick() -> None:

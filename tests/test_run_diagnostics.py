@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import math
@@ -499,13 +500,15 @@ def test_a_frame_of_no_messages_reads_back() -> None:
         (zstandard.ZstdCompressor(write_checksum=True), zstandard.ZstdDecompressor()),
     ):
         for messages in ([], [b""], [b"a", b"", b"bc"]):
-            stream = io.BytesIO()
-            _jsontext.write_frame(stream, messages, compressor)
-            stream.seek(0)
-            frame = _jsontext.read_frame(stream)
-            assert frame is not None
-            assert _jsontext.frame_messages(frame, decompressor) == messages
-            assert _jsontext.read_frame(stream) is None  # the end
+            for rows in (b"", b"1.0,2.0,3.0,4.0\n" * len(messages)):
+                stream = io.BytesIO()
+                _jsontext.write_frame(stream, messages, compressor, rows)
+                stream.seek(0)
+                frame = _jsontext.read_frame(stream)
+                assert frame is not None
+                assert _jsontext.frame_messages(frame, decompressor) == messages
+                assert _jsontext.frame_rows(frame, decompressor) == (rows or None)
+                assert _jsontext.read_frame(stream) is None  # the end
 
 
 def test_a_feed_told_first_of_later_ticks_starts_no_helper(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -530,6 +533,9 @@ def test_a_feed_told_first_of_later_ticks_starts_no_helper(monkeypatch: pytest.M
         steer_lo=trace.steer_lo[10:],
         steer_hi=trace.steer_hi[10:],
         steer_set=trace.steer_set[10:],
+        vx_opt=trace.vx_opt[10:],
+        vy_opt=trace.vy_opt[10:],
+        omega_opt=trace.omega_opt[10:],
     )
     with run.DiagnosticsFeed(ROBOT.wheel_names) as feed:
         feed.add(late)
@@ -691,9 +697,10 @@ def test_whole_frames_are_taken_from_the_front_of_a_buffer() -> None:
 
     stream = io.BytesIO()
     blocks = [[b"a", b"bc"], [], [b"def"]]
+    rows = [b"0.0,1.0,2.0,3.0\n4.0,5.0,6.0,7.0\n", b"", b"8.0,9.0,1e-05,nan\n"]
     ends = [0]  # where each frame ends in the stream
-    for messages in blocks:
-        _jsontext.write_frame(stream, messages)
+    for messages, block_rows in zip(blocks, rows, strict=True):
+        _jsontext.write_frame(stream, messages, rows=block_rows)
         ends.append(stream.tell())
     data = stream.getvalue()
     for cut in range(len(data) + 1):
@@ -701,8 +708,232 @@ def test_whole_frames_are_taken_from_the_front_of_a_buffer() -> None:
         taken = _jsontext.take_frames(buffer)
         whole = max(i for i, end in enumerate(ends) if end <= cut)
         assert [_jsontext.frame_messages(f) for f in taken] == blocks[:whole]
+        assert [f.rows for f in taken] == rows[:whole]
         assert buffer == data[ends[whole] : cut]  # a frame's start stays
         buffer += data[cut:]
         rest = _jsontext.take_frames(buffer)
         assert [_jsontext.frame_messages(f) for f in taken + rest] == blocks
+        assert [f.rows for f in taken + rest] == rows
         assert buffer == bytearray()
+
+
+# -- commands.csv's rows, formatted with the diagnostics ---------------------------------------
+
+
+def assert_rows_hold(rows: bytes, result: ReplayResult) -> None:
+    """``rows`` are one line a tick of t, vx, vy, omega, each cell the ``repr`` of the
+    trace's value: read back, the same bits (the oracle: parsing, not formatting)."""
+    trace = result.trace
+    lines = rows.decode("ascii").splitlines()
+    assert len(lines) == trace.ticks
+    cells = [line.split(",") for line in lines]
+    assert all(len(row) == 4 for row in cells)
+    assert all(repr(float(cell)) == cell for row in cells for cell in row)  # shortest
+    values = np.array([[float(cell) for cell in row] for row in cells], dtype=np.float64)
+    expected = np.column_stack([trace.t, trace.vx_opt, trace.vy_opt, trace.omega_opt])
+    assert values.view(np.int64).tolist() == expected.view(np.int64).tolist()
+
+
+def test_the_fed_helper_formats_commands_csv_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    _, result, _, feed = fed_replay(monkeypatch, loop_block=70)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        rows = io.BytesIO()
+        assert list(helper.messages(rows)) == reference(result)
+        assert helper.from_helper == -(-result.ticks // 70)  # rows and messages, each block
+        assert helper.rows_written == result.ticks
+    assert_rows_hold(rows.getvalue(), result)
+
+
+def test_the_rows_are_what_write_commands_csv_writes(tmp_path: Path) -> None:
+    import io
+
+    from wmr_limit.io import writers
+
+    trace = FIG9.trace
+    commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt])
+    writers.write_commands_csv(tmp_path / "commands.csv", trace.t, commands)
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        rows = io.BytesIO()
+        list(helper.messages(rows))
+    assert helper.from_helper > 0
+    written = (tmp_path / "commands.csv").read_bytes()
+    assert written == b"t,vx,vy,omega\n" + rows.getvalue()
+    assert_rows_hold(rows.getvalue(), FIG9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(*[st.floats(allow_nan=True, allow_infinity=True, width=64)] * 4),
+        max_size=40,
+    )
+)
+def test_command_rows_are_write_commands_csvs_on_any_values(rows: list[Any]) -> None:
+    """The helper's formatter and the writer's (two implementations: the helper cannot
+    import the package) give the same bytes, NaN, infinities, -0.0 and subnormals too."""
+    import tempfile
+
+    from wmr_limit import _jsontext
+    from wmr_limit.io import writers
+
+    values = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "commands.csv"
+        writers.write_commands_csv(path, values[:, 0], values[:, 1:])
+        written = path.read_bytes()
+    rows_text = _jsontext.command_rows(*values.T)
+    assert written == _jsontext.COMMANDS_CSV_HEADER + rows_text
+
+
+@pytest.mark.parametrize("failure", ["none", "a row short", "garbled"])
+def test_a_fed_helper_whose_rows_fail_is_replaced(
+    failure: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The helper's third frame's rows fail the check: that block's rows and messages and
+    every later block's are formatted here, the helper ended; the same bytes."""
+    import io
+
+    from wmr_limit import _jsontext
+
+    real = _jsontext.frame_rows
+    frames: list[int] = []
+
+    def failing(frame: _jsontext.Frame, decompressor: Any = None) -> bytes | None:
+        frames.append(1)
+        if len(frames) != 3:
+            return real(frame, decompressor)
+        if failure == "none":
+            return real(frame._replace(rows=b""), decompressor)
+        if failure == "garbled":
+            return real(frame._replace(rows=frame.rows[:8] + b"\0" * 8), decompressor)
+        text = decompressor.decompress(frame.rows)
+        short = text[: text.rindex(b"\n", 0, len(text) - 1) + 1]  # the last row left out
+        return real(frame._replace(rows=zstd_compress(short)), decompressor)
+
+    monkeypatch.setattr(_jsontext, "frame_rows", failing)
+    _, result, _, feed = fed_replay(monkeypatch)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        process = helper._process
+        assert process is not None
+        rows = io.BytesIO()
+        assert list(helper.messages(rows)) == reference(result)
+        assert helper.from_helper == 2
+        assert helper.rows_written == result.ticks
+        assert process.wait(timeout=10) != 0  # ended at the failure
+    assert_rows_hold(rows.getvalue(), result)
+    assert helper_threads() == []
+
+
+def zstd_compress(data: bytes) -> bytes:
+    import zstandard
+
+    return zstandard.ZstdCompressor(write_checksum=True).compress(data)
+
+
+def test_frame_rows_refuses_rows_that_do_not_match_the_messages() -> None:
+    import io
+
+    from wmr_limit import _jsontext
+
+    def frame(messages: list[bytes], rows: bytes) -> _jsontext.Frame:
+        stream = io.BytesIO()
+        _jsontext.write_frame(stream, messages, rows=rows)
+        stream.seek(0)
+        read = _jsontext.read_frame(stream)
+        assert read is not None
+        return read
+
+    two = [b"{}", b"{}"]
+    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0\n")) is not None
+    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n")) is None  # a row short
+    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0")) is None  # cut
+    assert _jsontext.frame_rows(frame(two, b"")) is None  # none
+    compressed = frame(two, zstd_compress(b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0\n"))
+    import zstandard
+
+    assert _jsontext.frame_rows(compressed, zstandard.ZstdDecompressor()) is not None
+    damaged = compressed._replace(rows=compressed.rows[:-1] + b"\0")  # the checksum fails
+    assert _jsontext.frame_rows(damaged, zstandard.ZstdDecompressor()) is None
+
+
+def wait_for_frames(helper: run._DiagnosticsHelper, count: int) -> None:
+    import time
+
+    deadline = time.monotonic() + 30
+    while helper._frames.qsize() < count:
+        assert time.monotonic() < deadline, "the helper sent too few frames"
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize("failure", [None, "none", "a row short"])
+def test_the_rows_of_frames_already_here_are_written_first(
+    failure: str | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``write_ready_rows`` writes the rows of every frame queued (the fed helper's, once
+    the loop is done), keeps the frames without them, and ``messages`` writes none again;
+    a frame whose rows fail there ends the helper: the rest formatted here, the same bytes."""
+    import io
+
+    from wmr_limit import _jsontext
+
+    real = _jsontext.frame_rows
+    frames: list[int] = []
+
+    def failing(frame: _jsontext.Frame, decompressor: Any = None) -> bytes | None:
+        frames.append(1)
+        rows = real(frame, decompressor)
+        if len(frames) != 3 or failure is None or rows is None:
+            return rows
+        if failure == "none":
+            return real(frame._replace(rows=b""), decompressor)
+        short = rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1]
+        return real(frame._replace(rows=zstd_compress(short)), decompressor)
+
+    monkeypatch.setattr(_jsontext, "frame_rows", failing)
+    _, result, _, feed = fed_replay(monkeypatch)
+    blocks = -(-result.ticks // 100)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        wait_for_frames(helper, blocks)
+        rows = io.BytesIO()
+        helper.write_ready_rows(rows)
+        assert helper.rows_written == result.ticks  # every block's, here or the helper's
+        if failure is None:
+            assert len(helper._ready) == blocks
+            assert all(frame.rows == b"" for frame in helper._ready)  # not kept
+        else:
+            assert helper._ready == collections.deque()
+            assert helper._process is not None and helper._process.wait(timeout=10) != 0
+        written = rows.tell()
+        assert list(helper.messages(rows)) == reference(result)
+        assert rows.tell() == written  # no row written twice
+        assert helper.from_helper == (blocks if failure is None else 0)
+    assert_rows_hold(rows.getvalue(), result)
+    assert helper_threads() == []
+
+
+def test_rows_ready_take_no_more_than_the_queued_frames(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A helper formatting after the loop (frames not compressed, a bounded queue): only the
+    frames queued at the call are taken; the rest as ``messages`` takes them."""
+    import io
+
+    monkeypatch.setattr(run, "_DIAGNOSTICS_BLOCK", 20)
+    blocks = -(-FIG9.ticks // 20)
+    assert blocks > 2 * run._HELPER_AHEAD
+    with run._DiagnosticsHelper(FIG9, force=True) as helper:
+        wait_for_frames(helper, run._HELPER_AHEAD)
+        rows = io.BytesIO()
+        helper.write_ready_rows(rows)
+        assert 0 < len(helper._ready) <= run._HELPER_AHEAD
+        assert helper.rows_written == 20 * len(helper._ready)
+        assert list(helper.messages(rows)) == reference(FIG9)
+        assert helper.rows_written == FIG9.ticks
+        assert helper.from_helper == blocks
+    assert_rows_hold(rows.getvalue(), FIG9)

@@ -7,13 +7,18 @@ does not help, a second process does (issue 14).  :func:`block_messages` is the 
 formatter, used in the replaying process (:func:`wmr_limit.run._diagnostics`) and in the
 helper alike, so both give the same bytes.
 
+The same holds for ``commands.csv``'s rows (:func:`command_rows`, the ``repr`` of four floats
+a tick): the helper fed while the loop runs formats them too, so that they are ready when
+the loop ends.
+
 The helper is this file run by path (``python -I .../_jsontext.py``: it imports numpy,
 zstandard when asked to compress, and the standard library only, not the package, so it
 starts in a tenth of a second and formats with this very code).  Its standard input carries
 pickles: the message template and whether to compress, then one :data:`Block` after
 another, then None; for each block it writes one frame to its standard output: the message
-count (u32), the body's size (u32), every message's length (u32 each), then the body: the
-messages one after another, as one zstd frame when compressing.  (Compressed, a block's
+count (u32), the body's size (u32), the rows' size (u32), every message's length (u32
+each), the body (the messages one after another), then the block's ``commands.csv`` rows;
+body and rows each one zstd frame when compressing.  (Compressed, a block's
 messages take a third of their size: a replay feeding the helper while its loop runs keeps
 every frame until ``commands.mcap`` is written, 50 MB for an hour at 100 Hz instead of
 150 MB.)  It never touches a file; it ends at the None, at the end of its input, or when it
@@ -35,10 +40,14 @@ from typing import IO, Any, NamedTuple, Protocol
 import numpy as np
 
 __all__ = [
+    "COMMANDS_CSV_HEADER",
     "Block",
     "Frame",
     "block_messages",
+    "block_rows",
+    "command_rows",
     "frame_messages",
+    "frame_rows",
     "message_template",
     "read_exactly",
     "read_frame",
@@ -49,10 +58,14 @@ __all__ = [
 
 Block = tuple[Any, ...]
 """One block of ticks: t, feasible, modified, case, icr_distance, violation, limiter_us
-(one value a tick each), steer_lo, steer_hi, steer_set (ticks x wheels); numpy arrays, the
-cases a sequence of text."""
+(one value a tick each), steer_lo, steer_hi, steer_set (ticks x wheels), vx_opt, vy_opt,
+omega_opt (one value a tick each); numpy arrays, the cases a sequence of text.  The first ten
+are the diagnostics' columns; t and the last three, ``commands.csv``'s."""
 
-_FRAME_HEAD = struct.Struct("<II")  # message count, body size
+COMMANDS_CSV_HEADER = b"t,vx,vy,omega\n"
+"""``commands.csv``'s first line (:func:`command_rows` gives the rest)."""
+
+_FRAME_HEAD = struct.Struct("<III")  # message count, body size, rows' size
 _FLAGS = ("false", "true")
 
 
@@ -72,7 +85,7 @@ def block_messages(template: str, block: Block) -> list[bytes]:
     Formatted a whole column at a time: every float by ``repr`` (valid JSON for a finite
     float; a non-finite one becomes null), then each tick's message by one %-template.
     """
-    t, feasible, modified, case, icr_distance, violation, limiter_us, lo, hi, steer_set = block
+    t, feasible, modified, case, icr_distance, violation, limiter_us, lo, hi, steer_set = block[:10]
     wheels = int(np.shape(lo)[1])
     columns = (
         _json_numbers(t),
@@ -85,6 +98,20 @@ def block_messages(template: str, block: Block) -> list[bytes]:
         *(_json_rows(_json_numbers(values), wheels) for values in (lo, hi, steer_set)),
     )
     return [(template % fields).encode() for fields in zip(*columns, strict=True)]
+
+
+def command_rows(t: Any, vx: Any, vy: Any, omega: Any) -> bytes:
+    """``commands.csv``'s rows of these ticks: ``t`` (s), ``vx``, ``vy`` (m/s), ``omega``
+    (rad/s), each value by ``repr`` (the shortest text that reads back as the same float)."""
+    columns = [np.asarray(c, dtype=np.float64).tolist() for c in (t, vx, vy, omega)]
+    return "".join(
+        f"{ti!r},{vxi!r},{vyi!r},{wi!r}\n" for ti, vxi, vyi, wi in zip(*columns, strict=True)
+    ).encode("ascii")
+
+
+def block_rows(block: Block) -> bytes:
+    """:func:`command_rows` of ``block``'s ticks."""
+    return command_rows(block[0], *block[10:13])
 
 
 def _json_numbers(values: Any) -> list[str]:
@@ -114,16 +141,21 @@ class Frame(NamedTuple):
     message_count: int
     lengths: bytes  # u32 each, little-endian
     body: bytes  # the messages joined, zstd-compressed when the helper compresses
+    rows: bytes = b""  # the block's commands.csv rows, compressed as the body is
 
 
-def write_frame(stream: IO[bytes], messages: list[bytes], compressor: Any = None) -> None:
-    """One block's messages as a frame, the body compressed by ``compressor`` (a
-    ``zstandard.ZstdCompressor``) when given."""
+def write_frame(
+    stream: IO[bytes], messages: list[bytes], compressor: Any = None, rows: bytes = b""
+) -> None:
+    """One block's messages (and ``commands.csv``'s ``rows``, where given) as a frame, each
+    compressed by ``compressor`` (a ``zstandard.ZstdCompressor``) when given."""
     lengths = np.fromiter(map(len, messages), dtype="<u4", count=len(messages))
     body = b"".join(messages)
     if compressor is not None:
         body = compressor.compress(body)
-    stream.write(_FRAME_HEAD.pack(len(messages), len(body)) + lengths.tobytes() + body)
+        rows = compressor.compress(rows) if rows else rows
+    head = _FRAME_HEAD.pack(len(messages), len(body), len(rows))
+    stream.write(head + lengths.tobytes() + body + rows)
     stream.flush()
 
 
@@ -132,12 +164,13 @@ def read_frame(stream: Readable) -> Frame | None:
     head = read_exactly(stream, _FRAME_HEAD.size)
     if head is None:
         return None
-    count, size = _FRAME_HEAD.unpack(head)
+    count, size, rows_size = _FRAME_HEAD.unpack(head)
     lengths = read_exactly(stream, 4 * count)
     body = read_exactly(stream, size) if lengths is not None else None
-    if lengths is None or body is None:
+    rows = read_exactly(stream, rows_size) if body is not None else None
+    if lengths is None or body is None or rows is None:
         return None
-    return Frame(count, lengths, body)
+    return Frame(count, lengths, body, rows)
 
 
 def take_frames(buffer: bytearray) -> list[Frame]:
@@ -146,13 +179,21 @@ def take_frames(buffer: bytearray) -> list[Frame]:
     frames: list[Frame] = []
     position = 0
     while len(buffer) - position >= _FRAME_HEAD.size:
-        count, size = _FRAME_HEAD.unpack_from(buffer, position)
+        count, size, rows_size = _FRAME_HEAD.unpack_from(buffer, position)
         start = position + _FRAME_HEAD.size
         body = start + 4 * count
-        end = body + size
+        rows = body + size
+        end = rows + rows_size
         if len(buffer) < end:
             break
-        frames.append(Frame(count, bytes(buffer[start:body]), bytes(buffer[body:end])))
+        frames.append(
+            Frame(
+                count,
+                bytes(buffer[start:body]),
+                bytes(buffer[body:rows]),
+                bytes(buffer[rows:end]),
+            )
+        )
         position = end
     del buffer[:position]
     return frames
@@ -175,6 +216,22 @@ def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None
     return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
+def frame_rows(frame: Frame, decompressor: Any = None) -> bytes | None:
+    """``commands.csv``'s rows of ``frame`` (decompressed by ``decompressor`` when given);
+    None where they are not one line for each of its messages (garbled, or none)."""
+    rows = frame.rows
+    if not rows:
+        return None
+    if decompressor is not None:
+        try:
+            rows = decompressor.decompress(rows)
+        except Exception:  # as in frame_messages
+            return None
+    if rows.count(b"\n") != frame.message_count or not rows.endswith(b"\n"):
+        return None
+    return rows
+
+
 def read_exactly(stream: Readable, size: int) -> bytes | None:
     """``size`` bytes of ``stream``; None where it ends before."""
     chunks: list[bytes] = []
@@ -190,7 +247,7 @@ def read_exactly(stream: Readable, size: int) -> bytes | None:
 
 def serve(source: IO[bytes], sink: IO[bytes]) -> None:
     """The helper's work: a template and whether to compress, then blocks, each answered by
-    its frame, until None."""
+    its frame (the block's messages and ``commands.csv`` rows), until None."""
     template, compress = pickle.load(source)
     compressor = None
     if compress:
@@ -205,7 +262,7 @@ def serve(source: IO[bytes], sink: IO[bytes]) -> None:
             return
         if block is None:
             return
-        write_frame(sink, block_messages(template, block), compressor)
+        write_frame(sink, block_messages(template, block), compressor, block_rows(block))
 
 
 if __name__ == "__main__":

@@ -234,6 +234,7 @@ class TicksDone:
         feasible, modified, case: the limiter's answer, one per tick.
         icr_distance, violation, limiter_us: see :class:`~wmr_limit.trace.Trace`.
         steer_lo, steer_hi, steer_set: rad, ``(ticks, wheels)``.
+        vx_opt, vy_opt, omega_opt: the limited command, m/s and rad/s, one per tick.
     """
 
     start: int
@@ -249,6 +250,9 @@ class TicksDone:
     steer_lo: FloatArray
     steer_hi: FloatArray
     steer_set: FloatArray
+    vx_opt: FloatArray
+    vy_opt: FloatArray
+    omega_opt: FloatArray
 
 
 @dataclass(slots=True)
@@ -284,10 +288,35 @@ class ReplayResult:
         """Every tick's log time, integer ns: ``start_ns + round(k T 1e9)``, exactly on the
         grid (no float rounding of the absolute time; Python ints, as MCAP's log times are
         unsigned 64-bit)."""
-        k = np.arange(self.first_tick, self.first_tick + self.ticks, dtype=np.float64)
-        offsets = np.rint(k * (self.period * 1e9)).astype(np.int64).tolist()
         start = self.start_ns
-        return [start + offset for offset in offsets]
+        return [start + offset for offset in self._offsets_ns(0, self.ticks).tolist()]
+
+    def log_time_ns(self, tick: int) -> int:
+        """The log time of the replay's tick ``tick`` (0 is its first), integer ns, as
+        :meth:`log_times_ns` gives it."""
+        return self.start_ns + int(self._offsets_ns(tick, tick + 1)[0])
+
+    def log_times_ns_array(self, shift: int = 0) -> NDArray[np.uint64]:
+        """:meth:`log_times_ns` plus ``shift`` (ns), as unsigned 64-bit integers: the same
+        values without a Python int each (an hour's ticks take 14 MB as ints, 3 MB here).
+
+        Raises:
+            ValueError: a time falls outside 0 to 2**64 - 1 ns (the value is given).
+        """
+        offsets = self._offsets_ns(0, self.ticks)
+        base = self.start_ns + shift
+        # (Increasing: the first and the last bound them all.)
+        if offsets.size and not (base + int(offsets[0]) >= 0 and base + int(offsets[-1]) < 2**64):
+            bad = next(base + t for t in offsets.tolist() if not 0 <= base + t < 2**64)
+            raise ValueError(f"a log time of {bad} ns is outside 0 to 2**64 - 1 ns")
+        # Modulo 2**64, and every sum is in range (checked): the exact values.
+        times: NDArray[np.uint64] = offsets.astype(np.uint64) + np.uint64(base % 2**64)
+        return times
+
+    def _offsets_ns(self, start: int, stop: int) -> NDArray[np.int64]:
+        """ns from ``start_ns`` to the ticks ``start <= k < stop``: ``round(k T 1e9)``."""
+        k = np.arange(self.first_tick + start, self.first_tick + stop, dtype=np.float64)
+        return np.rint(k * (self.period * 1e9)).astype(np.int64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -590,6 +619,9 @@ def _ticks_done(
                 steer_lo=view(series["steer_lo"], wheels),
                 steer_hi=view(series["steer_hi"], wheels),
                 steer_set=view(series["steer_set"], wheels),
+                vx_opt=view(series["vx"]),
+                vy_opt=view(series["vy"]),
+                omega_opt=view(series["omega"]),
             )
         )
 

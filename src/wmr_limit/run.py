@@ -29,6 +29,7 @@ locking the folder) is :mod:`wmr_limit.batch`'s.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import hashlib
@@ -425,8 +426,8 @@ _DIAGNOSTICS_BLOCK = 4096
 
 
 def _diagnostic_columns(trace: Trace | TicksDone) -> _jsontext.Block:
-    """The columns that the diagnostics give, in a block's order, of a trace or of the
-    ticks the loop has done (the same names)."""
+    """The columns that the diagnostics and ``commands.csv`` give, in a block's order, of a
+    trace or of the ticks the loop has done (the same names)."""
     return (
         trace.t,
         trace.feasible,
@@ -438,6 +439,9 @@ def _diagnostic_columns(trace: Trace | TicksDone) -> _jsontext.Block:
         trace.steer_lo,
         trace.steer_hi,
         trace.steer_set,
+        trace.vx_opt,
+        trace.vy_opt,
+        trace.omega_opt,
     )
 
 
@@ -582,6 +586,10 @@ class _DiagnosticsHelper:
         self._unsent = bytearray(pickle.dumps((template, compress), protocol=_PICKLE))
         self._received = bytearray()  # the helper's output read while pumping, not a frame yet
         self.from_helper = 0  # blocks the helper formatted (for the tests)
+        self.rows_written = 0  # ticks whose commands.csv rows were written
+        self._rows_done = 0  # blocks whose rows were written
+        self._ready: collections.deque[_jsontext.Frame] = collections.deque()  # (rows written)
+        self._distrusted = False
 
     @staticmethod
     def pays(result: ReplayResult) -> bool:
@@ -706,23 +714,77 @@ class _DiagnosticsHelper:
         finally:
             self._frames.put(None)  # the end, however it came
 
-    def messages(self) -> Iterator[bytes]:
-        """Every tick's message, in order (after :meth:`end`)."""
+    def write_ready_rows(self, rows_out: IO[bytes]) -> None:
+        """Write to ``rows_out`` the ``commands.csv`` rows of the blocks whose frames are
+        here already (after :meth:`end`), in order, and keep those frames without them:
+        once a fed helper's loop is done that is nearly every block, and the rows (a fifth
+        of what the frames hold, 10 MB an hour) are not kept while ``commands.mcap`` is
+        written.  :meth:`messages` writes the rest."""
+        if not self._ended:
+            raise ValueError("write_ready_rows() before end(): the blocks are not all given")
+        # Only the frames queued now: a helper formatting after the loop keeps sending, and
+        # its frames (not compressed) are to be taken as they are written, not gathered.
+        ready = self._frames.qsize() if self._trusted else len(self._blocks)
+        while ready > 0 and self._rows_done < len(self._blocks):
+            ready -= 1
+            block = self._blocks[self._rows_done]
+            rows = None
+            if self._trusted:
+                try:
+                    frame = self._frames.get_nowait()
+                except queue.Empty:
+                    return
+                rows = _jsontext.frame_rows(frame, self._decompressor) if frame else None
+                if frame is None or rows is None:
+                    self._distrust()
+                else:
+                    self._ready.append(frame._replace(rows=b""))
+            self._write_rows(rows_out, block, rows)
+
+    def messages(self, rows_out: IO[bytes] | None = None) -> Iterator[bytes]:
+        """Every tick's message, in order (after :meth:`end`).  With ``rows_out``, each
+        block's ``commands.csv`` rows not written by :meth:`write_ready_rows` are written
+        there as its messages are taken (so all of them once the messages are all taken;
+        :attr:`rows_written` counts the ticks)."""
         if not self._ended:
             raise ValueError("messages() before end(): the blocks are not all given")
         for index, block in enumerate(self._blocks):
-            frame = self._next_frame() if self._process is not None else None
-            messages = (
-                _jsontext.frame_messages(frame, self._decompressor) if frame is not None else None
-            )
-            if messages is None or len(messages) != len(block[0]):
-                # For good: a helper that failed once is not trusted again, and is ended now
-                # rather than left formatting blocks nobody reads until the run's end.
-                self._end_helper()
-                yield from _format_blocks(self._template, self._blocks[index:])
-                return
-            self.from_helper += 1
+            messages = rows = None
+            wants_rows = rows_out is not None and index >= self._rows_done
+            if self._trusted:
+                frame = self._ready.popleft() if self._ready else self._next_frame()
+                if frame is not None:
+                    messages = _jsontext.frame_messages(frame, self._decompressor)
+                    if wants_rows:
+                        rows = _jsontext.frame_rows(frame, self._decompressor)
+                if messages is None or len(messages) != len(block[0]) or (wants_rows and not rows):
+                    self._distrust()
+                    messages = rows = None
+                else:
+                    self.from_helper += 1
+            if rows_out is not None and wants_rows:
+                self._write_rows(rows_out, block, rows)
+            if messages is None:
+                messages = _jsontext.block_messages(self._template, block)
             yield from messages
+
+    @property
+    def _trusted(self) -> bool:
+        """Whether the blocks' frames are still taken from the helper."""
+        return self._process is not None and not self._distrusted
+
+    def _distrust(self) -> None:
+        """For good: a helper that failed once is not trusted again, and is ended now rather
+        than left formatting blocks nobody reads until the run's end."""
+        self._distrusted = True
+        self._ready.clear()
+        self._end_helper()
+
+    def _write_rows(self, rows_out: IO[bytes], block: _jsontext.Block, rows: bytes | None) -> None:
+        """The next block's rows: the helper's (checked), else formatted here."""
+        rows_out.write(rows if rows is not None else _jsontext.block_rows(block))
+        self._rows_done += 1
+        self.rows_written += len(block[0])
 
     def _end_helper(self) -> None:
         process = self._process
@@ -1097,20 +1159,24 @@ def _write_files(
     fed = feed.helper_for(result) if feed is not None else None
     with fed if fed is not None else _DiagnosticsHelper(result) as helper:
         trace = result.trace
-        log_times = result.log_times_ns()
         # MCAP log times are unsigned nanoseconds: a CSV log whose clock is negative there
         # is shifted to start at 0 (t in every file stays seconds since the log's start);
         # run.json says by how much.
-        mcap_offset = -min(0, log_times[0]) if log_times else 0
+        mcap_offset = -min(0, result.log_time_ns(0)) if trace.ticks else 0
+        log_times = result.log_times_ns_array(mcap_offset)
         commands = np.column_stack([trace.vx_opt, trace.vy_opt, trace.omega_opt]).astype(np.float64)
         # trace.csv, the largest file, is formatted by a helper (where it pays) while the
-        # commands files are written here.
+        # commands files are written here; commands.csv's rows come with the diagnostics
+        # (formatted by their helper, during the loop where it was fed).
         with (
             atomic_path(stage / "trace.csv") as trace_path,
             trace_path.open("wb") as trace_out,
             _CsvRows(trace_out, trace_csv_table(trace), helper=_helper_pays(trace.ticks)) as rows,
+            atomic_path(stage / "commands.csv") as commands_path,
+            commands_path.open("wb") as commands_out,
         ):
-            writers.write_commands_csv(stage / "commands.csv", trace.t, commands)
+            commands_out.write(_jsontext.COMMANDS_CSV_HEADER)
+            helper.write_ready_rows(commands_out)
             if reader.format in _ROS2_OUTPUT:
                 encoding, topic, message_type = (
                     "ros2",
@@ -1125,15 +1191,18 @@ def _write_files(
                 encoding=encoding,
                 topic=topic,
                 message_type=message_type,
-                # (not a copy where nothing is shifted: an hour's ints are 14 MB)
-                log_times_ns=[t + mcap_offset for t in log_times] if mcap_offset else log_times,
+                log_times_ns=log_times,
                 commands=commands,
-                diagnostics=helper.messages(),
+                diagnostics=helper.messages(commands_out),
             )
+            if helper.rows_written != trace.ticks:  # (write_commands_mcap takes them all)
+                raise ValueError(
+                    f"commands.csv holds {helper.rows_written} of {trace.ticks} ticks' rows"
+                )
             rows.finish()
     if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
         # On the input's clock (absolute log seconds), so that it lines up with the input.
-        stamps = np.array([stamp + mcap_offset for stamp in log_times], dtype=np.float64)
+        stamps = log_times.astype(np.float64)
         writers.write_commands_wpilog(stage / "commands.wpilog", stamps / 1e9, trace, result.robot)
     atomic_write_text(stage / "stats.json", json.dumps(json_value(stats), indent=2) + "\n")
     run_info = {

@@ -6,6 +6,7 @@ import io
 import struct
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -379,18 +380,45 @@ def test_commands_file_is_what_mcaps_writer_writes(
 
 
 def test_log_times_beyond_u64_are_refused_with_the_value(tmp_path: Path) -> None:
-    for bad in (2**64, -1):
+    bad_times: list[Any] = [[0, 2**64], [0, -1], np.array([0, -1, -2], dtype=np.int64)]
+    for times, bad in zip(bad_times, (2**64, -1, -1), strict=True):
         with pytest.raises(ValueError, match=f"got {bad} ns"):
             writers.write_commands_mcap(
                 tmp_path / "commands.mcap",
                 encoding="json",
                 topic="/cmd_limited",
                 message_type="wmr_limit.ChassisCommand",
-                log_times_ns=[0, bad],
-                commands=np.zeros((2, 3)),
+                log_times_ns=times,
+                commands=np.zeros((len(times), 3)),
                 diagnostics=[],
             )
     assert not (tmp_path / "commands.mcap").exists()
+
+
+@pytest.mark.parametrize(
+    "message_type", ["geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"]
+)
+@pytest.mark.parametrize("dtype", [np.int64, np.uint64])
+def test_log_times_as_an_integer_array_write_the_same_file(
+    tmp_path: Path, message_type: str, dtype: Any
+) -> None:
+    """An integer array of log times gives the file the same times as Python ints give."""
+    ticks = 5000  # more than one block of the writer
+    stamps = [1_700_000_000_000_000_000 + 10_000_000 * k for k in range(ticks)]
+    commands = np.column_stack([np.sin(np.arange(ticks)), np.zeros(ticks), np.ones(ticks)])
+    files = []
+    for name, times in (("ints", stamps), ("array", np.array(stamps, dtype=dtype))):
+        writers.write_commands_mcap(
+            tmp_path / f"{name}.mcap",
+            encoding="ros2",
+            topic="/cmd_limited",
+            message_type=message_type,
+            log_times_ns=times,
+            commands=commands,
+            diagnostics=[b"{}"] * ticks,
+        )
+        files.append((tmp_path / f"{name}.mcap").read_bytes())
+    assert files[0] == files[1]
 
 
 def _compressing_threads() -> list[str]:

@@ -293,6 +293,10 @@ class _JointStates:
 def write_commands_csv(path: Path | str, times: npt.ArrayLike, commands: npt.ArrayLike) -> None:
     """Write the limited commands as CSV: ``t`` (s), ``vx``, ``vy`` (m/s), ``omega`` (rad/s).
 
+    Each value is its ``repr``.  (:func:`wmr_limit.run.write_run` has the rows formatted with
+    the diagnostics, by :func:`wmr_limit._jsontext.command_rows`: the same bytes, held
+    against this function by tests/test_run_diagnostics.py.)
+
     Args:
         path: the output file.
         times: shape (n,), s.
@@ -326,7 +330,7 @@ def write_commands_mcap(
     diagnostics: Iterable[dict[str, Any] | bytes],
     compression: Compression = "zstd",
     chunk_size: int = 1024 * 1024,
-    log_times_ns: Sequence[int] | None = None,
+    log_times_ns: Sequence[int] | npt.NDArray[np.integer[Any]] | None = None,
 ) -> None:
     """Write the limited commands, in the input's encoding, and per-tick diagnostics as MCAP.
 
@@ -348,7 +352,8 @@ def write_commands_mcap(
         compression: MCAP chunk compression.
         chunk_size: uncompressed bytes per chunk.
         log_times_ns: instead of ``times``: the log time of tick k, integer ns (>= 0),
-            written exactly.
+            written exactly: integers, or an integer numpy array (taken without a Python int
+            each).
 
     Raises:
         ValueError: unknown encoding or message type, mismatched shapes, both or neither of
@@ -358,15 +363,12 @@ def write_commands_mcap(
     if (times is None) == (log_times_ns is None):
         raise ValueError("give the log times as one of times (s) and log_times_ns (ns)")
     if log_times_ns is not None:
-        stamps = [int(x) for x in log_times_ns]
+        stamps = _log_times(log_times_ns)
         _, cmd = _as_columns(np.zeros(len(stamps)), commands)
     else:
         assert times is not None  # checked above
         t, cmd = _as_columns(times, commands)
-        stamps = [_nanoseconds(x) for x in t.tolist()]
-    if stamps and not (min(stamps) >= 0 and max(stamps) < 2**64):
-        bad = next(x for x in stamps if not 0 <= x < 2**64)
-        raise ValueError(f"MCAP log times must be >= 0 ns and below 2**64 ns, got {bad} ns")
+        stamps = _log_times([_nanoseconds(x) for x in t.tolist()])
     command = _CommandFormat.of(encoding, message_type)
     pending = _Diagnostics(diagnostics, len(stamps))
     definitions: list[McapSchema | McapChannel] = [
@@ -396,14 +398,14 @@ def write_commands_mcap(
         # A block of ticks at a time: a one-hour log's messages as objects are 100s of MB.
         for start in range(0, len(stamps), _ROW_BLOCK):
             end = min(start + _ROW_BLOCK, len(stamps))
-            payloads = command.encode_block(cmd[start:end], stamps[start:end])
+            times = stamps[start:end]
+            payloads = command.encode_block(cmd[start:end], times.tolist())
             if pending.given:  # each tick's command, then its diagnostics
                 both = [b""] * (2 * len(payloads))
                 both[0::2] = payloads
                 both[1::2] = pending.take_block(start, end)
                 payloads = both
             ticks = np.arange(start, end, dtype=np.int64)
-            times = np.array(stamps[start:end], dtype=np.uint64)  # (checked above)
             writer.add_batch(
                 np.tile(channels, end - start),
                 np.repeat(ticks, len(channels)),
@@ -583,6 +585,25 @@ def _stamped_twist_cdr(vx: float, vy: float, omega: float, stamp: int) -> bytes:
 
 def _json_command(vx: float, vy: float, omega: float, stamp: int) -> bytes:
     return _json_bytes({"vx": vx, "vy": vy, "omega": omega})
+
+
+def _log_times(values: Sequence[int] | npt.NDArray[np.integer[Any]]) -> npt.NDArray[np.uint64]:
+    """MCAP log times (ns) as unsigned 64-bit integers, each checked to be one (ValueError
+    with the first that is not).  An integer array is taken as it is (an hour's ticks as
+    Python ints are 14 MB); anything else value by value, as ``int``."""
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iu":
+        flat = values.reshape(-1)
+        if flat.dtype.kind == "i" and flat.size and int(flat.min()) < 0:
+            _refuse_log_time(int(flat[np.argmax(flat < 0)]))
+        return flat.astype(np.uint64)
+    stamps = [int(x) for x in values]
+    if stamps and not (min(stamps) >= 0 and max(stamps) < 2**64):
+        _refuse_log_time(next(x for x in stamps if not 0 <= x < 2**64))
+    return np.array(stamps, dtype=np.uint64)
+
+
+def _refuse_log_time(bad: int) -> None:
+    raise ValueError(f"MCAP log times must be >= 0 ns and below 2**64 ns, got {bad} ns")
 
 
 def _nanoseconds(t: float) -> int:
