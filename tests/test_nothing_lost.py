@@ -1026,6 +1026,26 @@ def test_run_json_hash_is_of_the_bytes_replayed(tmp_path: Path) -> None:
     assert not [w for w in info["warnings"] if "changed while" in w]
 
 
+def test_a_log_gone_before_it_is_hashed_leaves_no_run(tmp_path: Path) -> None:
+    """Row 7: the log removed while it is replayed: the hash (taken while the run is being
+    written) fails with the log's name, and nothing of the run is left."""
+    from wmr_limit.batch import LogRequest, replay_to_folder
+    from wmr_limit.errors import LogReadError
+    from wmr_limit.replay import ReplayOptions
+
+    log = log_copy(tmp_path)
+
+    def remove_once(done: int, total: int) -> None:
+        log.unlink(missing_ok=True)  # (read already: the loop runs on its samples)
+
+    request = LogRequest(log, paper_robot(), ReplayOptions())
+    out = tmp_path / "out"
+    with pytest.raises(LogReadError, match="cannot read the log again to hash it") as caught:
+        replay_to_folder(request, out, progress=remove_once)
+    assert str(log) in str(caught.value)
+    assert not out.exists()  # the folder the run made, removed with its staging folder
+
+
 # -- row 9 and exit codes ---------------------------------------------------------------------
 
 

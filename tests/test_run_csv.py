@@ -274,3 +274,25 @@ def test_write_run_has_the_helper_format_trace_csv(
     assert [rows._helper for rows in made] == [False, True]
     assert files["helper"] == files["here"]
     assert csv_threads() == []
+
+
+def test_a_helper_started_earlier_is_used(tmp_path: Path) -> None:
+    """``started`` gives the helper: used where it runs (the same bytes), else ended and
+    one started now; given none, one is started now."""
+    early = run._start_helper(run._csvtext.__file__)
+    assert early is not None
+    dead = run._start_helper(run._csvtext.__file__)
+    assert dead is not None
+    dead.kill()
+    dead.wait()
+    for given, expect_given in ((early, True), (dead, False), (None, False)):
+        out = io.BytesIO()
+        with run._CsvRows(out, TABLE, helper=True, started=lambda p=given: p) as rows:
+            process = rows._process
+            assert process is not None and (process is given) == expect_given
+            rows.finish()
+        assert rows.from_helper == BLOCKS
+        assert out.getvalue() == EXPECTED
+        assert process.returncode is not None
+    assert dead.stdin is not None and dead.stdin.closed  # its pipes closed, not left
+    assert csv_threads() == []

@@ -421,9 +421,30 @@ def test_replay_to_folder_formats_the_diagnostics_while_replaying(
         return used[-1]
 
     monkeypatch.setattr(run.DiagnosticsFeed, "helper_for", spied)
+    # trace.csv's helper: the one the feed started at the loop's last block.
+    csv_helpers: list[Any] = []
+    real_csv_helper = run.DiagnosticsFeed.csv_helper
+
+    def handed(self: run.DiagnosticsFeed) -> Any:
+        csv_helpers.append(real_csv_helper(self))
+        return csv_helpers[-1]
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "csv_helper", handed)
+    made: list[run._CsvRows] = []
+    real_rows = run._CsvRows
+
+    def recorded(*args: Any, **kwargs: Any) -> run._CsvRows:
+        made.append(real_rows(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(run, "_CsvRows", recorded)
     stats = replay_to_folder(LogRequest(SAMPLE_LOG, ROBOT, ReplayOptions()), tmp_path / "run")
     assert len(used) == 1 and used[0] is not None
     assert used[0].from_helper == -(-stats["ticks"] // 64)
+    # Taken by trace.csv's rows (then the feed's close had none left), which it formatted.
+    assert csv_helpers[0] is not None and csv_helpers[1:] == [None]
+    assert csv_helpers[0].returncode is not None
+    assert len(made) == 1 and made[0].from_helper > 0
     with (tmp_path / "run" / "commands.mcap").open("rb") as stream:
         messages = [
             json.loads(m.data)
@@ -937,3 +958,18 @@ def test_rows_ready_take_no_more_than_the_queued_frames(monkeypatch: pytest.Monk
         assert helper.rows_written == FIG9.ticks
         assert helper.from_helper == blocks
     assert_rows_hold(rows.getvalue(), FIG9)
+
+
+def test_the_feed_starts_trace_csvs_helper_at_the_last_block_and_ends_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    _, _, _, feed = fed_replay(monkeypatch)
+    process = feed._csv_helper
+    assert process is not None and process.poll() is None  # waiting for its first block
+    with feed:
+        pass
+    assert process.returncode is not None  # not taken: ended with the feed
+    assert feed.csv_helper() is None
+    _, _, _, declined = fed_replay(monkeypatch, pays=False)
+    with declined:
+        assert declined._csv_helper is None  # no helper where one does not pay

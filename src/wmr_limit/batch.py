@@ -695,23 +695,29 @@ def replay_to_folder(
         # commands.mcap's diagnostics are formatted on the second core while the loop runs.
         DiagnosticsFeed(request.robot.wheel_names) as feed,
     ):
-        before = input_state(request.log)
+        log = request.log
+        before = input_state(log)
         reader, result, stats = replay_request(request, progress=progress, on_ticks=feed.add)
-        try:
-            digest = file_sha256(request.log)
-        except OSError as err:
-            raise LogReadError(
-                f"cannot read the log again to hash it: {err.strerror}", path=request.log
-            ) from err
-        if input_state(request.log) != before:
-            changed = (
-                "the log changed while it was read (a recorder still writing it?): run.json's"
-                " SHA-256 is of the file as it was afterwards, not of the bytes replayed;"
-                " replay it again once it is complete"
-            )
-            result.warnings.append(changed)
-            stats["warnings"] = [*stats.get("warnings", []), changed]
-        write_run(out, request.log, reader, result, stats, input_sha256=digest, diagnostics=feed)
+
+        def digest() -> str:
+            """The log's SHA-256, taken while write_run waits for trace.csv's helper."""
+            try:
+                sha256 = file_sha256(log)
+            except OSError as err:
+                raise LogReadError(
+                    f"cannot read the log again to hash it: {err.strerror}", path=log
+                ) from err
+            if input_state(log) != before:
+                changed = (
+                    "the log changed while it was read (a recorder still writing it?):"
+                    " run.json's SHA-256 is of the file as it was afterwards, not of the bytes"
+                    " replayed; replay it again once it is complete"
+                )
+                result.warnings.append(changed)
+                stats["warnings"] = [*stats.get("warnings", []), changed]
+            return sha256
+
+        write_run(out, log, reader, result, stats, input_sha256=digest, diagnostics=feed)
     return stats
 
 

@@ -45,7 +45,7 @@ import tempfile
 import threading
 import time
 import zlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, NamedTuple, cast
 
@@ -295,8 +295,15 @@ class _CsvRows:
     """
 
     def __init__(
-        self, out: IO[bytes], table: CsvTable, *, chunk: int = 512, helper: bool = False
+        self,
+        out: IO[bytes],
+        table: CsvTable,
+        *,
+        chunk: int = 512,
+        helper: bool = False,
+        started: Callable[[], subprocess.Popen[bytes] | None] | None = None,
     ) -> None:
+        self._started = started
         self._out = out
         self._table = table
         self._chunk = chunk
@@ -319,7 +326,7 @@ class _CsvRows:
                 # Held back: an interrupt between the helper's (or a thread's) start and its
                 # name being kept would leave it running past close().
                 with signals_deferred():
-                    self._process = _start_helper(_csvtext.__file__)
+                    self._process = self._take_helper()
                     if self._process is not None:
                         _widen_pipes(self._process)
                         self._last_block = time.monotonic()
@@ -330,6 +337,16 @@ class _CsvRows:
                 self.close()
                 raise
         return self
+
+    def _take_helper(self) -> subprocess.Popen[bytes] | None:
+        """The helper ``started`` gives (one started earlier, still running), else one
+        started now."""
+        process = self._started() if self._started is not None else None
+        if process is not None and process.poll() is None:
+            return process
+        if process is not None:
+            _end_process(process)
+        return _start_helper(_csvtext.__file__)
 
     def finish(self) -> None:
         """Every row in ``out``: the helper's, then the rest formatted here."""
@@ -412,10 +429,7 @@ class _CsvRows:
         while self._threads:
             self._threads.pop().join()
         if process is not None:
-            for stream in (process.stdin, process.stdout):
-                if stream is not None:
-                    with contextlib.suppress(OSError, ValueError):
-                        stream.close()
+            _end_process(process)
 
     def __exit__(self, *exc: object) -> None:
         self.close()
@@ -514,6 +528,17 @@ def _start_threads(threads: list[threading.Thread], name: str, *targets: Any) ->
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             threads.append(thread)
+
+
+def _end_process(process: subprocess.Popen[bytes]) -> None:
+    """Kill a helper process (if it still runs), wait for it and close its pipes."""
+    with contextlib.suppress(OSError):
+        process.kill()
+    process.wait()
+    for stream in (process.stdin, process.stdout):
+        if stream is not None:
+            with contextlib.suppress(OSError, ValueError):
+                stream.close()
 
 
 def _start_helper(source: str | None) -> subprocess.Popen[bytes] | None:
@@ -957,6 +982,7 @@ class DiagnosticsFeed:
         self._helper: _DiagnosticsHelper | None = None
         self._declined = False
         self._sums: list[_BlockSums] = []  # each block's, as handed over (_holds)
+        self._csv_helper: subprocess.Popen[bytes] | None = None
 
     def add(self, done: TicksDone) -> None:
         """The replay's ``on_ticks``: the block's diagnostics to the helper."""
@@ -976,6 +1002,17 @@ class DiagnosticsFeed:
         helper.add(block)
         if done.stop == done.total:  # the loop's last block: the threads take the pipes
             helper.stop_pumping()
+            # trace.csv's helper starts now, its interpreter and numpy loading while the
+            # trace is assembled and the log hashed (a start of 0.1-0.3 s that was the last
+            # to end of write_run's work).
+            with signals_deferred():
+                self._csv_helper = _start_helper(_csvtext.__file__)
+
+    def csv_helper(self) -> subprocess.Popen[bytes] | None:
+        """``trace.csv``'s helper process, started when the loop's last block came (None:
+        none); from now on the caller's to end (:class:`_CsvRows` takes it this way)."""
+        process, self._csv_helper = self._csv_helper, None
+        return process
 
     def helper_for(self, result: ReplayResult) -> _DiagnosticsHelper | None:
         """The helper holding ``result``'s diagnostics; None where there is none (not
@@ -996,11 +1033,14 @@ class DiagnosticsFeed:
         return helper
 
     def close(self) -> None:
-        """End the helper (if any); the feed takes no more blocks."""
+        """End the helpers (if any, and not taken); the feed takes no more blocks."""
         helper, self._helper = self._helper, None
         self._declined = True
         if helper is not None:
             helper.close()
+        process = self.csv_helper()
+        if process is not None:
+            _end_process(process)
 
     def __enter__(self) -> DiagnosticsFeed:
         return self
@@ -1017,7 +1057,7 @@ def write_run(
     stats: LogStats,
     *,
     extra: dict[str, Any] | None = None,
-    input_sha256: str | None = None,
+    input_sha256: str | Callable[[], str] | None = None,
     diagnostics: DiagnosticsFeed | None = None,
 ) -> None:
     """Write a run folder (see the module docstring) into the existing folder ``out``.
@@ -1032,7 +1072,10 @@ def write_run(
 
     Args:
         input_sha256: the SHA-256 of the bytes replayed, when the caller took it (and made
-            sure the log did not change meanwhile); None: hash ``log`` now.
+            sure the log did not change meanwhile), or a function that takes it (called
+            while ``trace.csv``'s helper is waited for, before ``stats.json`` and
+            ``run.json`` are written: it may add to ``stats``' and the result's warnings);
+            None: hash ``log`` now.
         diagnostics: the feed that was the replay's ``on_ticks``, whose helper may have
             formatted the diagnostics already (the same bytes as without).
 
@@ -1149,7 +1192,7 @@ def _write_files(
     result: ReplayResult,
     stats: LogStats,
     extra: dict[str, Any] | None,
-    input_sha256: str,
+    input_sha256: str | Callable[[], str],
     feed: DiagnosticsFeed | None,
 ) -> None:
     from wmr_limit.io import writers  # the MCAP writers pull in mcap; import when needed
@@ -1171,7 +1214,12 @@ def _write_files(
         with (
             atomic_path(stage / "trace.csv") as trace_path,
             trace_path.open("wb") as trace_out,
-            _CsvRows(trace_out, trace_csv_table(trace), helper=_helper_pays(trace.ticks)) as rows,
+            _CsvRows(
+                trace_out,
+                trace_csv_table(trace),
+                helper=_helper_pays(trace.ticks),
+                started=feed.csv_helper if feed is not None else None,
+            ) as rows,
             atomic_path(stage / "commands.csv") as commands_path,
             commands_path.open("wb") as commands_out,
         ):
@@ -1199,6 +1247,8 @@ def _write_files(
                 raise ValueError(
                     f"commands.csv holds {helper.rows_written} of {trace.ticks} ticks' rows"
                 )
+            # Here, where trace.csv's helper is usually the last still formatting.
+            digest = input_sha256() if callable(input_sha256) else input_sha256
             rows.finish()
     if reader.format == "wpilog":  # also as a data log, beside the input in AdvantageScope
         # On the input's clock (absolute log seconds), so that it lines up with the input.
@@ -1210,7 +1260,7 @@ def _write_files(
         "version": __version__,
         # What ran the ticks (limiter_us depends on it; the other values do not).
         "kernel": kernel_status().describe(),
-        "input": {"path": str(log), "format": reader.format, "sha256": input_sha256},
+        "input": {"path": str(log), "format": reader.format, "sha256": digest},
         "command_topic": reader.command_topic,
         "command_type": reader.command_type,
         "robot": robot_to_toml(result.robot),
