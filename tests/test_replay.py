@@ -250,6 +250,23 @@ def test_log_times_as_an_array_are_the_ints(start: int, shift: int) -> None:
             result.log_times_ns_array(shift)
 
 
+def test_log_times_as_an_array_end_at_the_last_u64_and_take_numpy_starts() -> None:
+    commands = [CommandSample(0.05 * k, 0.2, 0.0, 0.0) for k in range(20)]
+    result = replay(iter(commands), ROBOT, ReplayOptions(pilot=PilotMode.NONE))
+    last = result.log_times_ns()[-1]
+    top = dataclasses.replace(result, start_ns=result.start_ns + 2**64 - 1 - last)
+    assert int(top.log_times_ns_array()[-1]) == 2**64 - 1  # the last u64 itself
+    with pytest.raises(ValueError, match=f"{2**64} ns is outside"):
+        top.log_times_ns_array(1)
+    # A start given as a numpy integer (an API caller's): the same values.
+    start = 1_700_000_000_000_000_000
+    numpy_start = dataclasses.replace(result, start_ns=np.int64(start))
+    python_start = dataclasses.replace(result, start_ns=start)
+    assert numpy_start.log_times_ns_array(5).tolist() == python_start.log_times_ns_array(5).tolist()
+    assert numpy_start.log_time_ns(3) == python_start.log_time_ns(3)
+    assert type(numpy_start.log_time_ns(3)) is int
+
+
 def test_a_sample_stamped_on_a_tick_is_held_at_that_tick() -> None:
     """On an epoch clock float seconds resolve 0.24 us: commands stamped exactly on the
     ticks must still each be held at their own tick (no one-tick delays here and there)."""

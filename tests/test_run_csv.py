@@ -169,7 +169,9 @@ def test_a_helper_silent_after_some_blocks_is_ended(monkeypatch: pytest.MonkeyPa
     import time
 
     monkeypatch.setattr(run, "_RUN_HELPER", fake_helper(answer() + "import time; time.sleep(120)"))
-    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 0.5)
+    # (Patience for its start and first block too: 0.5 s was missed with two test runs
+    # sharing the machine's two CPUs.)
+    monkeypatch.setattr(run, "_HELPER_PATIENCE_S", 2.0)
     out = io.BytesIO()
     started = time.monotonic()
     assert with_helper(out).from_helper == 1

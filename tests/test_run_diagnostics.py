@@ -528,7 +528,8 @@ def test_a_frame_of_no_messages_reads_back() -> None:
                 frame = _jsontext.read_frame(stream)
                 assert frame is not None
                 assert _jsontext.frame_messages(frame, decompressor) == messages
-                assert _jsontext.frame_rows(frame, decompressor) == (rows or None)
+                ticks = len(messages)
+                assert _jsontext.frame_rows(frame, ticks, decompressor) == (rows or None)
                 assert _jsontext.read_frame(stream) is None  # the end
 
 
@@ -823,17 +824,17 @@ def test_a_fed_helper_whose_rows_fail_is_replaced(
     real = _jsontext.frame_rows
     frames: list[int] = []
 
-    def failing(frame: _jsontext.Frame, decompressor: Any = None) -> bytes | None:
+    def failing(frame: _jsontext.Frame, ticks: int, decompressor: Any = None) -> bytes | None:
         frames.append(1)
         if len(frames) != 3:
-            return real(frame, decompressor)
+            return real(frame, ticks, decompressor)
         if failure == "none":
-            return real(frame._replace(rows=b""), decompressor)
+            return real(frame._replace(rows=b""), ticks, decompressor)
         if failure == "garbled":
-            return real(frame._replace(rows=frame.rows[:8] + b"\0" * 8), decompressor)
+            return real(frame._replace(rows=frame.rows[:8] + b"\0" * 8), ticks, decompressor)
         text = decompressor.decompress(frame.rows)
         short = text[: text.rindex(b"\n", 0, len(text) - 1) + 1]  # the last row left out
-        return real(frame._replace(rows=zstd_compress(short)), decompressor)
+        return real(frame._replace(rows=zstd_compress(short)), ticks, decompressor)
 
     monkeypatch.setattr(_jsontext, "frame_rows", failing)
     _, result, _, feed = fed_replay(monkeypatch)
@@ -871,16 +872,20 @@ def test_frame_rows_refuses_rows_that_do_not_match_the_messages() -> None:
         return read
 
     two = [b"{}", b"{}"]
-    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0\n")) is not None
-    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n")) is None  # a row short
-    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0")) is None  # cut
-    assert _jsontext.frame_rows(frame(two, b"")) is None  # none
-    compressed = frame(two, zstd_compress(b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0\n"))
+    good = b"1.0,0.0,0.0,0.0\n2.0,0.0,0.0,0.0\n"
+    assert _jsontext.frame_rows(frame(two, good), 2) == good
+    assert _jsontext.frame_rows(frame(two, b"1.0,0.0,0.0,0.0\n"), 2) is None  # a row short
+    assert _jsontext.frame_rows(frame(two, good[:-1]), 2) is None  # cut
+    assert _jsontext.frame_rows(frame(two, good + b"3.0"), 2) is None  # a row cut after them
+    assert _jsontext.frame_rows(frame(two, b""), 2) is None  # none
+    # A frame true to itself but not to its block (a message and a row short of it).
+    assert _jsontext.frame_rows(frame(two[:1], b"1.0,0.0,0.0,0.0\n"), 2) is None
+    compressed = frame(two, zstd_compress(good))
     import zstandard
 
-    assert _jsontext.frame_rows(compressed, zstandard.ZstdDecompressor()) is not None
+    assert _jsontext.frame_rows(compressed, 2, zstandard.ZstdDecompressor()) == good
     damaged = compressed._replace(rows=compressed.rows[:-1] + b"\0")  # the checksum fails
-    assert _jsontext.frame_rows(damaged, zstandard.ZstdDecompressor()) is None
+    assert _jsontext.frame_rows(damaged, 2, zstandard.ZstdDecompressor()) is None
 
 
 def wait_for_frames(helper: run._DiagnosticsHelper, count: int) -> None:
@@ -906,15 +911,15 @@ def test_the_rows_of_frames_already_here_are_written_first(
     real = _jsontext.frame_rows
     frames: list[int] = []
 
-    def failing(frame: _jsontext.Frame, decompressor: Any = None) -> bytes | None:
+    def failing(frame: _jsontext.Frame, ticks: int, decompressor: Any = None) -> bytes | None:
         frames.append(1)
-        rows = real(frame, decompressor)
+        rows = real(frame, ticks, decompressor)
         if len(frames) != 3 or failure is None or rows is None:
             return rows
         if failure == "none":
-            return real(frame._replace(rows=b""), decompressor)
+            return real(frame._replace(rows=b""), ticks, decompressor)
         short = rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1]
-        return real(frame._replace(rows=zstd_compress(short)), decompressor)
+        return real(frame._replace(rows=zstd_compress(short)), ticks, decompressor)
 
     monkeypatch.setattr(_jsontext, "frame_rows", failing)
     _, result, _, feed = fed_replay(monkeypatch)
@@ -973,3 +978,47 @@ def test_the_feed_starts_trace_csvs_helper_at_the_last_block_and_ends_it(
     _, _, _, declined = fed_replay(monkeypatch, pays=False)
     with declined:
         assert declined._csv_helper is None  # no helper where one does not pay
+
+
+def test_a_frame_a_tick_short_of_its_block_is_not_taken_for_its_rows(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A frame true to itself (its messages, lengths and rows agree) but a tick short of its
+    block: ``write_ready_rows`` ends the helper there, and ``commands.csv`` loses no row.
+    (Found by review: only the messages were held against the block.)"""
+    import io
+
+    import zstandard
+
+    from wmr_limit import _jsontext
+
+    _, result, _, feed = fed_replay(monkeypatch)
+    blocks = -(-result.ticks // 100)
+    with feed:
+        helper = feed.helper_for(result)
+        assert helper is not None
+        wait_for_frames(helper, blocks)
+        frames = [helper._frames.get_nowait() for _ in range(blocks)]
+        third = frames[2]
+        decompress = zstandard.ZstdDecompressor()
+        messages = _jsontext.frame_messages(third, decompress)
+        rows = _jsontext.frame_rows(third, third.message_count, decompress)
+        assert messages is not None and rows is not None
+        stream = io.BytesIO()
+        _jsontext.write_frame(
+            stream,
+            messages[:-1],
+            zstandard.ZstdCompressor(write_checksum=True),
+            rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1],
+        )
+        stream.seek(0)
+        short = _jsontext.read_frame(stream)
+        assert short is not None and short.message_count == third.message_count - 1
+        for frame in [*frames[:2], short, *frames[3:]]:
+            helper._frames.put(frame)
+        written = io.BytesIO()
+        helper.write_ready_rows(written)
+        assert helper._process is not None and helper._process.wait(timeout=10) != 0
+        assert list(helper.messages(written)) == reference(result)
+        assert helper.from_helper == 0
+    assert_rows_hold(written.getvalue(), result)

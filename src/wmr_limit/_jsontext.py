@@ -216,9 +216,10 @@ def frame_messages(frame: Frame, decompressor: Any = None) -> list[bytes] | None
     return [body[a:b] for a, b in zip(starts, ends, strict=True)]
 
 
-def frame_rows(frame: Frame, decompressor: Any = None) -> bytes | None:
-    """``commands.csv``'s rows of ``frame`` (decompressed by ``decompressor`` when given);
-    None where they are not one line for each of its messages (garbled, or none)."""
+def frame_rows(frame: Frame, ticks: int, decompressor: Any = None) -> bytes | None:
+    """``commands.csv``'s rows of ``frame`` (decompressed by ``decompressor`` when given), a
+    block of ``ticks`` ticks; None where they are not one line for each tick of the block
+    (garbled, a frame short of its block, or no rows)."""
     rows = frame.rows
     if not rows:
         return None
@@ -227,7 +228,7 @@ def frame_rows(frame: Frame, decompressor: Any = None) -> bytes | None:
             rows = decompressor.decompress(rows)
         except Exception:  # as in frame_messages
             return None
-    if rows.count(b"\n") != frame.message_count or not rows.endswith(b"\n"):
+    if rows.count(b"\n") != ticks or not rows.endswith(b"\n"):
         return None
     return rows
 

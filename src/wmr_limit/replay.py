@@ -294,7 +294,7 @@ class ReplayResult:
     def log_time_ns(self, tick: int) -> int:
         """The log time of the replay's tick ``tick`` (0 is its first), integer ns, as
         :meth:`log_times_ns` gives it."""
-        return self.start_ns + int(self._offsets_ns(tick, tick + 1)[0])
+        return int(self.start_ns) + int(self._offsets_ns(tick, tick + 1)[0])
 
     def log_times_ns_array(self, shift: int = 0) -> NDArray[np.uint64]:
         """:meth:`log_times_ns` plus ``shift`` (ns), as unsigned 64-bit integers: the same
@@ -304,7 +304,7 @@ class ReplayResult:
             ValueError: a time falls outside 0 to 2**64 - 1 ns (the value is given).
         """
         offsets = self._offsets_ns(0, self.ticks)
-        base = self.start_ns + shift
+        base = int(self.start_ns) + int(shift)  # (Python ints: a numpy start would wrap)
         # (Increasing: the first and the last bound them all.)
         if offsets.size and not (base + int(offsets[0]) >= 0 and base + int(offsets[-1]) < 2**64):
             bad = next(base + t for t in offsets.tolist() if not 0 <= base + t < 2**64)

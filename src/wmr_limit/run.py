@@ -759,7 +759,11 @@ class _DiagnosticsHelper:
                     frame = self._frames.get_nowait()
                 except queue.Empty:
                     return
-                rows = _jsontext.frame_rows(frame, self._decompressor) if frame else None
+                rows = (
+                    _jsontext.frame_rows(frame, len(block[0]), self._decompressor)
+                    if frame
+                    else None
+                )
                 if frame is None or rows is None:
                     self._distrust()
                 else:
@@ -781,7 +785,7 @@ class _DiagnosticsHelper:
                 if frame is not None:
                     messages = _jsontext.frame_messages(frame, self._decompressor)
                     if wants_rows:
-                        rows = _jsontext.frame_rows(frame, self._decompressor)
+                        rows = _jsontext.frame_rows(frame, len(block[0]), self._decompressor)
                 if messages is None or len(messages) != len(block[0]) or (wants_rows and not rows):
                     self._distrust()
                     messages = rows = None

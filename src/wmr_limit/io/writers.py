@@ -595,7 +595,7 @@ def _log_times(values: Sequence[int] | npt.NDArray[np.integer[Any]]) -> npt.NDAr
         flat = values.reshape(-1)
         if flat.dtype.kind == "i" and flat.size and int(flat.min()) < 0:
             _refuse_log_time(int(flat[np.argmax(flat < 0)]))
-        return flat.astype(np.uint64)
+        return flat.astype(np.uint64, copy=False)
     stamps = [int(x) for x in values]
     if stamps and not (min(stamps) >= 0 and max(stamps) < 2**64):
         _refuse_log_time(next(x for x in stamps if not 0 <= x < 2**64))
