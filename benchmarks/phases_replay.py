@@ -10,8 +10,9 @@ own per-tick time from the trace's ``limiter_us``, the pilot's two calls a tick 
 servos' steps), assembling the trace, statistics, and writing (``commands.csv``'s rows
 that the diagnostics' helper formatted already, ``commands.mcap`` with its ``/wmr/limiter``
 diagnostics and the other rows, what ``trace.csv`` takes after them: formatted by a helper
-process meanwhile where that pays; the rest).  The wrappers inside the loop add about 0.1-0.2 us per call to the loop's time; the whole-replay figure is taken
-without them, in a run of its own.  Prints medians (seconds, and shares of the unwrapped
+process meanwhile where that pays; the rest).  The wrappers inside the loop add about
+0.1-0.2 us per call to the loop's time; the whole-replay figure is taken without them, in a
+run of its own.  Prints medians (seconds, and shares of the unwrapped
 replay).  On the compiled kernel the pilot and servo calls are not timed apart (compiled code
 calls them directly); run it with ``WMR_LIMIT_PURE_PYTHON=1`` for those.  Always exits 0 (a
 benchmark, not a test).
