@@ -833,7 +833,7 @@ def test_a_fed_helper_whose_rows_fail_is_replaced(
         if failure == "garbled":
             return real(frame._replace(rows=frame.rows[:8] + b"\0" * 8), ticks, decompressor)
         text = decompressor.decompress(frame.rows)
-        short = text[: text.rindex(b"\n", 0, len(text) - 1) + 1]  # the last row left out
+        short = without_last_row(text)
         return real(frame._replace(rows=zstd_compress(short)), ticks, decompressor)
 
     monkeypatch.setattr(_jsontext, "frame_rows", failing)
@@ -850,6 +850,11 @@ def test_a_fed_helper_whose_rows_fail_is_replaced(
         assert process.wait(timeout=10) != 0  # ended at the failure
     assert_rows_hold(rows.getvalue(), result)
     assert helper_threads() == []
+
+
+def without_last_row(rows: bytes) -> bytes:
+    """``rows`` (lines, each ending in a newline) but the last."""
+    return rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1]
 
 
 def zstd_compress(data: bytes) -> bytes:
@@ -918,8 +923,7 @@ def test_the_rows_of_frames_already_here_are_written_first(
             return rows
         if failure == "none":
             return real(frame._replace(rows=b""), ticks, decompressor)
-        short = rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1]
-        return real(frame._replace(rows=zstd_compress(short)), ticks, decompressor)
+        return real(frame._replace(rows=zstd_compress(without_last_row(rows))), ticks, decompressor)
 
     monkeypatch.setattr(_jsontext, "frame_rows", failing)
     _, result, _, feed = fed_replay(monkeypatch)
@@ -1009,7 +1013,7 @@ def test_a_frame_a_tick_short_of_its_block_is_not_taken_for_its_rows(
             stream,
             messages[:-1],
             zstandard.ZstdCompressor(write_checksum=True),
-            rows[: rows.rindex(b"\n", 0, len(rows) - 1) + 1],
+            without_last_row(rows),
         )
         stream.seek(0)
         short = _jsontext.read_frame(stream)

@@ -611,8 +611,7 @@ class _DiagnosticsHelper:
         self._unsent = bytearray(pickle.dumps((template, compress), protocol=_PICKLE))
         self._received = bytearray()  # the helper's output read while pumping, not a frame yet
         self.from_helper = 0  # blocks the helper formatted (for the tests)
-        self.rows_written = 0  # ticks whose commands.csv rows were written
-        self._rows_done = 0  # blocks whose rows were written
+        self._rows_done = 0  # blocks whose commands.csv rows were written
         self._ready: collections.deque[_jsontext.Frame] = collections.deque()  # (rows written)
         self._distrusted = False
 
@@ -813,7 +812,11 @@ class _DiagnosticsHelper:
         """The next block's rows: the helper's (checked), else formatted here."""
         rows_out.write(rows if rows is not None else _jsontext.block_rows(block))
         self._rows_done += 1
-        self.rows_written += len(block[0])
+
+    @property
+    def rows_written(self) -> int:
+        """Ticks whose ``commands.csv`` rows were written."""
+        return sum(len(block[0]) for block in self._blocks[: self._rows_done])
 
     def _end_helper(self) -> None:
         process = self._process
