@@ -23,10 +23,10 @@ SOURCE = ROOT / "src" / "wmr_limit"
 
 # Layers, lowest first.  "io" holds every module of the wmr_limit.io package.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "base": ("errors", "_compat", "_csvtext", "_fields", "_jsontext", "kernel", "trace"),
+    "base": ("errors", "_compat", "_cores", "_csvtext", "_fields", "_jsontext", "kernel", "trace"),
     "core": ("robot", "kinematics", "limits", "region", "limiter", "servo", "methods", "pilot"),
     "io": ("io",),
-    "engine": ("ticks", "replay", "stats"),
+    "engine": ("ticks", "_unlimited", "replay", "stats"),
     "outputs": ("report", "describe", "run", "samples"),
     "plotting": ("plotting",),
     "batch": ("batch", "urls", "fleet", "fleet_report"),

@@ -4,6 +4,7 @@ in order, across the blocks of ticks it is given and packs (replay._LOOP_BLOCK).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -16,7 +17,14 @@ from wmr_limit.replay import MeasuredStates, ReplayOptions, StateSource, TickRec
 from wmr_limit.robot import paper_robot
 from wmr_limit.samples import fig9_log
 from wmr_limit.servo import ServoConfig
-from wmr_limit.ticks import run_loop
+from wmr_limit.ticks import (
+    LOOP_SERIES,
+    PILOT_SERIES,
+    UNLIMITED_SERIES,
+    LoopBlock,
+    run_loop,
+    run_unlimited,
+)
 
 ROBOT = paper_robot()
 COMMANDS, _ = fig9_log(ROBOT)
@@ -147,3 +155,67 @@ def test_the_blocks_must_hold_every_tick() -> None:
     half_piloted = [(rows[:4], None, [Pose(0.0, 0.0, 0.0)] * 4), (rows[4:], None, None)]
     with pytest.raises(ValueError, match="give every block a reference path, or none"):
         run_loop(ROBOT, limiter.step, config, half_piloted, 10, initial)
+
+
+@pytest.mark.parametrize(
+    ("pilot", "source"),
+    [
+        (PilotMode.TRACK, StateSource.SIM),
+        (PilotMode.NONE, StateSource.SIM),
+        (PilotMode.TRACK, StateSource.LOG),
+        (PilotMode.NONE, StateSource.LOG),
+    ],
+)
+def test_each_pipeline_alone_gives_its_values_of_both(
+    pilot: PilotMode, source: StateSource
+) -> None:
+    """The unlimited pipeline reads nothing of the limited one: ``run_unlimited`` gives the
+    unlimited series of ``run_loop`` bit for bit, and ``run_loop(unlimited=False)`` its
+    limited ones, over several blocks (what lets a helper process compute the first)."""
+    ticks = BLOCK + 5
+    wanted = desired(ticks)
+    states = measured(ticks) if source == StateSource.LOG else None
+    initial = states.initial() if states is not None else WheelState.at_rest(4)
+    path = replay.integrate_path(wanted, ROBOT.period) if pilot == PilotMode.TRACK else None
+    given = (states, states.rates(ROBOT.period)) if states is not None else None
+    config = ServoConfig()
+
+    def blocks() -> Iterator[LoopBlock]:
+        return replay._loop_blocks(wanted, path, given)
+
+    both = run_loop(
+        ROBOT, replay.make_limiter("paper", ROBOT).step, config, blocks(), ticks, initial
+    )
+    limited = run_loop(
+        ROBOT, replay.make_limiter("paper", ROBOT).step, config, blocks(), ticks, initial,
+        unlimited=False,
+    )  # fmt: skip
+    alone = run_unlimited(ROBOT, config, blocks(), ticks, initial)
+    assert both.saturated_unlimited == alone.saturated_unlimited > 0
+    assert both.saturated_limited == limited.saturated_limited
+    assert both.cases == limited.cases and both.flags == limited.flags
+    for name in LOOP_SERIES + PILOT_SERIES:
+        if name == "limiter_us":
+            continue
+        other = alone if name in UNLIMITED_SERIES else limited
+        expected = both.series[name]
+        assert expected.size == (
+            0 if name in PILOT_SERIES and path is None else ticks * both.widths[name]
+        )
+        if name in UNLIMITED_SERIES:
+            assert np.any(expected != 0.0) or expected.size == 0, name
+        np.testing.assert_array_equal(
+            other.series[name][: expected.size].view(np.uint64),
+            expected.view(np.uint64),
+            err_msg=name,
+        )
+
+
+def test_the_unlimited_pipeline_alone_needs_every_tick() -> None:
+    rows = desired(10).tolist()
+    blocks = [(rows[:4], None, None), (rows[4:], None, None)]
+    with pytest.raises(ValueError, match="the blocks hold 10 ticks, not 11"):
+        run_unlimited(ROBOT, ServoConfig(), blocks, 11, WheelState.at_rest(4))
+    half_piloted = [(rows[:4], None, [Pose(0.0, 0.0, 0.0)] * 4), (rows[4:], None, None)]
+    with pytest.raises(ValueError, match="give every block a reference path, or none"):
+        run_unlimited(ROBOT, ServoConfig(), half_piloted, 10, WheelState.at_rest(4))

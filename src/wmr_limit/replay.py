@@ -36,6 +36,7 @@ import dataclasses
 import math
 import os
 import sys
+import time
 from array import array
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+import wmr_limit._unlimited as _unlimited
 from wmr_limit.errors import ConfigError, LogReadError
 from wmr_limit.io.base import (
     CommandBlock,
@@ -61,7 +63,14 @@ from wmr_limit.methods import METHODS, AxisLimits, Method, make_limiter
 from wmr_limit.pilot import PilotMode, make_pose
 from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
-from wmr_limit.ticks import LOOP_WHEEL_SERIES, LoopBlock, LoopRecord, run_loop
+from wmr_limit.ticks import (
+    LOOP_WHEEL_SERIES,
+    UNLIMITED_SERIES,
+    LoopBlock,
+    LoopRecord,
+    run_loop,
+    run_unlimited,
+)
 from wmr_limit.trace import Trace
 
 __all__ = [
@@ -825,6 +834,45 @@ _LOOP_BLOCK = 2048
 and its buffered values: at most 10 MB a block of a four-wheel robot)."""
 
 
+def _loop_blocks(
+    desired: FloatArray,
+    path: tuple[FloatArray, FloatArray, FloatArray] | None,
+    states: tuple[MeasuredStates, FloatArray] | None,
+) -> Iterator[LoopBlock]:
+    """The loop's inputs :data:`_LOOP_BLOCK` ticks at a time: the desired rows, the wheel
+    states the limiter sees (``states``: the measured ones and their rates; None: its own
+    servo's) and the desired path's poses (None: no pilot)."""
+    for start in range(0, desired.shape[0], _LOOP_BLOCK):
+        part = slice(start, start + _LOOP_BLOCK)
+        poses = (
+            list(map(make_pose, zip(*(a[part].tolist() for a in path), strict=True)))
+            if path is not None
+            else None
+        )
+        wheel_states = (
+            _wheel_states(states[0].steer[part], states[1][part], states[0].drive[part])
+            if states is not None
+            else None
+        )
+        yield desired[part].tolist(), wheel_states, poses
+
+
+def unlimited_record(
+    robot: Robot,
+    servo_config: ServoConfig,
+    desired: FloatArray,
+    initial: WheelState,
+    piloted: bool,
+) -> LoopRecord:
+    """The unlimited pipeline of :func:`run_ticks` alone (:func:`wmr_limit.ticks.run_unlimited`):
+    the same values of :data:`~wmr_limit.ticks.UNLIMITED_SERIES`, which
+    :mod:`wmr_limit._unlimited`'s helper computes with this on another core."""
+    path = integrate_path(desired, robot.period) if piloted else None
+    return run_unlimited(
+        robot, servo_config, _loop_blocks(desired, path, None), desired.shape[0], initial
+    )
+
+
 def run_ticks(
     robot: Robot,
     options: ReplayOptions,
@@ -848,6 +896,9 @@ def run_ticks(
     The loop itself is :func:`wmr_limit.ticks.run_loop`, part of the compiled kernel
     (:mod:`wmr_limit.kernel`); this hands it its inputs :data:`_LOOP_BLOCK` ticks at a time
     and packs its record into arrays; ``on_block`` is the loop's (told of each packed block).
+    On a long replay with a second CPU free, and no ``on_block``, the unlimited pipeline
+    runs meanwhile in a helper process (:mod:`wmr_limit._unlimited`; the same values, else
+    computed here).
     """
     count = desired.shape[0]
     n = len(robot.wheels)
@@ -857,25 +908,36 @@ def run_ticks(
     piloted = options.pilot == PilotMode.TRACK
     path = integrate_path(desired, robot.period) if piloted else None
     rates = log_states.rates(robot.period) if log_states is not None else None
-
-    def blocks() -> Iterator[LoopBlock]:
-        for start in range(0, count, _LOOP_BLOCK):
-            part = slice(start, start + _LOOP_BLOCK)
-            poses = (
-                list(map(make_pose, zip(*(a[part].tolist() for a in path), strict=True)))
-                if path is not None
-                else None
-            )
-            states = (
-                _wheel_states(log_states.steer[part], rates[part], log_states.drive[part])
-                if log_states is not None and rates is not None
-                else None
-            )
-            yield desired[part].tolist(), states, poses
-
-    loop = run_loop(
-        robot, limiter.step, options.servo, blocks(), count, initial, progress, on_block
+    states = (log_states, rates) if log_states is not None and rates is not None else None
+    # Not beside a writer fed while the loop runs (on_block): its helper has the second core
+    # (measured on the hour: the loop 1.2x faster, the run folder no sooner).
+    helper = (
+        _unlimited.Helper.start(robot, options.servo, desired, initial, piloted)
+        if on_block is None and _unlimited.pays(count)
+        else None
     )
+    with helper if helper is not None else contextlib.nullcontext():
+        started = time.monotonic()
+        loop = run_loop(
+            robot,
+            limiter.step,
+            options.servo,
+            _loop_blocks(desired, path, states),
+            count,
+            initial,
+            progress,
+            on_block,
+            unlimited=helper is None,
+        )
+        if helper is not None:
+            patience = time.monotonic() - started + _unlimited.PATIENCE_S
+            saturated = helper.take(loop, patience)
+            if saturated is None:  # (computed here: the same values)
+                alone = unlimited_record(robot, options.servo, desired, initial, piloted)
+                for name in UNLIMITED_SERIES:
+                    loop.series[name] = alone.series[name]
+                saturated = alone.saturated_unlimited
+            loop.saturated_unlimited = saturated
     out = loop.series
 
     def scalar(name: str) -> FloatArray:

@@ -34,7 +34,6 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import os
 import pickle
 import queue
@@ -55,6 +54,8 @@ import wmr_limit._csvtext as _csvtext
 import wmr_limit._jsontext as _jsontext
 from wmr_limit import __version__
 from wmr_limit._compat import tomllib
+from wmr_limit._cores import second_core_free
+from wmr_limit._cores import usable_cpus as _usable_cpus
 from wmr_limit._csvtext import CsvTable
 from wmr_limit.errors import LogReadError, OutputError
 from wmr_limit.io.atomic import (
@@ -498,16 +499,6 @@ every core is busy (it runs at the lowest priority) costs at most this once."""
 
 _HELPER_AHEAD = 8
 """Blocks of messages the helper may have ready before they are written (about 32 MB)."""
-
-
-def _usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity where the system has one)."""
-    counter = getattr(os, "process_cpu_count", None)  # Python 3.13
-    if counter is not None:
-        return int(counter() or 1)
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
 
 
 # The helper: the formatter's own file run as the main module, with neither the current
@@ -962,15 +953,9 @@ def _holds(given: Sequence[_BlockSums], columns: _jsontext.Block) -> bool:
 
 
 def _helper_pays(ticks: int) -> bool:
-    """Whether a helper would finish sooner: a long enough run, a second CPU, and this
-    process not one of several replaying side by side (a worker of a pool or cluster, which
-    keep every CPU busy already)."""
-    return (
-        ticks >= _HELPER_MIN_TICKS
-        and _usable_cpus() >= 2
-        and multiprocessing.parent_process() is None
-        and not getattr(sys, "frozen", False)  # (a frozen app's executable is the app)
-    )
+    """Whether a helper would finish sooner: a long enough run and a second CPU for it
+    (:func:`~wmr_limit._cores.second_core_free`)."""
+    return ticks >= _HELPER_MIN_TICKS and second_core_free(_usable_cpus())
 
 
 class DiagnosticsFeed:

@@ -26,9 +26,12 @@ __all__ = [
     "LOOP_SCALAR_SERIES",
     "LOOP_SERIES",
     "LOOP_WHEEL_SERIES",
+    "UNLIMITED_SERIES",
     "LoopBlock",
     "LoopRecord",
+    "UnlimitedPipeline",
     "run_loop",
+    "run_unlimited",
 ]
 
 #: The per-wheel series of a :class:`LoopRecord`, ``ticks x wheels`` values each.
@@ -42,6 +45,12 @@ LOOP_SCALAR_SERIES = ("vx", "vy", "omega", "distance", "violation", "limiter_us"
 LOOP_SERIES = (*LOOP_SCALAR_SERIES, *LOOP_WHEEL_SERIES)
 #: The pilot's series (``ticks x 3`` each), filled only in a piloted loop.
 PILOT_SERIES = ("pilot", "pilot_unl", "pose", "pose_unl")
+#: The series of the unlimited pipeline (:class:`UnlimitedPipeline`), which needs nothing of
+#: the limited one: :func:`run_unlimited` computes them alone (on another core, issue 14).
+UNLIMITED_SERIES = (
+    "steer_des", "steer_unl", "steer_rate_unl", "steer_accel_unl", "speed_unl",
+    "pilot_unl", "pose_unl",
+)  # fmt: skip
 
 
 #: One block of :func:`run_loop`'s ticks: the desired rows, the limiter's wheel states (or
@@ -96,9 +105,11 @@ class LoopRecord:
         struct.pack_into(f"{count}d", self.series[name].data, 8 * start, *values)
         self.filled[name] = start + count
 
-    def close(self, count: int) -> None:
-        """Check that each series holds ``count`` ticks (a pilot's: all or none)."""
-        for name, width in self.widths.items():
+    def close(self, count: int, names: Iterable[str] | None = None) -> None:
+        """Check that each series of ``names`` (None: all) holds ``count`` ticks (a pilot's:
+        all or none)."""
+        for name in self.widths if names is None else names:
+            width = self.widths[name]
             filled = self.filled[name]
             if filled == 0 and name in PILOT_SERIES:
                 self.series[name] = self.series[name][:0]
@@ -107,6 +118,54 @@ class LoopRecord:
                     f"series {name!r} holds {filled} values, not {count * width}: give every"
                     " block a reference path, or none"
                 )
+
+
+class UnlimitedPipeline:
+    """The unlimited pipeline, one tick at a time: the command (or its pilot's, on this
+    pipeline's own odometry) -> inverse kinematics (the branch nearest the previous set
+    values, Eq. 8) -> servo; its values appended to the lists of :data:`UNLIMITED_SERIES`
+    in ``out``.  It reads nothing of the limited pipeline."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        servo_config: ServoConfig,
+        initial: WheelState,
+        out: dict[str, list[float]],
+    ) -> None:
+        self.servo = Servo(robot, servo_config, initial)
+        self.geometry = WheelGeometry(robot)
+        self.odometer = Odometer(robot)
+        self.pilot_law = PilotLaw(robot.pilot)
+        self.reference_des: tuple[float, ...] = tuple(initial.steer)
+        self.saturated = 0
+        self.steer_des: list[float] = out["steer_des"]
+        self.steer: list[float] = out["steer_unl"]
+        self.steer_rate: list[float] = out["steer_rate_unl"]
+        self.steer_accel: list[float] = out["steer_accel_unl"]
+        self.speed: list[float] = out["speed_unl"]
+        self.pilot: list[float] = out["pilot_unl"]
+        self.pose: list[float] = out["pose_unl"]
+
+    def tick(self, command: Twist, reference: Pose | None) -> None:
+        """One tick of ``command`` (the log's), piloted towards ``reference`` when given."""
+        servo = self.servo
+        if reference is not None:
+            pose = self.odometer.pose
+            command = self.pilot_law.command(reference, command, pose)
+            self.pilot.extend(command)
+            self.pose.extend(pose)
+        steer_des, speed_des = self.geometry.inverse_kinematics(command, self.reference_des)
+        self.reference_des = steer_des
+        servo.advance(steer_des, speed_des)
+        self.saturated += servo.any_saturated
+        if reference is not None:
+            self.odometer.advance(servo.steer, servo.speed)
+        self.steer_des.extend(steer_des)
+        self.steer.extend(servo.steer)
+        self.steer_rate.extend(servo.steer_rate)
+        self.steer_accel.extend(servo.steer_accel)
+        self.speed.extend(servo.speed)
 
 
 def run_loop(
@@ -118,8 +177,10 @@ def run_loop(
     initial: WheelState,
     progress: Callable[[int, int], None] | None = None,
     on_block: Callable[[LoopRecord, int], None] | None = None,
+    unlimited: bool = True,
 ) -> LoopRecord:
-    """Both pipelines over ``count`` ticks, given a block of ticks at a time.
+    """Both pipelines over ``count`` ticks (the limited one only, with ``unlimited`` False),
+    given a block of ticks at a time.
 
     Each block is ``(desired_rows, log_states, reference_path)``: the ticks' commands (rows
     of vx m/s, vy m/s, omega rad/s), the wheel states the limiter sees (None: the limited
@@ -129,9 +190,10 @@ def run_loop(
     ``sim`` mode, 330 MB in ``log`` mode).  The blocks' lengths add up to ``count``.
 
     Limited: the command -> ``step`` (a limiter's, seeing ``log_states[k]`` when given,
-    else the limited servo's state) -> servo.  Unlimited: the command -> inverse kinematics
-    (branch nearest the previous set values, Eq. 8) -> servo.  Both servos start at
-    ``initial``.  With ``reference_path`` each pipeline's command is its pilot's
+    else the limited servo's state) -> servo.  Unlimited: :class:`UnlimitedPipeline`; with
+    ``unlimited`` False its series (:data:`UNLIMITED_SERIES`) are left unfilled and
+    unchecked, for :func:`run_unlimited` to give.  Both servos start at ``initial``.  With
+    ``reference_path`` each pipeline's command is its pilot's
     (:func:`~wmr_limit.pilot.pilot_command`, as :class:`~wmr_limit.pilot.PilotLaw`) on its
     own odometry; without it the command is the row itself.  ``limiter_us`` is the wall
     time of each ``step`` call (us).  ``on_block(record, done)``, when given, is called
@@ -147,19 +209,16 @@ def run_loop(
     # the packed series at the end of each block.
     out: dict[str, list[float]] = {name: [] for name in record.series}
     servo_lim = Servo(robot, servo_config, initial)
-    servo_unl = Servo(robot, servo_config, initial)
+    pipeline_unl = UnlimitedPipeline(robot, servo_config, initial, out) if unlimited else None
     put_vx, put_vy, put_omega = out["vx"].append, out["vy"].append, out["omega"].append
     put_distance, put_violation = out["distance"].append, out["violation"].append
     put_us = out["limiter_us"].append
-    put_des, put_set = out["steer_des"].extend, out["steer_set"].extend
+    put_set = out["steer_set"].extend
     put_lo, put_hi = out["steer_lo"].extend, out["steer_hi"].extend
     put_steer, put_rate = out["steer"].extend, out["steer_rate"].extend
     put_accel, put_drive_set = out["steer_accel"].extend, out["drive_set"].extend
     put_speed = out["speed"].extend
-    put_unl, put_rate_unl = out["steer_unl"].extend, out["steer_rate_unl"].extend
-    put_accel_unl, put_speed_unl = out["steer_accel_unl"].extend, out["speed_unl"].extend
-    put_pilot, put_pilot_unl = out["pilot"].extend, out["pilot_unl"].extend
-    put_pose, put_pose_unl = out["pose"].extend, out["pose_unl"].extend
+    put_pilot, put_pose = out["pilot"].extend, out["pose"].extend
     feasible, modified, cases, flags_seen = (
         record.feasible,
         record.modified,
@@ -167,29 +226,24 @@ def run_loop(
         record.flags,
     )
     saturated_lim = 0
-    saturated_unl = 0
-    reference_des: tuple[float, ...] = tuple(initial.steer)
     perf = time.perf_counter_ns
     report_every = 5000
     sim_state = servo_lim.state
     pilot_law = PilotLaw(robot.pilot)
-    odometer_lim, odometer_unl = Odometer(robot), Odometer(robot)
-    geometry = WheelGeometry(robot)
+    odometer_lim = Odometer(robot)
     k = 0
     for desired_rows, log_states, reference_path in blocks:
         for i in range(len(desired_rows)):
             row = desired_rows[i]
             command = make_twist((row[0], row[1], row[2]))
-            command_unl = command
-            if reference_path is not None:
-                reference = reference_path[i]
-                pose, pose_unl = odometer_lim.pose, odometer_unl.pose
+            reference = reference_path[i] if reference_path is not None else None
+            if pipeline_unl is not None:
+                pipeline_unl.tick(command, reference)
+            if reference is not None:
+                pose = odometer_lim.pose
                 command = pilot_law.command(reference, command, pose)
-                command_unl = pilot_law.command(reference, command_unl, pose_unl)
                 put_pilot(command)
-                put_pilot_unl(command_unl)
                 put_pose(pose)
-                put_pose_unl(pose_unl)
             # Limited pipeline.
             state = log_states[i] if log_states is not None else sim_state
             started = perf()
@@ -200,14 +254,8 @@ def run_loop(
             else:
                 servo_lim.advance(result.steer_set, result.wheel_speed_set)
             saturated_lim += servo_lim.any_saturated
-            # Unlimited pipeline.
-            steer_des, speed_des = geometry.inverse_kinematics(command_unl, reference_des)
-            reference_des = steer_des
-            servo_unl.advance(steer_des, speed_des)
-            saturated_unl += servo_unl.any_saturated
-            if reference_path is not None:
+            if reference is not None:
                 odometer_lim.advance(servo_lim.steer, servo_lim.speed)
-                odometer_unl.advance(servo_unl.steer, servo_unl.speed)
             # Record.
             opt = result.command
             put_vx(opt.vx)
@@ -221,7 +269,6 @@ def run_loop(
             cases.append(result.case)
             for flag in result.flags:
                 flags_seen[flag] = flags_seen.get(flag, 0) + 1
-            put_des(steer_des)
             put_set(result.steer_set)
             bounds = result.window_bounds
             put_lo([b[0] for b in bounds])
@@ -231,10 +278,6 @@ def run_loop(
             put_accel(servo_lim.steer_accel)
             put_drive_set(result.drive_set)
             put_speed(servo_lim.speed)
-            put_unl(servo_unl.steer)
-            put_rate_unl(servo_unl.steer_rate)
-            put_accel_unl(servo_unl.steer_accel)
-            put_speed_unl(servo_unl.speed)
             if progress is not None and k % report_every == 0:
                 progress(k, count)
             k += 1
@@ -245,12 +288,52 @@ def run_loop(
             on_block(record, k)
     if k != count:
         raise ValueError(f"the blocks hold {k} ticks, not {count}")
-    record.close(count)
+    record.close(count, None if unlimited else _limited_series(record))
     if progress is not None:
         progress(count, count)
     record.saturated_limited = saturated_lim
-    record.saturated_unlimited = saturated_unl
+    if pipeline_unl is not None:
+        record.saturated_unlimited = pipeline_unl.saturated
     return record
+
+
+def run_unlimited(
+    robot: Robot,
+    servo_config: ServoConfig,
+    blocks: Iterable[LoopBlock],
+    count: int,
+    initial: WheelState,
+) -> LoopRecord:
+    """The unlimited pipeline alone over ``count`` ticks: the values of
+    :data:`UNLIMITED_SERIES` and ``saturated_unlimited`` that :func:`run_loop` gives for the
+    same arguments, bit for bit (the blocks' states are not read).  The other series are
+    left unfilled.
+
+    Raises:
+        ValueError: the blocks hold more or fewer than ``count`` ticks.
+    """
+    record = LoopRecord(count, len(robot.wheels))
+    out: dict[str, list[float]] = {name: [] for name in UNLIMITED_SERIES}
+    pipeline = UnlimitedPipeline(robot, servo_config, initial, out)
+    k = 0
+    for desired_rows, _states, reference_path in blocks:
+        for i in range(len(desired_rows)):
+            row = desired_rows[i]
+            command = make_twist((row[0], row[1], row[2]))
+            pipeline.tick(command, reference_path[i] if reference_path is not None else None)
+            k += 1
+        if k > count:
+            break
+        _pack(out, record)
+    if k != count:
+        raise ValueError(f"the blocks hold {k} ticks, not {count}")
+    record.close(count, UNLIMITED_SERIES)
+    record.saturated_unlimited = pipeline.saturated
+    return record
+
+
+def _limited_series(record: LoopRecord) -> list[str]:
+    return [name for name in record.widths if name not in UNLIMITED_SERIES]
 
 
 def _pack(buffers: dict[str, list[float]], record: LoopRecord) -> None:

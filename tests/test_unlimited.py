@@ -1,0 +1,281 @@
+"""The unlimited pipeline on the second core (wmr_limit._unlimited): a replay with the helper
+is the replay without it, bit for bit; whatever the helper does not give is computed here;
+no helper outlives its replay."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from wmr_limit import _cores, _unlimited
+from wmr_limit.limiter import WheelState
+from wmr_limit.pilot import PilotMode
+from wmr_limit.replay import MeasuredStates, ReplayOptions, StateSource, TickRecord, run_ticks
+from wmr_limit.robot import paper_robot
+from wmr_limit.samples import fig9_log
+from wmr_limit.ticks import UNLIMITED_SERIES, LoopRecord
+
+ROBOT = paper_robot()
+COMMANDS, _ = fig9_log(ROBOT)
+TICKS = 2 * 2048 + 17  # three blocks of the loop
+
+
+def desired(ticks: int = TICKS) -> np.ndarray:
+    rows = np.array([[c.vx, c.vy, c.omega] for c in COMMANDS], dtype=np.float64)
+    return np.resize(rows, (ticks, 3))
+
+
+def measured(ticks: int = TICKS) -> MeasuredStates:
+    rng = np.random.default_rng(11)
+    steer = np.cumsum(rng.normal(0.0, 0.02, size=(ticks, 4)), axis=0)
+    return MeasuredStates(steer, rng.normal(0.0, 5.0, size=(ticks, 4)), gap_ticks=0)
+
+
+def replayed(
+    pilot: PilotMode = PilotMode.TRACK,
+    source: StateSource = StateSource.SIM,
+    **kwargs: Any,
+) -> TickRecord:
+    options = ReplayOptions(pilot=pilot, state_source=source)
+    if source == StateSource.LOG:
+        states = measured()
+        return run_ticks(ROBOT, options, desired(), states.initial(), states, **kwargs)
+    return run_ticks(ROBOT, options, desired(), WheelState.at_rest(4), None, **kwargs)
+
+
+def values(record: TickRecord) -> dict[str, Any]:
+    """Everything of the record but the limiter's timing, floats as their bits."""
+    out: dict[str, Any] = {}
+    for name in record.__dataclass_fields__:
+        value = getattr(record, name)
+        if name == "limiter_us":
+            continue
+        if isinstance(value, np.ndarray) and value.dtype == np.float64:
+            value = np.ascontiguousarray(value).view(np.uint64).tolist()
+        elif isinstance(value, np.ndarray):
+            value = value.tolist()
+        out[name] = value
+    return out
+
+
+@pytest.fixture
+def helpers(
+    monkeypatch: pytest.MonkeyPatch,
+) -> Iterator[list[tuple[_unlimited.Helper, int | None]]]:
+    """Replays use the helper, whatever the machine; each helper and what its ``take`` gave
+    are kept."""
+    seen: list[tuple[_unlimited.Helper, int | None]] = []
+    take = _unlimited.Helper.take
+
+    def spy(self: _unlimited.Helper, record: LoopRecord, patience: float) -> int | None:
+        answer = take(self, record, patience)
+        seen.append((self, answer))
+        return answer
+
+    monkeypatch.setattr(_unlimited, "pays", lambda ticks: True)
+    monkeypatch.setattr(_unlimited.Helper, "take", spy)
+    yield seen
+    for helper, _ in seen:
+        assert helper._process is None  # closed: killed or ended, and waited for
+
+
+@pytest.fixture(scope="module")
+def here() -> dict[tuple[PilotMode, StateSource], dict[str, Any]]:
+    """The replays computed in this process alone."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(_unlimited, "pays", lambda ticks: False)
+        return {
+            (pilot, source): values(replayed(pilot, source))
+            for pilot in PilotMode
+            for source in StateSource
+        }
+
+
+@pytest.mark.parametrize("source", list(StateSource))
+@pytest.mark.parametrize("pilot", list(PilotMode))
+def test_a_replay_with_the_helper_is_the_replay_without(
+    helpers: list[tuple[_unlimited.Helper, int | None]],
+    here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+    pilot: PilotMode,
+    source: StateSource,
+) -> None:
+    record = replayed(pilot, source)
+    assert len(helpers) == 1 and helpers[0][1] is not None  # the helper's answer was taken
+    assert record.saturated_unlimited == helpers[0][1] > 0
+    assert values(record) == here[(pilot, source)]
+
+
+def test_no_helper_beside_a_writer_fed_while_the_loop_runs(
+    helpers: list[tuple[_unlimited.Helper, int | None]],
+    here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+) -> None:
+    """With ``on_block`` (the diagnostics' helper fed meanwhile has the second core) the
+    unlimited pipeline runs here."""
+    blocks: list[int] = []
+    record = replayed(on_block=lambda record, done: blocks.append(done))
+    assert blocks == [2048, 4096, TICKS]
+    assert helpers == []
+    assert values(record) == here[(PilotMode.TRACK, StateSource.SIM)]
+
+
+@pytest.mark.parametrize(
+    "failure",
+    ["no process", "no temporary file", "the helper fails", "the helper is too slow"],
+)
+def test_what_the_helper_does_not_give_is_computed_here(
+    monkeypatch: pytest.MonkeyPatch,
+    helpers: list[tuple[_unlimited.Helper, int | None]],
+    here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+    failure: str,
+) -> None:
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise OSError(24, "Too many open files")
+
+    if failure == "no process":
+        monkeypatch.setattr(_unlimited.subprocess, "Popen", refuse)
+    elif failure == "no temporary file":
+        monkeypatch.setattr(_unlimited.tempfile, "TemporaryFile", refuse)
+    elif failure == "the helper fails":
+        monkeypatch.setattr(_unlimited, "_SERVE", "raise SystemExit(3)")
+    else:
+        monkeypatch.setattr(_unlimited, "_SERVE", "import time; time.sleep(60)")
+        monkeypatch.setattr(_unlimited, "PATIENCE_S", 0.0)
+    record = replayed(PilotMode.TRACK, StateSource.LOG)
+    started = failure in ("the helper fails", "the helper is too slow")
+    assert [answer for _, answer in helpers] == ([None] if started else [])
+    assert values(record) == here[(PilotMode.TRACK, StateSource.LOG)]
+
+
+def test_an_interrupted_replay_ends_its_helper(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    started: list[_unlimited.Helper] = []
+    start = _unlimited.Helper.start
+
+    def keep(*args: Any) -> _unlimited.Helper | None:
+        helper = start(*args)
+        assert helper is not None
+        started.append(helper)
+        return helper
+
+    def interrupt(done: int, total: int) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(_unlimited, "pays", lambda ticks: True)
+    monkeypatch.setattr(_unlimited, "_SERVE", "import time; time.sleep(60)")
+    monkeypatch.setattr(_unlimited.Helper, "start", staticmethod(keep))
+    with pytest.raises(KeyboardInterrupt):
+        replayed(progress=interrupt)
+    assert len(started) == 1 and started[0]._process is None
+
+
+# The helper's answer, checked before a byte of it is used.
+
+
+def answer_of(record: LoopRecord, ticks: int, saturated: int = 5) -> bytes:
+    """An answer as the helper writes it, of ``record``'s unlimited series."""
+    sizes = [record.series[name].size for name in UNLIMITED_SERIES]
+    body = b"".join(record.series[name].tobytes() for name in UNLIMITED_SERIES)
+    return _unlimited.HEAD.pack(ticks, saturated, *sizes) + body
+
+
+def filled_record(ticks: int, piloted: bool) -> LoopRecord:
+    record = LoopRecord(ticks, 4)
+    rng = np.random.default_rng(3)
+    for name in UNLIMITED_SERIES:
+        width = record.widths[name]
+        if width == 3 and not piloted:
+            record.series[name] = record.series[name][:0]
+        else:
+            record.series[name] = rng.normal(size=ticks * width)
+    return record
+
+
+def helper_answering(payload: bytes, code: int = 0) -> _unlimited.Helper:
+    answer = tempfile.TemporaryFile()  # noqa: SIM115 (the helper's close() closes it)
+    script = f"import sys; sys.stdout.buffer.write({payload!r}); raise SystemExit({code})"
+    process = subprocess.Popen([sys.executable, "-c", script], stdout=answer)
+    return _unlimited.Helper(process, answer, TICKS_SMALL)
+
+
+TICKS_SMALL = 7
+
+
+@pytest.mark.parametrize("piloted", [True, False])
+def test_a_complete_answer_fills_the_record(piloted: bool) -> None:
+    given = filled_record(TICKS_SMALL, piloted)
+    record = LoopRecord(TICKS_SMALL, 4)
+    with helper_answering(answer_of(given, TICKS_SMALL)) as helper:
+        assert helper.take(record, 10.0) == 5
+    for name in UNLIMITED_SERIES:
+        np.testing.assert_array_equal(record.series[name], given.series[name], err_msg=name)
+
+
+def _cut(data: bytes) -> bytes:
+    return data[:-1]
+
+
+def _longer(data: bytes) -> bytes:
+    return data + b"\0"
+
+
+def _other_ticks(data: bytes) -> bytes:
+    head = list(_unlimited.HEAD.unpack(data[: _unlimited.HEAD.size]))
+    head[0] += 1
+    return _unlimited.HEAD.pack(*head) + data[_unlimited.HEAD.size :]
+
+
+def _other_size(data: bytes) -> bytes:
+    head = list(_unlimited.HEAD.unpack(data[: _unlimited.HEAD.size]))
+    head[3] -= 4  # the second series a tick short, the third a tick long
+    head[4] += 4
+    return _unlimited.HEAD.pack(*head) + data[_unlimited.HEAD.size :]
+
+
+def _head_only_part(data: bytes) -> bytes:
+    return data[: _unlimited.HEAD.size - 1]
+
+
+@pytest.mark.parametrize(
+    "garble", [_cut, _longer, _other_ticks, _other_size, _head_only_part, lambda data: b""]
+)
+def test_an_answer_that_is_not_the_series_is_refused(garble: Callable[[bytes], bytes]) -> None:
+    given = filled_record(TICKS_SMALL, piloted=True)
+    with helper_answering(garble(answer_of(given, TICKS_SMALL))) as helper:
+        assert helper.take(LoopRecord(TICKS_SMALL, 4), 10.0) is None
+
+
+def test_a_helper_that_fails_is_refused_even_with_an_answer() -> None:
+    given = filled_record(TICKS_SMALL, piloted=True)
+    with helper_answering(answer_of(given, TICKS_SMALL), code=1) as helper:
+        assert helper.take(LoopRecord(TICKS_SMALL, 4), 10.0) is None
+
+
+def test_a_helper_past_its_patience_is_refused_and_ended() -> None:
+    answer = tempfile.TemporaryFile()  # noqa: SIM115 (the helper's close() closes it)
+    process = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], stdout=answer)
+    helper = _unlimited.Helper(process, answer, TICKS_SMALL)
+    assert helper.take(LoopRecord(TICKS_SMALL, 4), 0.05) is None
+    helper.close()
+    assert process.returncode is not None and answer.closed
+    helper.close()  # (twice: nothing left to end)
+
+
+def test_the_helper_pays_on_a_long_replay_with_a_second_core(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 2)
+    assert _unlimited.pays(_unlimited.MIN_TICKS)
+    assert not _unlimited.pays(_unlimited.MIN_TICKS - 1)
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 1)
+    assert not _unlimited.pays(10**9)
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 8)
+    assert _unlimited.pays(10**9)
+    monkeypatch.setattr(_cores.multiprocessing, "parent_process", lambda: object())
+    assert not _unlimited.pays(10**9)  # a worker of a pool: its siblings have the cores
