@@ -205,7 +205,7 @@ def test_each_pipeline_alone_gives_its_values_of_both(
         if name in UNLIMITED_SERIES:
             assert np.any(expected != 0.0) or expected.size == 0, name
         np.testing.assert_array_equal(
-            other.series[name][: expected.size].view(np.uint64),
+            other.series[name].view(np.uint64),
             expected.view(np.uint64),
             err_msg=name,
         )

@@ -4,14 +4,19 @@ no helper outlives its replay."""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from wmr_limit import _cores, _unlimited
 from wmr_limit.limiter import WheelState
@@ -64,25 +69,35 @@ def values(record: TickRecord) -> dict[str, Any]:
     return out
 
 
+class Taken(NamedTuple):
+    """One ``Helper.take`` of a replay: the helper, what it gave, the patience it was
+    given and how long it waited (s)."""
+
+    helper: _unlimited.Helper
+    answer: int | None
+    patience: float
+    waited: float
+
+
 @pytest.fixture
-def helpers(
-    monkeypatch: pytest.MonkeyPatch,
-) -> Iterator[list[tuple[_unlimited.Helper, int | None]]]:
-    """Replays use the helper, whatever the machine; each helper and what its ``take`` gave
-    are kept."""
-    seen: list[tuple[_unlimited.Helper, int | None]] = []
+def helpers(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Taken]]:
+    """Replays use the helper, whatever the machine, with time to spare for its start on
+    these short replays (a loaded machine); each ``take`` is kept."""
+    seen: list[Taken] = []
     take = _unlimited.Helper.take
 
     def spy(self: _unlimited.Helper, record: LoopRecord, patience: float) -> int | None:
+        started = time.monotonic()
         answer = take(self, record, patience)
-        seen.append((self, answer))
+        seen.append(Taken(self, answer, patience, time.monotonic() - started))
         return answer
 
     monkeypatch.setattr(_unlimited, "pays", lambda ticks: True)
+    monkeypatch.setattr(_unlimited, "WAIT_MARGIN_S", 60.0)
     monkeypatch.setattr(_unlimited.Helper, "take", spy)
     yield seen
-    for helper, _ in seen:
-        assert helper._process is None  # closed: killed or ended, and waited for
+    for taken in seen:
+        assert taken.helper._process is None  # closed: killed or ended, and waited for
 
 
 @pytest.fixture(scope="module")
@@ -100,19 +115,51 @@ def here() -> dict[tuple[PilotMode, StateSource], dict[str, Any]]:
 @pytest.mark.parametrize("source", list(StateSource))
 @pytest.mark.parametrize("pilot", list(PilotMode))
 def test_a_replay_with_the_helper_is_the_replay_without(
-    helpers: list[tuple[_unlimited.Helper, int | None]],
+    helpers: list[Taken],
     here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
     pilot: PilotMode,
     source: StateSource,
 ) -> None:
     record = replayed(pilot, source)
-    assert len(helpers) == 1 and helpers[0][1] is not None  # the helper's answer was taken
-    assert record.saturated_unlimited == helpers[0][1] > 0
+    assert len(helpers) == 1 and helpers[0].answer is not None  # the helper's answer was taken
+    assert record.saturated_unlimited == helpers[0].answer > 0
     assert values(record) == here[(pilot, source)]
 
 
+def test_the_helper_runs_this_package_wherever_the_working_folder_went(
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+    helpers: list[Taken],
+    here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+) -> None:
+    """A '' entry on the path (``python -c``, notebooks) found this package where the
+    process started; after a ``chdir`` to a folder holding another ``wmr_limit``, the
+    helper still imports this one."""
+    (tmp_path / "wmr_limit").mkdir()
+    (tmp_path / "wmr_limit" / "__init__.py").write_text("raise SystemExit(7)\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", ["", *sys.path])
+    record = replayed()
+    assert len(helpers) == 1 and helpers[0].answer is not None
+    assert values(record) == here[(PilotMode.TRACK, StateSource.SIM)]
+
+
+def test_a_helper_that_imported_another_package_gives_nothing(
+    monkeypatch: pytest.MonkeyPatch,
+    helpers: list[Taken],
+    here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+) -> None:
+    """The helper checks that its ``wmr_limit`` is this process's file: here it is told of
+    another, so it must refuse, and the work is done here."""
+    monkeypatch.setattr(_unlimited, "_PACKAGE_INIT", "/nonexistent/wmr_limit/__init__.py")
+    record = replayed()
+    assert [taken.answer for taken in helpers] == [None]
+    assert helpers[0].waited < 30.0  # it exited: not waited out
+    assert values(record) == here[(PilotMode.TRACK, StateSource.SIM)]
+
+
 def test_no_helper_beside_a_writer_fed_while_the_loop_runs(
-    helpers: list[tuple[_unlimited.Helper, int | None]],
+    helpers: list[Taken],
     here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
 ) -> None:
     """With ``on_block`` (the diagnostics' helper fed meanwhile has the second core) the
@@ -130,7 +177,7 @@ def test_no_helper_beside_a_writer_fed_while_the_loop_runs(
 )
 def test_what_the_helper_does_not_give_is_computed_here(
     monkeypatch: pytest.MonkeyPatch,
-    helpers: list[tuple[_unlimited.Helper, int | None]],
+    helpers: list[Taken],
     here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
     failure: str,
 ) -> None:
@@ -145,11 +192,26 @@ def test_what_the_helper_does_not_give_is_computed_here(
         monkeypatch.setattr(_unlimited, "_SERVE", "raise SystemExit(3)")
     else:
         monkeypatch.setattr(_unlimited, "_SERVE", "import time; time.sleep(60)")
-        monkeypatch.setattr(_unlimited, "PATIENCE_S", 0.0)
+        monkeypatch.setattr(_unlimited, "WAIT_MARGIN_S", 0.2)
+    began = time.monotonic()
     record = replayed(PilotMode.TRACK, StateSource.LOG)
+    took = time.monotonic() - began
     started = failure in ("the helper fails", "the helper is too slow")
-    assert [answer for _, answer in helpers] == ([None] if started else [])
+    assert [taken.answer for taken in helpers] == ([None] if started else [])
     assert values(record) == here[(PilotMode.TRACK, StateSource.LOG)]
+    if failure == "the helper is too slow":
+        # Waited about what computing it here takes, not the loop's time over.
+        (taken,) = helpers
+        assert taken.patience <= 0.2 + _unlimited.WAIT_SHARE * took  # (the loop: less)
+        assert taken.waited < taken.patience + 1.0
+
+
+def test_the_wait_after_the_loop_is_about_the_work_it_saves() -> None:
+    assert _unlimited.patience(0.0) == _unlimited.WAIT_MARGIN_S
+    assert _unlimited.patience(-1.0) == _unlimited.WAIT_MARGIN_S  # (a clock step back)
+    assert_allclose(_unlimited.patience(10.0), 3.5 + _unlimited.WAIT_MARGIN_S, rtol=1e-12)
+    # The share: about a third of the limited loop, what the unlimited pipeline costs.
+    assert 0.25 <= _unlimited.WAIT_SHARE <= 0.5
 
 
 def test_an_interrupted_replay_ends_its_helper(
@@ -173,6 +235,40 @@ def test_an_interrupted_replay_ends_its_helper(
     with pytest.raises(KeyboardInterrupt):
         replayed(progress=interrupt)
     assert len(started) == 1 and started[0]._process is None
+
+
+def test_an_interrupt_as_the_helper_starts_ends_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A Ctrl-C that lands just after the helper's process is made (held back, then
+    delivered inside ``start``) ends that process before it propagates."""
+    made: list[subprocess.Popen[bytes]] = []
+    popen = subprocess.Popen
+
+    def interrupted(*args: Any, **kwargs: Any) -> subprocess.Popen[bytes]:
+        process = popen([sys.executable, "-c", "import time; time.sleep(60)"], **kwargs)
+        made.append(process)
+        os.kill(os.getpid(), signal.SIGINT)
+        return process
+
+    monkeypatch.setattr(_unlimited.subprocess, "Popen", interrupted)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # (Python's default)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _unlimited.Helper.start(
+                ROBOT, ReplayOptions().servo, desired(), WheelState.at_rest(4), True
+            )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert len(made) == 1 and made[0].returncode is not None  # ended and waited for
+
+
+def test_inputs_that_do_not_pickle_leave_the_work_here() -> None:
+    class Unpicklable:
+        def __reduce__(self) -> Any:
+            raise TypeError("cannot pickle this")
+
+    robot: Any = Unpicklable()
+    servo = ReplayOptions().servo
+    assert _unlimited.Helper.start(robot, servo, desired(), WheelState.at_rest(4), True) is None
 
 
 # The helper's answer, checked before a byte of it is used.

@@ -12,10 +12,13 @@ series asked for, or takes too long, the unlimited pipeline is computed here aft
 loop, as before: the record is the same either way.
 
 The helper is this interpreter (``sys.executable``, isolated from the environment's
-``PYTHON*`` variables) with this process's ``sys.path``, so it imports this package and the
-same kernel.  Its standard input is an anonymous temporary file holding two pickles (the
-path, then the inputs): writing it costs no wait for the helper to start.  Its standard
-output is another anonymous temporary file: :data:`HEAD`, then each series of
+``PYTHON*`` variables) with this process's ``sys.path`` made absolute and this package's
+folder in front (``''`` and relative entries may have found this package in a working
+folder this process has left since), and it checks that it imported this package from the
+same file before it computes anything: a helper that would run other code gives no answer.
+Its standard input is an anonymous temporary file holding two pickles (the path and this
+package's file, then the inputs): writing it costs no wait for the helper to start.  Its
+standard output is another anonymous temporary file: :data:`HEAD`, then each series of
 :data:`~wmr_limit.ticks.UNLIMITED_SERIES` as native doubles, in that order.  It never
 touches a named file, so nothing is left if either process is killed.
 """
@@ -24,11 +27,13 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import pickle
 import struct
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,7 +45,7 @@ from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
 from wmr_limit.ticks import UNLIMITED_SERIES, LoopRecord
 
-__all__ = ["HEAD", "MIN_TICKS", "Helper", "pays", "serve"]
+__all__ = ["HEAD", "MIN_TICKS", "Helper", "patience", "pays", "serve"]
 
 MIN_TICKS = 30_000
 """Fewer ticks than this are computed here: the helper's start (its interpreter, numpy and
@@ -51,15 +56,34 @@ HEAD = struct.Struct("=QQ" + "Q" * len(UNLIMITED_SERIES))
 number of doubles of each series (u64; native byte order, as the doubles: both processes
 run on this machine)."""
 
-PATIENCE_S = 5.0
-"""After the loop, how long the helper may take beyond the loop's own time before its work
-is done here instead."""
+WAIT_SHARE = 0.35
+"""What computing the unlimited pipeline here takes, as a share of the limited loop's time
+(about 24,000 of the 100,000 instructions a piloted tick of both pipelines: a third of the
+76,000 of the limited one alone), rounded up; see :func:`patience`."""
 
+WAIT_MARGIN_S = 0.1
+"""Added to the wait after the loop (s): the helper's own start, about a quarter of a
+second, is not part of the loop's time on the shortest replays it takes."""
+
+_PACKAGE_INIT = os.path.realpath(Path(__file__).with_name("__init__.py"))
+"""This package's ``__init__.py`` (the helper imports this one or gives nothing)."""
+_EXIT_OTHER_PACKAGE = 3
 _SERVE = (
-    "import pickle, sys; sys.path[:] = pickle.load(sys.stdin.buffer);"
+    "import os, pickle, sys; path, package = pickle.load(sys.stdin.buffer);"
+    " sys.path[:] = path; import wmr_limit;"
+    f" os.path.realpath(wmr_limit.__file__) == package or sys.exit({_EXIT_OTHER_PACKAGE});"
     " from wmr_limit._unlimited import serve; serve()"
 )
 _PICKLE = pickle.HIGHEST_PROTOCOL
+
+
+def patience(loop_seconds: float) -> float:
+    """How long to wait for the helper once the loop has ended (s): about what computing its
+    work here would take (:data:`WAIT_SHARE` of the loop's ``loop_seconds``, plus
+    :data:`WAIT_MARGIN_S`).  A helper slower than that is ended and its work done here, so
+    a stuck or starved helper costs at most about twice that work, never the replay's whole
+    time over."""
+    return WAIT_SHARE * max(loop_seconds, 0.0) + WAIT_MARGIN_S
 
 
 def pays(ticks: int) -> bool:
@@ -93,16 +117,24 @@ class Helper:
         if not sys.executable:  # (an embedding application: no interpreter to start)
             return None
         answer = None
+        process = None
         try:
             answer = tempfile.TemporaryFile()  # noqa: SIM115 (kept open: close() closes it)
             with tempfile.TemporaryFile() as inputs:
-                pickle.dump(list(sys.path), inputs, protocol=_PICKLE)
+                package = _PACKAGE_INIT
+                # This package's folder first: a '' entry or a relative one may have found it
+                # in a working folder this process has left since.
+                path = [str(Path(package).parent.parent)]
+                path += [
+                    str(Path(entry).absolute()) for entry in sys.path if isinstance(entry, str)
+                ]
+                pickle.dump((path, package), inputs, protocol=_PICKLE)
                 pickle.dump(
                     (robot, servo_config, desired, initial, piloted), inputs, protocol=_PICKLE
                 )
                 inputs.seek(0)
-                # Held back: an interrupt between the start and the name being kept would
-                # leave the helper running past close().
+                # Held back until the process is named here, then delivered (at the end of
+                # the block, still in this try): the except below ends the helper.
                 with signals_deferred():
                     process = subprocess.Popen(
                         [sys.executable, "-I", "-c", _SERVE],
@@ -110,11 +142,19 @@ class Helper:
                         stdout=answer,
                         stderr=subprocess.DEVNULL,
                     )
-                    return cls(process, answer, int(desired.shape[0]))
-        except (OSError, pickle.PicklingError, ValueError):  # (a full or read-only temp folder)
+            return cls(process, answer, int(desired.shape[0]))
+        except BaseException as err:
+            # Anything that keeps the helper from starting (a full or read-only temp folder,
+            # inputs that do not pickle) leaves the work here; an interrupt ends it, then goes on.
+            if process is not None:
+                with contextlib.suppress(OSError):
+                    process.kill()
+                process.wait()
             if answer is not None:
                 answer.close()
-            return None
+            if isinstance(err, Exception):
+                return None
+            raise
 
     def take(self, record: LoopRecord, patience: float) -> int | None:
         """Wait up to ``patience`` s for the helper, then copy its series into ``record``'s

@@ -930,9 +930,9 @@ def run_ticks(
             unlimited=helper is None,
         )
         if helper is not None:
-            patience = time.monotonic() - started + _unlimited.PATIENCE_S
-            saturated = helper.take(loop, patience)
+            saturated = helper.take(loop, _unlimited.patience(time.monotonic() - started))
             if saturated is None:  # (computed here: the same values)
+                helper.close()  # (not left to compete for the CPU meanwhile)
                 alone = unlimited_record(robot, options.servo, desired, initial, piloted)
                 for name in UNLIMITED_SERIES:
                     loop.series[name] = alone.series[name]
