@@ -17,7 +17,11 @@ Run:  python benchmarks/bench_limiter.py [--problems N] [--repeat R] [--seed S] 
    ``--restarts`` solves, their times summed).  Two more starts at the limiter's answer
    plus noise check that no nearby local minimum is closer; their times are reported but
    are no baseline.  Report the time ratios and every problem where SLSQP found a feasible
-   point closer than the limiter's (beyond ``--closer-tol`` rad) or none at all.
+   point closer than the limiter's (beyond ``--closer-tol`` rad) or none at all.  The
+   ratios twice: of the medians (the limiter's from step 2, minutes before), and the median
+   of per-problem ratios, the limiter timed again on each problem right after its SLSQP
+   solve from u*: this machine's speed moves by 1.6x from minute to minute, which the first
+   carries whole and the second cancels.
 
 This is a report, not a test: it always exits 0 and prints PASS/MISS per target.
 """
@@ -378,9 +382,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   {verdict(med_infeasible <= TARGET_INFEASIBLE_US)}"
     )
     for name, ratio in ratios.items():
+        how = (
+            "(the median of per-problem ratios)"
+            if name.endswith("paired")
+            else "(medians, timed minutes apart)"
+        )
+        name = name.removesuffix(", paired")
         print(
             f"  {name + ' / limiter':<33}{ratio:6.1f} x  >= {TARGET_RATIO:g} x"
-            f"   {verdict(ratio >= TARGET_RATIO)}   (medians)"
+            f"   {verdict(ratio >= TARGET_RATIO)}   {how}"
         )
     return 0
 
@@ -470,6 +480,10 @@ def compare_slsqp(
         chosen = chosen[: args.slsqp_problems]
     start_names = ("u*", "u+1e-3", "u+3e-2")
     single_ns: list[float] = []  # one SLSQP run from the desired ICR
+    # The limiter on the same problem, timed right after that run: this machine moves
+    # between speeds minutes apart (1.6x), which a ratio of two medians taken minutes apart
+    # carries whole (62x and 165x in two runs on one sitting); a pair taken together not.
+    paired: list[float] = []  # single_ns[i] / the limiter's time beside it
     multi_ns: list[float] = []  # all three starts
     restart_ns: list[float] = []  # from u*, then u* + growing noise, until feasible
     restart_solves: list[int] = []
@@ -494,6 +508,7 @@ def compare_slsqp(
             if name == "u*":
                 single_ns.append(elapsed)
                 single_feasible = feasible
+                paired.append(elapsed / limiter_ns(limiter, p, args.repeat))
             if not feasible:
                 start_failures[name] += 1
                 continue
@@ -559,10 +574,32 @@ def compare_slsqp(
     if not single_ns:
         return {}
     mine_ns = statistics.median(tick_ns[id(p)] for p in chosen)  # the same problems
+    print(
+        f"  SLSQP (start u*) / limiter, problem by problem (timed back to back): median"
+        f" {statistics.median(paired):.1f}x, p10 {percentile(paired, 10):.1f}x,"
+        f" p90 {percentile(paired, 90):.1f}x"
+    )
     return {
         "SLSQP (start u*)": statistics.median(single_ns) / mine_ns,
         "SLSQP (until feasible)": statistics.median(restart_ns) / mine_ns,
+        "SLSQP (start u*), paired": statistics.median(paired),
     }
+
+
+def limiter_ns(limiter: Limiter, problem: Problem, repeat: int) -> float:
+    """The limiter's time on ``problem`` now (ns; as :func:`time_problems`: the median of
+    ``repeat`` calls after a warm-up call, the garbage collector off)."""
+    call = functools.partial(
+        limit_command, limiter, problem.desired, problem.state, previous=problem.previous
+    )
+    call()
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return time_call(call, repeat)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
 
 
 def restarts_until_feasible(
