@@ -121,14 +121,13 @@ class Helper:
         try:
             answer = tempfile.TemporaryFile()  # noqa: SIM115 (kept open: close() closes it)
             with tempfile.TemporaryFile() as inputs:
-                package = _PACKAGE_INIT
                 # This package's folder first: a '' entry or a relative one may have found it
                 # in a working folder this process has left since.
-                path = [str(Path(package).parent.parent)]
+                path = [str(Path(_PACKAGE_INIT).parent.parent)]
                 path += [
                     str(Path(entry).absolute()) for entry in sys.path if isinstance(entry, str)
                 ]
-                pickle.dump((path, package), inputs, protocol=_PICKLE)
+                pickle.dump((path, _PACKAGE_INIT), inputs, protocol=_PICKLE)
                 pickle.dump(
                     (robot, servo_config, desired, initial, piloted), inputs, protocol=_PICKLE
                 )

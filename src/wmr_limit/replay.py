@@ -933,7 +933,9 @@ def run_ticks(
             saturated = helper.take(loop, _unlimited.patience(time.monotonic() - started))
             if saturated is None:  # (computed here: the same values)
                 helper.close()  # (not left to compete for the CPU meanwhile)
-                alone = unlimited_record(robot, options.servo, desired, initial, piloted)
+                alone = run_unlimited(
+                    robot, options.servo, _loop_blocks(desired, path, None), count, initial
+                )
                 for name in UNLIMITED_SERIES:
                     loop.series[name] = alone.series[name]
                 saturated = alone.saturated_unlimited
