@@ -313,6 +313,23 @@ def test_a_complete_answer_fills_the_record(piloted: bool) -> None:
         np.testing.assert_array_equal(record.series[name], given.series[name], err_msg=name)
 
 
+def test_an_empty_wheel_series_of_a_three_wheel_robot_is_refused() -> None:
+    """Only a pilot's series may be empty (not piloted), whatever the series' width: a
+    wheel series of a three-wheel robot is three wide, as a pilot's."""
+    rng = np.random.default_rng(5)
+    series = {
+        name: np.empty(0)
+        if name in ("steer_des", "pilot_unl", "pose_unl")
+        else rng.normal(size=3 * TICKS_SMALL)
+        for name in UNLIMITED_SERIES
+    }
+    sizes = [series[name].size for name in UNLIMITED_SERIES]
+    body = b"".join(series[name].tobytes() for name in UNLIMITED_SERIES)
+    answer = _unlimited.HEAD.pack(TICKS_SMALL, 5, *sizes) + body
+    with helper_answering(answer) as helper:
+        assert helper.take(LoopRecord(TICKS_SMALL, 3), 10.0) is None
+
+
 def _cut(data: bytes) -> bytes:
     return data[:-1]
 

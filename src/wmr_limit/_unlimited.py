@@ -43,7 +43,7 @@ from wmr_limit.io.atomic import signals_deferred
 from wmr_limit.limiter import WheelState
 from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
-from wmr_limit.ticks import UNLIMITED_SERIES, LoopRecord
+from wmr_limit.ticks import PILOT_SERIES, UNLIMITED_SERIES, LoopRecord
 
 __all__ = ["HEAD", "MIN_TICKS", "Helper", "patience", "pays", "serve"]
 
@@ -178,7 +178,7 @@ class Helper:
                 return None
             for name, size in zip(UNLIMITED_SERIES, sizes, strict=True):
                 series = record.series[name]
-                if size == 0 and record.widths[name] == 3:  # (a pilot's, not piloted)
+                if size == 0 and name in PILOT_SERIES:  # (not piloted)
                     record.series[name] = series[:0]
                     continue
                 if size != ticks * record.widths[name] or size > series.size:
