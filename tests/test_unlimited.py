@@ -92,7 +92,7 @@ def helpers(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Taken]]:
         seen.append(Taken(self, answer, patience, time.monotonic() - started))
         return answer
 
-    monkeypatch.setattr(_unlimited, "pays", lambda ticks: True)
+    monkeypatch.setattr(_unlimited, "pays", lambda ticks, beside_writer=False: True)
     monkeypatch.setattr(_unlimited, "WAIT_MARGIN_S", 60.0)
     monkeypatch.setattr(_unlimited.Helper, "take", spy)
     yield seen
@@ -104,7 +104,7 @@ def helpers(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Taken]]:
 def here() -> dict[tuple[PilotMode, StateSource], dict[str, Any]]:
     """The replays computed in this process alone."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(_unlimited, "pays", lambda ticks: False)
+        patch.setattr(_unlimited, "pays", lambda ticks, beside_writer=False: False)
         return {
             (pilot, source): values(replayed(pilot, source))
             for pilot in PilotMode
@@ -158,17 +158,55 @@ def test_a_helper_that_imported_another_package_gives_nothing(
     assert values(record) == here[(PilotMode.TRACK, StateSource.SIM)]
 
 
-def test_no_helper_beside_a_writer_fed_while_the_loop_runs(
-    helpers: list[Taken],
+def told(seen: list[tuple[int, dict[str, list[int]]]]) -> Callable[[LoopRecord, int], None]:
+    """An ``on_block`` keeping, at each block, the limited series the loop has filled (the
+    ones a writer fed meanwhile is told of, ``TicksDone``), as bits."""
+
+    def on_block(record: LoopRecord, done: int) -> None:
+        names = ("vx", "vy", "omega", "distance", "violation", "steer_lo", "steer_hi", "steer_set")
+        seen.append(
+            (
+                done,
+                {
+                    name: record.series[name][: done * record.widths[name]].view(np.uint64).tolist()
+                    for name in names
+                },
+            )
+        )
+
+    return on_block
+
+
+@pytest.mark.parametrize("cpus", [2, 3])
+def test_beside_a_writer_fed_while_the_loop_runs_the_helper_needs_a_third_cpu(
+    monkeypatch: pytest.MonkeyPatch,
     here: dict[tuple[PilotMode, StateSource], dict[str, Any]],
+    cpus: int,
 ) -> None:
-    """With ``on_block`` (the diagnostics' helper fed meanwhile has the second core) the
-    unlimited pipeline runs here."""
-    blocks: list[int] = []
-    record = replayed(on_block=lambda record, done: blocks.append(done))
-    assert blocks == [2048, 4096, TICKS]
-    assert helpers == []
+    """With ``on_block`` (a run folder's diagnostics, whose helper has the second core) the
+    helper runs only where a third CPU is free; either way the writer is told the same
+    values, block by block, and the record is the same."""
+    started: list[_unlimited.Helper | None] = []
+    start = _unlimited.Helper.start
+
+    def spy(*args: Any) -> _unlimited.Helper | None:
+        started.append(start(*args))
+        return started[-1]
+
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: cpus)
+    monkeypatch.setattr(_unlimited, "MIN_TICKS", 0)
+    monkeypatch.setattr(_unlimited, "WAIT_MARGIN_S", 60.0)
+    monkeypatch.setattr(_unlimited.Helper, "start", staticmethod(spy))
+    seen: list[tuple[int, dict[str, list[int]]]] = []
+    record = replayed(on_block=told(seen))
+    assert [done for done, _ in seen] == [2048, 4096, TICKS]
+    assert len(started) == (1 if cpus >= _unlimited.CPUS_BESIDE_A_WRITER else 0)
     assert values(record) == here[(PilotMode.TRACK, StateSource.SIM)]
+    with monkeypatch.context() as patch:
+        patch.setattr(_unlimited, "usable_cpus", lambda: 1)
+        alone: list[tuple[int, dict[str, list[int]]]] = []
+        replayed(on_block=told(alone))
+    assert seen == alone
 
 
 @pytest.mark.parametrize(
@@ -229,7 +267,7 @@ def test_an_interrupted_replay_ends_its_helper(
     def interrupt(done: int, total: int) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(_unlimited, "pays", lambda ticks: True)
+    monkeypatch.setattr(_unlimited, "pays", lambda ticks, beside_writer=False: True)
     monkeypatch.setattr(_unlimited, "_SERVE", "import time; time.sleep(60)")
     monkeypatch.setattr(_unlimited.Helper, "start", staticmethod(keep))
     with pytest.raises(KeyboardInterrupt):
@@ -390,5 +428,65 @@ def test_the_helper_pays_on_a_long_replay_with_a_second_core(
     assert not _unlimited.pays(10**9)
     monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 8)
     assert _unlimited.pays(10**9)
+    assert _unlimited.pays(10**9, beside_writer=True)
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 3)
+    assert _unlimited.pays(_unlimited.MIN_TICKS, beside_writer=True)
+    assert not _unlimited.pays(_unlimited.MIN_TICKS - 1, beside_writer=True)
+    monkeypatch.setattr(_unlimited, "usable_cpus", lambda: 2)
+    assert not _unlimited.pays(10**9, beside_writer=True)  # the writer's helper has the second
     monkeypatch.setattr(_cores.multiprocessing, "parent_process", lambda: object())
     assert not _unlimited.pays(10**9)  # a worker of a pool: its siblings have the cores
+
+
+def test_a_run_folder_with_the_helper_beside_the_diagnostics_is_the_same(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """`wmr-limit replay`'s path on a machine with a third CPU: the diagnostics formatted by
+    their helper while the loop runs, the unlimited pipeline by this one; every file of the
+    run folder is the one written with both computed here (the limiter's clock made
+    constant: 1 us a call)."""
+    import itertools
+
+    from wmr_limit import replay as replay_module
+    from wmr_limit import run
+    from wmr_limit.batch import LogRequest, replay_to_folder
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "fig9_ros2.mcap"
+    monkeypatch.setattr(replay_module, "_LOOP_BLOCK", 64)
+    monkeypatch.setattr(run, "_HELPER_MIN_TICKS", 0)
+    monkeypatch.setattr(run, "_usable_cpus", lambda: 2)
+    monkeypatch.setattr(_unlimited, "MIN_TICKS", 0)
+    monkeypatch.setattr(_unlimited, "WAIT_MARGIN_S", 60.0)
+    answers: list[int | None] = []
+    take = _unlimited.Helper.take
+
+    def spy(self: _unlimited.Helper, record: LoopRecord, patience: float) -> int | None:
+        answers.append(take(self, record, patience))
+        return answers[-1]
+
+    monkeypatch.setattr(_unlimited.Helper, "take", spy)
+    fed: list[Any] = []
+    helper_for = run.DiagnosticsFeed.helper_for
+
+    def diagnostics(self: run.DiagnosticsFeed, result: Any) -> Any:
+        fed.append(helper_for(self, result))
+        return fed[-1]
+
+    monkeypatch.setattr(run.DiagnosticsFeed, "helper_for", diagnostics)
+    files = {}
+    ticks = []
+    for name, cpus in (("both helpers", 3), ("here", 2)):
+        monkeypatch.setattr(_unlimited, "usable_cpus", lambda cpus=cpus: cpus)
+        monkeypatch.setattr(time, "perf_counter_ns", itertools.count(0, 1000).__next__)
+        stats = replay_to_folder(LogRequest(log, ROBOT, ReplayOptions()), tmp_path / name)
+        ticks.append(stats["ticks"])
+        files[name] = {
+            p.name: p.read_bytes() for p in (tmp_path / name).iterdir() if p.name != "run.json"
+        }
+    assert len(answers) == 1 and answers[0] is not None  # the helper's answer, on 3 CPUs
+    # The diagnostics from their helper, every block, both times.
+    blocks = -(-ticks[0] // 64)
+    assert [helper.from_helper if helper is not None else None for helper in fed] == [blocks] * 2
+    assert sorted(files["here"]) == sorted(files["both helpers"])
+    for name, data in files["here"].items():
+        assert files["both helpers"][name] == data, name

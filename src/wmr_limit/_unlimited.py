@@ -45,7 +45,7 @@ from wmr_limit.robot import Robot
 from wmr_limit.servo import ServoConfig
 from wmr_limit.ticks import PILOT_SERIES, UNLIMITED_SERIES, LoopRecord
 
-__all__ = ["HEAD", "MIN_TICKS", "Helper", "patience", "pays", "serve"]
+__all__ = ["CPUS_BESIDE_A_WRITER", "HEAD", "MIN_TICKS", "Helper", "patience", "pays", "serve"]
 
 MIN_TICKS = 30_000
 """Fewer ticks than this are computed here: the helper's start (its interpreter, numpy and
@@ -55,6 +55,13 @@ HEAD = struct.Struct("=QQ" + "Q" * len(UNLIMITED_SERIES))
 """The helper's answer begins with the ticks, the unlimited servo's saturated ticks and the
 number of doubles of each series (u64; native byte order, as the doubles: both processes
 run on this machine)."""
+
+CPUS_BESIDE_A_WRITER = 3
+"""The CPUs a replay needs for the helper beside a writer fed while its loop runs: the
+loop's, the writer's helper's (a run folder's diagnostics) and this helper's.  On two, the
+helper and the writer's share one: measured on the hour, the loop went 1.3x faster and the
+run folder was written no sooner (what the loop gained, the diagnostics left to format
+after it lost)."""
 
 WAIT_SHARE = 0.35
 """What computing the unlimited pipeline here takes, as a share of the limited loop's time
@@ -86,10 +93,17 @@ def patience(loop_seconds: float) -> float:
     return WAIT_SHARE * max(loop_seconds, 0.0) + WAIT_MARGIN_S
 
 
-def pays(ticks: int) -> bool:
-    """Whether the helper would finish the replay sooner: a long enough replay and a second
-    CPU for it."""
-    return ticks >= MIN_TICKS and second_core_free(usable_cpus())
+def pays(ticks: int, *, beside_writer: bool = False) -> bool:
+    """Whether the helper would finish the replay sooner: a long enough replay and a CPU of
+    its own, beside a writer fed while the loop runs (``beside_writer``: a run folder's
+    diagnostics, whose helper has the second core) a third one
+    (:data:`CPUS_BESIDE_A_WRITER`)."""
+    cpus = usable_cpus()
+    return (
+        ticks >= MIN_TICKS
+        and second_core_free(cpus)
+        and (not beside_writer or cpus >= CPUS_BESIDE_A_WRITER)
+    )
 
 
 class Helper:

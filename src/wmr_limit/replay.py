@@ -234,7 +234,8 @@ class TicksDone:
 
     The float arrays are the trace's own memory for these ticks (read-only views), the
     flags and cases copies of them: the values the result's :class:`~wmr_limit.trace.Trace`
-    will hold, bit for bit.
+    will hold, bit for bit.  Only the limited pipeline's: the unlimited one may be computed
+    on another core meanwhile, its series filled after the loop (:mod:`wmr_limit._unlimited`).
 
     Attributes:
         start, stop: the ticks ``start <= k < stop`` (0 is the replay's first tick).
@@ -896,9 +897,10 @@ def run_ticks(
     The loop itself is :func:`wmr_limit.ticks.run_loop`, part of the compiled kernel
     (:mod:`wmr_limit.kernel`); this hands it its inputs :data:`_LOOP_BLOCK` ticks at a time
     and packs its record into arrays; ``on_block`` is the loop's (told of each packed block).
-    On a long replay with a second CPU free, and no ``on_block``, the unlimited pipeline
-    runs meanwhile in a helper process (:mod:`wmr_limit._unlimited`; the same values, else
-    computed here).
+    On a long replay with a second CPU free (a third, with ``on_block``), the unlimited
+    pipeline runs meanwhile in a helper process (:mod:`wmr_limit._unlimited`; the same
+    values, else computed here); ``on_block`` then finds that pipeline's series unfilled, so
+    it must read only the limited pipeline's (as :class:`TicksDone` does).
     """
     count = desired.shape[0]
     n = len(robot.wheels)
@@ -909,11 +911,12 @@ def run_ticks(
     path = integrate_path(desired, robot.period) if piloted else None
     rates = log_states.rates(robot.period) if log_states is not None else None
     states = (log_states, rates) if log_states is not None and rates is not None else None
-    # Not beside a writer fed while the loop runs (on_block): its helper has the second core
-    # (measured on the hour: the loop 1.2x faster, the run folder no sooner).
+    # Beside a writer fed while the loop runs (on_block) only on a third CPU: the writer's
+    # helper has the second.  The writer is told of the limited series only (TicksDone), so
+    # that the unlimited ones come after the loop changes nothing for it.
     helper = (
         _unlimited.Helper.start(robot, options.servo, desired, initial, piloted)
-        if on_block is None and _unlimited.pays(count)
+        if _unlimited.pays(count, beside_writer=on_block is not None)
         else None
     )
     with helper if helper is not None else contextlib.nullcontext():
