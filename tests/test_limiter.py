@@ -331,10 +331,20 @@ def test_fused_window_pass_matches_windows_then_steering(
     fused_bounds, steering, speeds, drives = limiter._windows_and_steering(
         tuple(state.steer), tuple(state.steer_rate), u, tolerance, size
     )
-    assert (fused_bounds, steering) == (bounds, limiter._steering(u, bounds, tolerance))
-    if steering is not None:
-        # As _limit's general path forms them from the gains, bit for bit.
-        expected_speeds = [gain * size for gain in steering[1]]
+    expected = limiter._steering(u, bounds, tolerance)
+    assert fused_bounds == bounds
+    assert (steering is None) == (expected is None)
+    if steering is None or expected is None:
+        return
+    assert (steering[0], steering[2]) == (expected[0], expected[2])
+    if limiter._has_wheel_bounds:
+        # The general path checks the bounds on the gains; no speeds are made for it.
+        assert (steering[1], speeds, drives) == (expected[1], [], [])
+    else:
+        # The feasible tick's result, as _limit's general path forms them from the gains,
+        # bit for bit; no gains are made for it.
+        expected_speeds = [gain * size for gain in expected[1]]
+        assert steering[1] == []
         assert speeds == expected_speeds
         assert drives == [s / w.radius for s, w in zip(expected_speeds, robot.wheels, strict=True)]
 

@@ -266,6 +266,10 @@ class Limiter:
         px, py = robot.reference_point
         period = robot.period
         self._scale = scale
+        # The same float, held as an object: compiled, a float attribute is a C double, boxed
+        # anew each time a result takes it (a feasible tick's result takes it and two zeros).
+        self._scale_object: object = scale
+        self._zero: object = 0.0
         self._period = period
         self._count = len(robot.wheels)
         self._radii = tuple(w.radius for w in robot.wheels)
@@ -505,7 +509,11 @@ class Limiter:
             )
             if steering is not None and not self._has_wheel_bounds:
                 # Feasible, and no wheel bound to check: the desired command passes (the
-                # general path below gives the same result, with more steps).
+                # general path below gives the same result, with more steps).  The target
+                # made a tuple once (compiled, a Vec3 is a C struct, made a new tuple at each
+                # use as an object).
+                target_object: object = target
+                zero_object = self._zero
                 return _new_result(
                     (
                         desired,
@@ -514,15 +522,15 @@ class Limiter:
                         False,
                         "feasible",
                         ("icr_on_wheel",) if steering[2] else (),
-                        target,
-                        target,
-                        0.0,
-                        0.0,
+                        target_object,
+                        target_object,
+                        zero_object,
+                        zero_object,
                         bounds,
                         tuple(steering[0]),
                         tuple(speeds),
                         tuple(drives),
-                        scale,
+                        self._scale_object,
                         self._reference_point,
                     )
                 )
@@ -695,8 +703,11 @@ class Limiter:
         ``steers`` and ``rates`` are the state's angles and rates as tuples (``_limit`` has
         made them and checked their lengths: compiled, indexing a Sequence is a generic call).
         The same expressions as those two methods, so the same numbers to the last bit.
-        Also the wheel speeds (m/s) and drive speeds (rad/s) of a command of ``size`` on
-        ``u``, as the general path computes them (``gain * size``, then ``/ radius``)."""
+        Each is made only for whom it is for (the lists of the other left empty): with wheel
+        bounds, the gains (for the general path, which checks the bounds); without, the wheel
+        speeds (m/s) and drive speeds (rad/s) of a command of ``size`` on ``u``, as the
+        general path computes them (``gain * size``, then ``/ radius``), for the result of a
+        feasible tick."""
         ux, uy, uw = u
         period = self._period
         slack = tolerance  # of the branch choice too, as in _steering
@@ -707,6 +718,7 @@ class Limiter:
         drives: list[float] = []
         on_wheel = False
         admitted = True
+        bounded = self._has_wheel_bounds
         constants = self._pass_constants
         # Indexed, not zip(strict=True): compiled, a zip is a call into the interpreter; _limit
         # has checked the lengths.
@@ -736,9 +748,11 @@ class Limiter:
             if gain < AT_ICR:
                 on_wheel = True
                 steer_set.append(base + min(max(0.0, rate_lo), rate_hi) * period)
-                gains.append(0.0)
-                speeds.append(0.0)
-                drives.append(0.0)
+                if bounded:
+                    gains.append(0.0)
+                else:
+                    speeds.append(0.0)
+                    drives.append(0.0)
                 continue
             heading = atan2(vy, vx)
             width = hi - lo
@@ -757,10 +771,12 @@ class Limiter:
             steer_set.append(nearest)
             if turns & 1:
                 gain = -gain
-            gains.append(gain)
-            speed = gain * size
-            speeds.append(speed)
-            drives.append(speed / radius)
+            if bounded:
+                gains.append(gain)
+            else:
+                speed = gain * size
+                speeds.append(speed)
+                drives.append(speed / radius)
         steering = (steer_set, gains, on_wheel) if admitted else None
         return tuple(bounds), steering, speeds, drives
 
