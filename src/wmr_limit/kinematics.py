@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
-from typing import Final, NamedTuple
+from typing import Final, NamedTuple, SupportsFloat
 
 import numpy as np
 from numpy.typing import NDArray
@@ -210,8 +210,10 @@ class WheelGeometry:
         standstill = size < STANDSTILL
         for index in range(count):
             arm_y, arm_x = offsets[index]
-            vx = twist_vx - omega * arm_y  # Eq. 5, as wheel_velocity
-            vy = twist_vy + omega * arm_x
+            # Eq. 5, as wheel_velocity.  Objects: compiled, hypot and atan2 are interpreter
+            # calls, and a C double is boxed anew for each call it is passed to.
+            vx: SupportsFloat = twist_vx - omega * arm_y
+            vy: SupportsFloat = twist_vy + omega * arm_x
             speed = hypot(vx, vy)
             if standstill or speed < at_icr:
                 angles.append(refs[index])

@@ -656,8 +656,9 @@ class Limiter:
         for i in range(len(offsets)):
             dx, dy = offsets[i]
             lo, hi, rate_lo, rate_hi, base = bounds[i]
-            vx = ux - uw * dy
-            vy = uy + uw * dx
+            # Objects: boxed once for hypot and atan2 (see _windows_and_steering).
+            vx: SupportsFloat = ux - uw * dy
+            vy: SupportsFloat = uy + uw * dx
             gain = hypot(vx, vy)
             if gain < AT_ICR:
                 on_wheel = True
@@ -741,9 +742,11 @@ class Limiter:
             bounds.append((lo, hi, rate_lo, rate_hi, base))
             if not admitted:
                 continue  # only the windows are still needed
-            # The heading and the set value (Eq. 5-8, 14-15), as in _steering.
-            vx = ux - uw * dy
-            vy = uy + uw * dx
+            # The heading and the set value (Eq. 5-8, 14-15), as in _steering.  The two
+            # components held as objects: compiled, hypot and atan2 are interpreter calls,
+            # and a C double is boxed anew for each call it is passed to.
+            vx: SupportsFloat = ux - uw * dy
+            vy: SupportsFloat = uy + uw * dx
             gain = hypot(vx, vy)
             if gain < AT_ICR:
                 on_wheel = True
