@@ -120,6 +120,10 @@ class LoopRecord:
                 )
 
 
+_Put = Callable[[Iterable[float]], None]
+"""A series list's bound ``extend``."""
+
+
 class UnlimitedPipeline:
     """The unlimited pipeline, one tick at a time: the command (or its pilot's, on this
     pipeline's own odometry) -> inverse kinematics (the branch nearest the previous set
@@ -139,13 +143,16 @@ class UnlimitedPipeline:
         self.pilot_law = PilotLaw(robot.pilot)
         self.reference_des: tuple[float, ...] = tuple(initial.steer)
         self.saturated = 0
-        self.steer_des: list[float] = out["steer_des"]
-        self.steer: list[float] = out["steer_unl"]
-        self.steer_rate: list[float] = out["steer_rate_unl"]
-        self.steer_accel: list[float] = out["steer_accel_unl"]
-        self.speed: list[float] = out["speed_unl"]
-        self.pilot: list[float] = out["pilot_unl"]
-        self.pose: list[float] = out["pose_unl"]
+        # Each list's bound extend: compiled, ``a_list.extend(...)`` is CPython's
+        # PyList_SetSlice before 3.13, slower than the method's own path for a list or tuple
+        # (callgrind_loop.py: 81,370 -> 79,322 instructions a piloted tick, Python 3.11).
+        self.put_steer_des: _Put = out["steer_des"].extend
+        self.put_steer: _Put = out["steer_unl"].extend
+        self.put_steer_rate: _Put = out["steer_rate_unl"].extend
+        self.put_steer_accel: _Put = out["steer_accel_unl"].extend
+        self.put_speed: _Put = out["speed_unl"].extend
+        self.put_pilot: _Put = out["pilot_unl"].extend
+        self.put_pose: _Put = out["pose_unl"].extend
 
     def tick(self, command: Twist, reference: Pose | None) -> None:
         """One tick of ``command`` (the log's), piloted towards ``reference`` when given."""
@@ -153,19 +160,19 @@ class UnlimitedPipeline:
         if reference is not None:
             pose = self.odometer.pose
             command = self.pilot_law.command(reference, command, pose)
-            self.pilot.extend(command)
-            self.pose.extend(pose)
+            self.put_pilot(command)
+            self.put_pose(pose)
         steer_des, speed_des = self.geometry.inverse_kinematics(command, self.reference_des)
         self.reference_des = steer_des
         servo.advance(steer_des, speed_des)
         self.saturated += servo.any_saturated
         if reference is not None:
             self.odometer.advance(servo.steer, servo.speed)
-        self.steer_des.extend(steer_des)
-        self.steer.extend(servo.steer)
-        self.steer_rate.extend(servo.steer_rate)
-        self.steer_accel.extend(servo.steer_accel)
-        self.speed.extend(servo.speed)
+        self.put_steer_des(steer_des)
+        self.put_steer(servo.steer)
+        self.put_steer_rate(servo.steer_rate)
+        self.put_steer_accel(servo.steer_accel)
+        self.put_speed(servo.speed)
 
 
 def run_loop(
