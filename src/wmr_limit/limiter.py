@@ -244,6 +244,24 @@ class StepResult(NamedTuple):
         return unit_to_icr_point(u, self.length_scale, self.reference_point)
 
 
+class _WheelPass:
+    """What the per-wheel passes read of one wheel: steering rate limit (rad/s), rate step
+    per tick (rad/s), offset from the reference point in units of L, radius (m).  A class,
+    not a tuple: compiled, its attributes are C doubles read as they are, where a tuple's
+    floats are unboxed at each read (five a wheel a tick)."""
+
+    __slots__ = ("dx", "dy", "radius", "rate_limit", "rate_step")
+
+    def __init__(
+        self, rate_limit: float, rate_step: float, dx: float, dy: float, radius: float
+    ) -> None:
+        self.rate_limit = rate_limit
+        self.rate_step = rate_step
+        self.dx = dx
+        self.dy = dy
+        self.radius = radius
+
+
 class Limiter:
     """The paper's limiter for one robot.
 
@@ -280,10 +298,8 @@ class Limiter:
             w.limits.wheel_speed is not None or w.limits.wheel_accel is not None
             for w in robot.wheels
         )
-        # What the per-wheel passes read, one tuple per wheel: steering rate limit (rad/s),
-        # rate step per tick (rad/s), offset in units of L, radius (m).
         self._pass_constants = tuple(
-            (w.limits.steer_rate, w.limits.steer_accel * period, dx, dy, w.radius)
+            _WheelPass(w.limits.steer_rate, w.limits.steer_accel * period, dx, dy, w.radius)
             for w, (dx, dy) in zip(robot.wheels, self._offsets, strict=True)
         )
         self._reference_point = robot.reference_point
@@ -376,14 +392,20 @@ class Limiter:
                         model=self.options.window_model,
                     )
                 )
-                for angle, rate, (rmax, step, _, _, _) in zip(
-                    state.steer, state.steer_rate, self._pass_constants, strict=True
+                for angle, rate, rmax, step in zip(
+                    state.steer,
+                    state.steer_rate,
+                    [c.rate_limit for c in self._pass_constants],
+                    [c.rate_step for c in self._pass_constants],
+                    strict=True,
                 )
             )
         bounds = []
-        for angle, rate, (rmax, step, _, _, _) in zip(
+        for angle, rate, constants in zip(
             state.steer, state.steer_rate, self._pass_constants, strict=True
         ):
+            rmax = constants.rate_limit
+            step = constants.rate_step
             # Eq. 11-13 with Eq. 12 corrected; see wmr_limit.limits.steering_window.
             rate_lo = rate - step
             if rate_lo < -rmax:
@@ -726,7 +748,12 @@ class Limiter:
         for i in range(self._count):
             angle = steers[i]
             rate = rates[i]
-            rmax, step, dx, dy, radius = constants[i]
+            wheel = constants[i]
+            rmax = wheel.rate_limit
+            step = wheel.rate_step
+            dx = wheel.dx
+            dy = wheel.dy
+            radius = wheel.radius
             # The window (Eq. 11-13), as in _window_bounds.
             rate_lo = rate - step
             if rate_lo < -rmax:

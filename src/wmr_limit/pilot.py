@@ -151,6 +151,23 @@ def _check_wheels(count: int, steer: Sequence[float], wheel_speed: Sequence[floa
         )
 
 
+class _WheelColumn:
+    """One wheel's coefficients of its (v_x, v_y) in vx, vy and omega (the odometry
+    matrix's two columns, Eq. 5).  A class, not a tuple: compiled, its attributes are C
+    doubles read as they are, where a tuple's floats are unboxed at each read (six a wheel,
+    twice a piloted tick)."""
+
+    __slots__ = ("wx", "wy", "xx", "xy", "yx", "yy")
+
+    def __init__(self, xx: float, xy: float, yx: float, yy: float, wx: float, wy: float) -> None:
+        self.xx = xx
+        self.xy = xy
+        self.yx = yx
+        self.yy = yy
+        self.wx = wx
+        self.wy = wy
+
+
 class Odometer:
     """One pipeline's dead reckoning: its pose from its wheels, tick by tick.
 
@@ -164,11 +181,9 @@ class Odometer:
 
     def __init__(self, robot: Robot) -> None:
         rows: list[list[float]] = odometry_matrix(robot).tolist()  # 3 x 2N
-        # Per wheel, the coefficients of its (v_x, v_y) in vx, vy and omega (typed: compiled,
-        # arithmetic on values of unknown type goes through the interpreter).
-        self._columns: tuple[tuple[float, float, float, float, float, float], ...] = tuple(
-            (rows[0][2 * i], rows[0][2 * i + 1], rows[1][2 * i], rows[1][2 * i + 1],
-             rows[2][2 * i], rows[2][2 * i + 1])
+        self._columns: tuple[_WheelColumn, ...] = tuple(
+            _WheelColumn(rows[0][2 * i], rows[0][2 * i + 1], rows[1][2 * i], rows[1][2 * i + 1],
+                         rows[2][2 * i], rows[2][2 * i + 1])
             for i in range(len(robot.wheels))
         )  # fmt: skip
         self._period = robot.period
@@ -192,14 +207,14 @@ class Odometer:
         speeds: list[float] = wheel_speed if isinstance(wheel_speed, list) else list(wheel_speed)
         vx = vy = omega = 0.0
         for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
-            xx, xy, yx, yy, wx, wy = columns[i]
+            column = columns[i]
             angle = angles[i]
             speed = speeds[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
-            vx += xx * along + xy * across
-            vy += yx * along + yy * across
-            omega += wx * along + wy * across
+            vx += column.xx * along + column.xy * across
+            vy += column.yx * along + column.yy * across
+            omega += column.wx * along + column.wy * across
         return Twist(vx, vy, omega)
 
     def advance(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Pose:
@@ -212,14 +227,14 @@ class Odometer:
         speeds: list[float] = wheel_speed if isinstance(wheel_speed, list) else list(wheel_speed)
         vx = vy = omega = 0.0
         for i in range(len(columns)):  # indexed: compiled, zip(strict=True) is a Python call
-            xx, xy, yx, yy, wx, wy = columns[i]
+            column = columns[i]
             angle = angles[i]
             speed = speeds[i]
             along = speed * math.cos(angle)
             across = speed * math.sin(angle)
-            vx += xx * along + xy * across
-            vy += yx * along + yy * across
-            omega += wx * along + wy * across
+            vx += column.xx * along + column.xy * across
+            vy += column.yx * along + column.yy * across
+            omega += column.wx * along + column.wy * across
         x, y, yaw = self.pose
         period = self._period
         heading = yaw + 0.5 * omega * period

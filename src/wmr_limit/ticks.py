@@ -12,6 +12,7 @@ from __future__ import annotations
 import struct
 import time
 from collections.abc import Callable, Iterable, Sequence
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -221,7 +222,11 @@ def run_loop(
     put_distance, put_violation = out["distance"].append, out["violation"].append
     put_us = out["limiter_us"].append
     put_set = out["steer_set"].extend
-    put_lo, put_hi = out["steer_lo"].extend, out["steer_hi"].extend
+    # Given lists of objects (the window bounds as the result holds them): compiled, a
+    # comprehension over the bounds as typed (tuples of five floats) unboxes all five of each
+    # wheel and boxes the one it keeps anew.
+    put_lo = cast(Callable[[Iterable[object]], None], out["steer_lo"].extend)
+    put_hi = cast(Callable[[Iterable[object]], None], out["steer_hi"].extend)
     put_steer, put_rate = out["steer"].extend, out["steer_rate"].extend
     put_accel, put_drive_set = out["steer_accel"].extend, out["drive_set"].extend
     put_speed = out["speed"].extend
@@ -277,7 +282,7 @@ def run_loop(
             for flag in result.flags:
                 flags_seen[flag] = flags_seen.get(flag, 0) + 1
             put_set(result.steer_set)
-            bounds = result.window_bounds
+            bounds: tuple[tuple[object, ...], ...] = result.window_bounds
             put_lo([b[0] for b in bounds])
             put_hi([b[1] for b in bounds])
             put_steer(servo_lim.steer)
