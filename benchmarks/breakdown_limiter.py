@@ -9,13 +9,14 @@ problems), it times, as the median over problems of the median of ``--repeat`` c
 * the fused window pass (windows, heading and cheap check; it stops steering at the first
   wheel whose window misses);
 * the border normals (``Limiter._borders``);
-* the closest-point search on its own (``region.closest_from_pairs``, inputs prepared beforehand);
+* the closest-point search on its own (``region.closest_from_search_wheels``, inputs prepared
+  beforehand);
 * the set values for the chosen ICR (``Limiter._steering``);
 * the whole tick again with the search's answer looked up instead of computed, and with
   the normals skipped as well: the whole minus these is what the search and the normals
   cost inside a tick, where the rest of the tick's code runs between them (more than on
   their own: the standalone figures repeat one call on warm caches and branch history).
-  These two rows patch the limiter module's ``closest_from_pairs`` and the instance's
+  These two rows patch the limiter module's ``closest_from_search_wheels`` and the instance's
   ``_borders``, which compiled code does not look up: they are measured on the pure-Python
   kernel only (``WMR_LIMIT_PURE_PYTHON=1``) and left out, with a line saying so, on the
   compiled one (``callgrind_limiter.py`` counts a compiled tick).
@@ -38,7 +39,7 @@ from typing import Any
 import wmr_limit.limiter as limiter_module
 from wmr_limit import Limiter, paper_robot
 from wmr_limit.kernel import kernel_status
-from wmr_limit.region import closest_from_pairs
+from wmr_limit.region import closest_from_search_wheels
 
 Vec3 = tuple[float, float, float]
 
@@ -72,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             tuple(p.state.steer), tuple(p.state.steer_rate), target, tolerance, size
         )[0]
         prepared.append((p, target, size, bounds, limiter._borders(bounds, target)))
-    real_search = limiter_module.closest_from_pairs
+    real_search = limiter_module.closest_from_search_wheels
     patchable = not kernel_status().compiled
 
     def look_up(answer: object | None, skip_normals: bool = False) -> None:
@@ -81,11 +82,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not patchable:
             return
         if answer is None:
-            limiter_module.closest_from_pairs = real_search
+            limiter_module.closest_from_search_wheels = real_search
         else:
-            limiter_module.closest_from_pairs = lambda w, n, a, t, tol: answer  # type: ignore[assignment]
+            limiter_module.closest_from_search_wheels = lambda w, a, t, tol: answer  # type: ignore[assignment]
         if skip_normals:
-            limiter._borders = lambda b, t: ([], [], [])  # type: ignore[method-assign]
+            limiter._borders = lambda b, t: ([], [])  # type: ignore[method-assign]
         else:
             vars(limiter).pop("_borders", None)  # the method again
 
@@ -109,10 +110,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         for p, target, size, bounds, search in prepared:
             chosen = p.result.chosen_icr
-            answer = closest_from_pairs(*search, target, tolerance)
+            answer = closest_from_search_wheels(*search, target, tolerance)
             assert answer is not None  # edge and vertex ticks have an answer
             nearer_circles.append(
-                sum(abs(a) < math.sin(answer[1]) for a in search[2])  # along: sines
+                sum(abs(a) < math.sin(answer[1]) for a in search[1])  # along: sines
             )
             whole = functools.partial(limiter._limit, p.desired, p.state, p.previous)
             calls: tuple[tuple[Callable[[], object], object | None, bool], ...] = (
@@ -130,7 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     False,
                 ),
                 (functools.partial(Limiter._borders, limiter, bounds, target), None, False),
-                (functools.partial(closest_from_pairs, *search, target, tolerance), None, False),
+                (
+                    functools.partial(closest_from_search_wheels, *search, target, tolerance),
+                    None,
+                    False,
+                ),
                 (functools.partial(limiter._steering, chosen, bounds, None), None, False),
                 (whole, answer, False),
                 (whole, answer, True),
@@ -154,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "  (the search and normals inside a tick: compiled code cannot be patched;"
             " run with WMR_LIMIT_PURE_PYTHON=1 for them)"
         )
-    circles = len(search[2]) if prepared else 0
+    circles = len(search[1]) if prepared else 0
     print(
         f"border circles per tick: {circles}; with the foot nearer than the answer (the search"
         f" must look at them): {statistics.mean(nearer_circles):.2f} on average"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -12,6 +13,21 @@ _RELAXED = [HealthCheck.too_slow, HealthCheck.large_base_example, HealthCheck.da
 settings.register_profile("ci", max_examples=300, deadline=None, suppress_health_check=_RELAXED)
 settings.register_profile("dev", max_examples=100, deadline=None, suppress_health_check=_RELAXED)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Take SIGINT back where the suite was started with it ignored.
+
+    A command started with ``&`` by a script (no job control) or under some CI runners
+    starts with SIGINT ignored, and so does every process it starts; Python then leaves it
+    ignored (it installs its KeyboardInterrupt handler only where SIGINT was not ignored at
+    start), and the interrupt tests send SIGINT to runs that cannot hear it.  With a handler
+    here, the processes the tests start begin with SIGINT at its default again (exec resets
+    a caught signal, not an ignored one).  The tests check the tool's answer to an interrupt,
+    not what it does when started with SIGINT ignored.
+    """
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def refuse_flock(monkeypatch: pytest.MonkeyPatch) -> None:

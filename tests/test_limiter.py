@@ -353,7 +353,7 @@ def test_fused_window_pass_matches_windows_then_steering(
 def test_border_input_matches_the_constraints(data: st.DataObject, robot, desired) -> None:  # type: ignore[no-untyped-def]
     """The search's input built straight from the window bounds (``Limiter._borders``) is
     what :func:`~wmr_limit.region.border_search_input` builds from the widened constraints
-    (``WheelConstraint.normal``), bit for bit, wheel pairs included."""
+    (``WheelConstraint.normal``), bit for bit: each wheel's window and its two normals."""
     from wmr_limit.region import border_search_input
 
     state = data.draw(st.one_of(consistent_states(robot), any_states(robot)))
@@ -362,13 +362,13 @@ def test_border_input_matches_the_constraints(data: st.DataObject, robot, desire
     assert u is not None
     limiter = Limiter(robot)
     bounds = limiter._window_bounds(state)
-    wheels, pairs, along = limiter._borders(bounds, u)
+    wheels, along = limiter._borders(bounds, u)
     expected_wheels, expected_normals, expected_along = border_search_input(
         limiter._constraints(bounds), u
     )
-    assert wheels == [tuple(w) for w in expected_wheels]
+    assert [wheel.window() for wheel in wheels] == [tuple(w) for w in expected_wheels]
     assert along == expected_along
-    normals = [pair.normal(side) for pair in pairs for side in (0, 1)]
+    normals = [wheel.normal(side) for wheel in wheels for side in (0, 1)]
     assert normals == expected_normals
 
 

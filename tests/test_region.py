@@ -14,6 +14,7 @@ from oracles import admitted, brute_closest, distances, local_grid
 from wmr_limit import kernel_status
 from wmr_limit.kinematics import icr_to_unit
 from wmr_limit.region import (
+    FEASIBILITY_TOLERANCE,
     WheelConstraint,
     _nearest_by_candidates,
     admits_all,
@@ -250,6 +251,31 @@ def test_border_pairs_hold_each_wheels_two_normals() -> None:
         border_pairs(normals[:3])
 
 
+def test_a_search_wheel_holds_its_window_and_its_two_normals() -> None:
+    import copy
+    import pickle
+
+    from wmr_limit.region import BorderPair, SearchWheel, _pair_normals
+
+    window = (0.5, -0.25, -0.1, 0.2, math.cos(-0.1), math.sin(-0.1), math.cos(0.2), math.sin(0.2))
+    pair = BorderPair(0.0, 1.0, 0.5, 1.0, 0.0, -0.25)
+    wheel = SearchWheel.of(window, pair)
+    assert wheel.window() == window
+    assert (wheel.normal(0), wheel.normal(1)) == (pair.normal(0), pair.normal(1))
+    assert _pair_normals([wheel]) == _pair_normals([pair])
+    # Pickled and copied by value (a compiled instance cannot be set after it is made).
+    assert pickle.loads(pickle.dumps(wheel)) == wheel
+    assert copy.copy(wheel) == wheel and copy.deepcopy(wheel) == wheel
+    assert hash(copy.copy(wheel)) == hash(wheel)
+    assert wheel != SearchWheel.of((0.6, *window[1:]), pair)  # type: ignore[arg-type]
+    assert wheel != SearchWheel.of(window, BorderPair(0.0, 1.0, 0.5, 1.0, 0.0, 0.25))
+    assert (wheel == pair) is False
+    assert repr(wheel).startswith("SearchWheel(window=(0.5, -0.25, -0.1, 0.2, ")
+    assert repr(wheel).endswith("lo=(0.0, 1.0, 0.5), hi=(1.0, 0.0, -0.25))")
+    with pytest.raises(IndexError, match="side 2 of a wheel's borders"):
+        wheel.normal(2)
+
+
 def test_the_search_refuses_inputs_that_do_not_match() -> None:
     """Malformed input is one error naming the counts (was an IndexError, or values ignored)."""
     cons = (WheelConstraint.make(0.5, 0.5, 0.0, 0.01), WheelConstraint.make(-0.5, 0.5, 1.0, 1.1))
@@ -275,6 +301,49 @@ def symmetric_constraint_sets(draw: st.DrawFn) -> tuple[WheelConstraint, ...]:
         WheelConstraint.make(sx * a / scale, sy * b / scale, centre - half, centre + half)
         for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))
     )
+
+
+@given(
+    st.one_of(constraint_sets(consistent=True), constraint_sets(consistent=False)), unit_vectors()
+)
+def test_one_wheels_admission_is_the_admission_of_all(constraints, u) -> None:  # type: ignore[no-untyped-def]
+    """``_wheel_admits``, which the search's own check calls wheel by wheel, agrees with the
+    heading-in-window oracle for each wheel (inside: admitted; more than 1e-6 rad outside:
+    not), and all together it is :func:`admits_all` for the set."""
+    from wmr_limit.region import _wheel_admits
+
+    each = [_wheel_admits(*c, *u, FEASIBILITY_TOLERANCE) for c in constraints]
+    point = np.array([u])
+    for c, answer in zip(constraints, each, strict=True):
+        if admitted((c,), point)[0]:
+            assert answer
+        elif not admitted((c,), point, slack=1e-6)[0]:
+            assert not answer
+    assert all(each) == admits_all(constraints, u)
+
+
+@given(
+    st.one_of(
+        constraint_sets(consistent=True),
+        constraint_sets(consistent=False),
+        symmetric_constraint_sets(),
+    ),
+    unit_vectors(),
+)
+def test_the_search_on_pairs_is_the_search_on_wheels(constraints, target) -> None:  # type: ignore[no-untyped-def]
+    """:func:`closest_from_pairs` (a window and a :class:`BorderPair` per wheel) gives
+    :func:`closest_from_search_wheels`'s answer on the same wheels, to the last bit."""
+    from wmr_limit.region import SearchWheel, border_pairs, closest_from_pairs
+    from wmr_limit.region import closest_from_search_wheels as search
+
+    wheels, normals, along = border_search_input(constraints, target)
+    pairs = border_pairs(normals)
+    joined = [SearchWheel.of(tuple(w), p) for w, p in zip(wheels, pairs, strict=True)]  # type: ignore[arg-type]
+    expected = search(joined, list(along), target, FEASIBILITY_TOLERANCE)
+    assert closest_from_pairs(wheels, pairs, list(along), target, FEASIBILITY_TOLERANCE) == expected
+    assert closest_from_borders(wheels, normals, along, target, FEASIBILITY_TOLERANCE) == expected
+    with pytest.raises(ValueError, match=r"windows for \d+ pairs of border normals"):
+        closest_from_pairs([*wheels, constraints[0]], pairs, list(along), target, 1e-9)
 
 
 @given(

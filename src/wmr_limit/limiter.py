@@ -52,13 +52,12 @@ from wmr_limit.kinematics import (
 from wmr_limit.limits import SteeringWindow, WindowModel, steering_window
 from wmr_limit.region import (
     FEASIBILITY_TOLERANCE,
-    BorderPair,
     Region,
+    SearchWheel,
     Vec3,
     WheelConstraint,
-    WheelTuple,
     closest_by_candidates,
-    closest_from_pairs,
+    closest_from_search_wheels,
     max_violation,
     region_fast,
 )
@@ -429,17 +428,14 @@ class Limiter:
             for (dx, dy), b in zip(self._offsets, bounds, strict=True)
         )
 
-    def _borders(
-        self, bounds: Bounds, target: Vec3
-    ) -> tuple[list[WheelTuple], list[BorderPair], list[float]]:
-        """The constrained wheels of :meth:`_constraints` as plain tuples, their border
-        normals (lo, hi per wheel) and the normals' dot products with ``target``: the input
-        of the closest-point search (:func:`~wmr_limit.region.closest_from_pairs`), without
-        objects but the pairs."""
+    def _borders(self, bounds: Bounds, target: Vec3) -> tuple[list[SearchWheel], list[float]]:
+        """The constrained wheels of :meth:`_constraints`, each with its border normals, and
+        the normals' dot products with ``target`` (lo, hi per wheel): the input of the
+        closest-point search (:func:`~wmr_limit.region.closest_from_search_wheels`), with no
+        objects but the wheels."""
         slack = self.options.tolerance
         tx, ty, tw = target
-        wheels: list[WheelTuple] = []
-        pairs: list[BorderPair] = []
+        wheels: list[SearchWheel] = []
         along: list[float] = []
         offsets = self._offsets
         # Indexed: compiled, zip(strict=True) is a call into the interpreter.
@@ -452,7 +448,6 @@ class Limiter:
             if hi - lo >= _PI:
                 continue  # admits every ICR
             c_lo, s_lo, c_hi, s_hi = cos(lo), sin(lo), cos(hi), sin(hi)
-            wheels.append((dx, dy, lo, hi, c_lo, s_lo, c_hi, s_hi))
             # WheelConstraint.normal, inlined: (-sin, cos, z) / |.|, z = cos dx + sin dy.
             z = c_lo * dx + s_lo * dy
             norm = sqrt(1.0 + z * z)
@@ -462,8 +457,10 @@ class Limiter:
             norm = sqrt(1.0 + z * z)
             q0, q1, q2 = -s_hi / norm, c_hi / norm, z / norm
             along.append(q0 * tx + q1 * ty + q2 * tw)
-            pairs.append(BorderPair(o0, o1, o2, q0, q1, q2))
-        return wheels, pairs, along
+            wheels.append(
+                SearchWheel(dx, dy, lo, hi, c_lo, s_lo, c_hi, s_hi, o0, o1, o2, q0, q1, q2)
+            )
+        return wheels, along
 
     def _limit(self, desired: Twist, state: WheelState, previous: Twist | None) -> StepResult:
         n = self._count
@@ -564,8 +561,8 @@ class Limiter:
         if steering is not None:
             chosen, distance, case = target, 0.0, "feasible"
         else:
-            wheels, pairs, along = self._borders(bounds, target)
-            found = closest_from_pairs(wheels, pairs, along, target, tolerance)
+            wheels, along = self._borders(bounds, target)
+            found = closest_from_search_wheels(wheels, along, target, tolerance)
             if found is not None:
                 chosen, distance, case = found
             else:

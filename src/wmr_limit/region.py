@@ -52,6 +52,7 @@ __all__ = [
     "BorderPair",
     "Region",
     "RegionPiece",
+    "SearchWheel",
     "Vec3",
     "WheelConstraint",
     "WheelTuple",
@@ -64,6 +65,7 @@ __all__ = [
     "closest_feasible",
     "closest_from_borders",
     "closest_from_pairs",
+    "closest_from_search_wheels",
     "max_violation",
     "region_fast",
     "region_reference",
@@ -159,20 +161,38 @@ def _admits(wheels: Sequence[WheelTuple], u: Vec3, tolerance: float) -> bool:
     """:func:`admits_all` on plain tuples ``(dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi)``."""
     ux, uy, uw = u
     for dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi in wheels:
-        if hi - lo >= _PI:
-            continue
-        vx = ux - uw * dy
-        vy = uy + uw * dx
-        g_lo = cos_lo * vy - sin_lo * vx
-        g_hi = cos_hi * vy - sin_hi * vx
-        if g_lo * g_hi <= 0.0:
-            continue  # inside the double wedge: admitted whatever the slack
-        # Within about 1e-12 of the wheel (the singular point) its heading is rounding noise
-        # and any steering angle serves; hence the absolute part of the slack.
-        slack = tolerance * hypot(vx, vy) + _TINY
-        if not ((g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)):
+        if not _wheel_admits(dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi, ux, uy, uw, tolerance):
             return False
     return True
+
+
+def _wheel_admits(
+    dx: float,
+    dy: float,
+    lo: float,
+    hi: float,
+    cos_lo: float,
+    sin_lo: float,
+    cos_hi: float,
+    sin_hi: float,
+    ux: float,
+    uy: float,
+    uw: float,
+    tolerance: float,
+) -> bool:
+    """Eq. 15 for one wheel (its window as in :data:`WheelTuple`) and ``u = (ux, uy, uw)``."""
+    if hi - lo >= _PI:
+        return True
+    vx = ux - uw * dy
+    vy = uy + uw * dx
+    g_lo = cos_lo * vy - sin_lo * vx
+    g_hi = cos_hi * vy - sin_hi * vx
+    if g_lo * g_hi <= 0.0:
+        return True  # inside the double wedge: admitted whatever the slack
+    # Within about 1e-12 of the wheel (the singular point) its heading is rounding noise
+    # and any steering angle serves; hence the absolute part of the slack.
+    slack = tolerance * hypot(vx, vy) + _TINY
+    return (g_lo >= -slack and g_hi <= slack) or (g_lo <= slack and g_hi >= -slack)
 
 
 def wheel_violation(c: WheelConstraint, u: Vec3) -> float:
@@ -666,6 +686,110 @@ def border_pairs(normals: Sequence[Vec3]) -> list[BorderPair]:
     return pairs
 
 
+class SearchWheel:
+    """One constrained wheel as :func:`closest_from_search_wheels` reads it: its window as
+    in :data:`WheelTuple` (``dx, dy`` in units of L; ``lo, hi`` rad, narrower than pi, and
+    their cosines and sines) and its two border normals as in :class:`BorderPair` (``o0,
+    o1, o2`` the lo normal, ``q0, q1, q2`` the hi one; unit vectors).
+
+    Compiled, the fourteen floats are C doubles in the instance.  The window as a tuple was
+    eight Python floats made for every wheel of every infeasible tick, and unboxed again by
+    the admission test of the answer."""
+
+    __slots__ = (
+        "cos_hi",
+        "cos_lo",
+        "dx",
+        "dy",
+        "hi",
+        "lo",
+        "o0",
+        "o1",
+        "o2",
+        "q0",
+        "q1",
+        "q2",
+        "sin_hi",
+        "sin_lo",
+    )
+
+    def __init__(
+        self,
+        dx: float,
+        dy: float,
+        lo: float,
+        hi: float,
+        cos_lo: float,
+        sin_lo: float,
+        cos_hi: float,
+        sin_hi: float,
+        o0: float,
+        o1: float,
+        o2: float,
+        q0: float,
+        q1: float,
+        q2: float,
+    ) -> None:
+        self.dx = dx
+        self.dy = dy
+        self.lo = lo
+        self.hi = hi
+        self.cos_lo = cos_lo
+        self.sin_lo = sin_lo
+        self.cos_hi = cos_hi
+        self.sin_hi = sin_hi
+        self.o0 = o0
+        self.o1 = o1
+        self.o2 = o2
+        self.q0 = q0
+        self.q1 = q1
+        self.q2 = q2
+
+    @classmethod
+    def of(cls, window: WheelTuple, pair: BorderPair) -> SearchWheel:
+        """The wheel of ``window`` (a :data:`WheelTuple`) with the normals of ``pair``."""
+        dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi = window
+        return cls(
+            dx, dy, lo, hi, cos_lo, sin_lo, cos_hi, sin_hi,
+            pair.o0, pair.o1, pair.o2, pair.q0, pair.q1, pair.q2,
+        )  # fmt: skip
+
+    def window(self) -> WheelTuple:
+        """The window as a :data:`WheelTuple`."""
+        return (
+            self.dx, self.dy, self.lo, self.hi,
+            self.cos_lo, self.sin_lo, self.cos_hi, self.sin_hi,
+        )  # fmt: skip
+
+    def normal(self, side: int) -> Vec3:
+        """The lo normal for ``side`` 0 (circle ``2j``), the hi one for 1 (circle ``2j + 1``)."""
+        if side == 0:
+            return (self.o0, self.o1, self.o2)
+        if side == 1:
+            return (self.q0, self.q1, self.q2)
+        raise IndexError(f"side {side} of a wheel's borders: 0 (lo) or 1 (hi)")
+
+    def _values(self) -> tuple[float, ...]:
+        return (*self.window(), *self.normal(0), *self.normal(1))
+
+    def __reduce__(self) -> tuple[type[SearchWheel], tuple[float, ...]]:
+        """Pickle and copy by the values (compiled instances cannot be set after they are
+        made)."""
+        return (SearchWheel, self._values())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SearchWheel):
+            return NotImplemented
+        return self._values() == other._values()
+
+    def __hash__(self) -> int:
+        return hash(self._values())
+
+    def __repr__(self) -> str:
+        window, lo, hi = self.window(), self.normal(0), self.normal(1)
+        return f"SearchWheel(window={window!r}, lo={lo!r}, hi={hi!r})"
+
+
 def closest_from_borders(
     wheels: Sequence[WheelTuple],
     normals: Sequence[Vec3],
@@ -694,7 +818,7 @@ def closest_from_borders(
     return closest_from_pairs(wheels, border_pairs(normals), list(along), target, tolerance)
 
 
-def _pair_normals(pairs: Sequence[BorderPair]) -> list[Vec3]:
+def _pair_normals(pairs: Sequence[BorderPair | SearchWheel]) -> list[Vec3]:
     """The normals of ``pairs``, lo then hi per wheel (the input of the candidate search)."""
     return [pair.normal(side) for pair in pairs for side in (0, 1)]
 
@@ -707,11 +831,44 @@ def closest_from_pairs(
     tolerance: float,
 ) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
     """:func:`closest_from_borders` with the normals as :class:`BorderPair` objects (pair
-    ``j`` holds circles ``2j`` and ``2j + 1``; ``along`` has one value per circle).
+    ``j`` holds circles ``2j`` and ``2j + 1``; ``along`` has one value per circle), and
+    :func:`closest_from_search_wheels` with each wheel's window apart from its normals.
+
+    Raises ValueError when ``along`` does not hold two values per pair, or ``wheels`` not
+    one window per pair.
+    """
+    if len(wheels) != len(pairs):
+        raise ValueError(f"{len(wheels)} windows for {len(pairs)} pairs of border normals")
+    return closest_from_search_wheels(
+        [SearchWheel.of(window, pair) for window, pair in zip(wheels, pairs, strict=True)],
+        along,
+        target,
+        tolerance,
+    )
+
+
+def _by_candidates(
+    wheels: list[SearchWheel], along: list[float], target: Vec3, tolerance: float
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`_nearest_by_candidates` on the search's own input."""
+    windows = [wheel.window() for wheel in wheels]
+    return _nearest_by_candidates(windows, _pair_normals(wheels), along, target, tolerance)
+
+
+def closest_from_search_wheels(
+    wheels: list[SearchWheel],
+    along: list[float],
+    target: Vec3,
+    tolerance: float,
+) -> tuple[Vec3, float, Literal["edge", "vertex"]] | None:
+    """:func:`closest_from_borders` with each constrained wheel as one :class:`SearchWheel`
+    (wheel ``j`` holds circles ``2j``, its lo border, and ``2j + 1``, its hi one; ``along``
+    has one value per circle), as :class:`~wmr_limit.limiter.Limiter` makes them straight
+    from its window bounds.
 
     The body is one long loop on purpose: the limiter calls it on every infeasible tick, and
     splitting it costs calls per circle and per wheel.  Raises ValueError when ``along`` does
-    not hold two values per pair.
+    not hold two values per wheel.
 
     The region meets border circle i (wheel p) where every other wheel admits the point;
     wheel p admits all of it.  Parametrise the circle from the foot of the perpendicular
@@ -742,8 +899,8 @@ def closest_from_pairs(
     tx, ty, tw = target
     sines = along
     count = len(sines)
-    if count != 2 * len(pairs):
-        raise ValueError(f"{count} dot products for {len(pairs)} wheels' two borders")
+    if count != 2 * len(wheels):
+        raise ValueError(f"{count} dot products for {len(wheels)} wheels' two borders")
     offsets = [abs(a) for a in sines]
     # The circles by |along|, an insertion sort (stable, as sorted() is): compiled, sorted()
     # with a key calls back into the interpreter for every circle.
@@ -769,7 +926,7 @@ def closest_from_pairs(
         cos_i = sqrt(square)
         if cos_i <= best_cos:
             break
-        circle = pairs[index >> 1]
+        circle = wheels[index >> 1]
         if index & 1:
             n0, n1, n2 = circle.q0, circle.q1, circle.q2
         else:
@@ -793,14 +950,15 @@ def closest_from_pairs(
             limit = sqrt(ratio * ratio - 1.0)  # |s| beyond this is no nearer than the best
             lo_s, hi_s = -limit, limit
         holes: list[tuple[float, float, int, int]] | None = None
-        own = index >> 1  # this wheel's pair
+        own = index >> 1  # this circle's wheel
         # -- narrow the admitted s wheel by wheel (an interval, or holes cut out of it) -----
-        for j in range(len(pairs)):
+        for j in range(len(wheels)):
             if j == own:
                 continue
-            pair = pairs[j]
-            k = 2 * j  # the pair's lo circle
-            o0, o1, o2, q0, q1, q2 = pair.o0, pair.o1, pair.o2, pair.q0, pair.q1, pair.q2
+            other_wheel = wheels[j]
+            k = 2 * j  # wheel j's lo circle
+            o0, o1, o2 = other_wheel.o0, other_wheel.o1, other_wheel.o2
+            q0, q1, q2 = other_wheel.q0, other_wheel.q1, other_wheel.q2
             d1 = o0 * m0 + o1 * m1 + o2 * m2
             e1 = o0 * f0 + o1 * f1 + o2 * f2
             d2 = q0 * m0 + q1 * m1 + q2 * m2
@@ -810,9 +968,7 @@ def closest_from_pairs(
             ):
                 # A border (nearly) along this circle: its sign here is rounding noise, or so
                 # close to the tolerance that exact signs and the admission test disagree.
-                return _nearest_by_candidates(
-                    wheels, _pair_normals(pairs), sines, target, tolerance
-                )
+                return _by_candidates(wheels, sines, target, tolerance)
             # Wheel k admits the s where (s d1 - e1) (s d2 - e2) <= 0.
             if d1 != 0.0 and d2 != 0.0:
                 r1 = e1 / d1
@@ -880,11 +1036,11 @@ def closest_from_pairs(
             best_cos, best_circle, best_other = key, index, other
     # -- build the best point and check it (else the candidate search decides) ------------
     if best_circle < 0:
-        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
+        return _by_candidates(wheels, sines, target, tolerance)
     # The point itself, as the candidate search forms it: the projection onto the circle or
     # the normalised cross product of the two normals.  Ill-conditioned crossings (nearly
     # parallel borders, or a quarter turn away) are checked by the admission test.
-    n0, n1, n2 = pairs[best_circle >> 1].normal(best_circle & 1)
+    n0, n1, n2 = wheels[best_circle >> 1].normal(best_circle & 1)
     kind: Literal["edge", "vertex"]
     if best_other < 0:
         a = sines[best_circle]
@@ -892,20 +1048,24 @@ def closest_from_pairs(
         cosine = best_cos
         kind = "edge"
     else:
-        o0, o1, o2 = pairs[best_other >> 1].normal(best_other & 1)
+        o0, o1, o2 = wheels[best_other >> 1].normal(best_other & 1)
         u0 = n1 * o2 - n2 * o1
         u1 = n2 * o0 - n0 * o2
         u2 = n0 * o1 - n1 * o0
         kind = "vertex"
     norm = sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     if norm < _TINY:
-        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
+        return _by_candidates(wheels, sines, target, tolerance)
     u0, u1, u2 = u0 / norm, u1 / norm, u2 / norm
     dot = u0 * tx + u1 * ty + u2 * tw
     if kind == "vertex":
         cosine = abs(dot)
     if dot < 0:
         u0, u1, u2 = -u0, -u1, -u2
-    if not _admits(wheels, (u0, u1, u2), tolerance):
-        return _nearest_by_candidates(wheels, _pair_normals(pairs), sines, target, tolerance)
+    for wheel in wheels:
+        if not _wheel_admits(
+            wheel.dx, wheel.dy, wheel.lo, wheel.hi, wheel.cos_lo, wheel.sin_lo,
+            wheel.cos_hi, wheel.sin_hi, u0, u1, u2, tolerance,
+        ):  # fmt: skip
+            return _by_candidates(wheels, sines, target, tolerance)
     return (u0, u1, u2), acos(min(1.0, cosine)), kind
