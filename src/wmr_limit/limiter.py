@@ -437,12 +437,15 @@ class Limiter:
         tx, ty, tw = target
         wheels: list[SearchWheel] = []
         along: list[float] = []
-        offsets = self._offsets
+        constants = self._pass_constants
         # Indexed: compiled, zip(strict=True) is a call into the interpreter.
-        if len(bounds) != len(offsets):
-            raise ValueError(f"{len(bounds)} windows for {len(offsets)} wheels")
-        for i in range(len(offsets)):
-            dx, dy = offsets[i]
+        if len(bounds) != len(constants):
+            raise ValueError(f"{len(bounds)} windows for {len(constants)} wheels")
+        for i in range(len(constants)):
+            # The offsets as C doubles (a tuple's floats are unboxed at each read).
+            wheel = constants[i]
+            dx = wheel.dx
+            dy = wheel.dy
             lo = bounds[i][0] - slack
             hi = bounds[i][1] + slack
             if hi - lo >= _PI:
@@ -668,12 +671,14 @@ class Limiter:
         steer_set = []
         gains = []
         on_wheel = False
-        offsets = self._offsets
+        constants = self._pass_constants
         # Indexed: compiled, zip(strict=True) is a call into the interpreter.
-        if len(bounds) != len(offsets):
-            raise ValueError(f"{len(bounds)} windows for {len(offsets)} wheels")
-        for i in range(len(offsets)):
-            dx, dy = offsets[i]
+        if len(bounds) != len(constants):
+            raise ValueError(f"{len(bounds)} windows for {len(constants)} wheels")
+        for i in range(len(constants)):
+            wheel = constants[i]  # the offsets as C doubles, as in _borders
+            dx = wheel.dx
+            dy = wheel.dy
             lo, hi, rate_lo, rate_hi, base = bounds[i]
             # Objects: boxed once for hypot and atan2 (see _windows_and_steering).
             vx: SupportsFloat = ux - uw * dy

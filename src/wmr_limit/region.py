@@ -901,15 +901,15 @@ def closest_from_search_wheels(
     count = len(sines)
     if count != 2 * len(wheels):
         raise ValueError(f"{count} dot products for {len(wheels)} wheels' two borders")
-    offsets = [abs(a) for a in sines]
     # The circles by |along|, an insertion sort (stable, as sorted() is): compiled, sorted()
-    # with a key calls back into the interpreter for every circle.
+    # with a key calls back into the interpreter for every circle.  |along| is taken at each
+    # read: a list of it would be a Python float made for every circle.
     order: list[int] = []
     for k in range(count):
-        key = offsets[k]
+        key = abs(sines[k])
         j = k
         order.append(k)
-        while j > 0 and offsets[order[j - 1]] > key:
+        while j > 0 and abs(sines[order[j - 1]]) > key:
             order[j] = order[j - 1]
             j -= 1
         order[j] = k
@@ -919,7 +919,7 @@ def closest_from_search_wheels(
     best_other = -1  # the circle it crosses there, or -1 for the foot
     for index in order:
         # -- circle i: stop when it is no nearer than the best point; set up u(s) ----------
-        sine = offsets[index]
+        sine = abs(sines[index])
         square = 1.0 - sine * sine
         if square <= 0.0:
             break  # this circle and the rest are a quarter turn away: left to the fallback
