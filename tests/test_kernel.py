@@ -29,7 +29,7 @@ from wmr_limit import kernel
 from wmr_limit.kinematics import Twist, WheelGeometry
 from wmr_limit.limiter import Limiter, LimiterOptions, WheelState, limit_command
 from wmr_limit.pilot import Odometer, PilotLaw, Pose
-from wmr_limit.region import BorderPair
+from wmr_limit.region import BorderPair, SearchWheel
 from wmr_limit.robot import PilotGains, paper_robot
 from wmr_limit.servo import Servo, ServoConfig, ServoKind
 
@@ -237,6 +237,7 @@ def _kernel_objects() -> list[object]:
         WheelGeometry(ROBOT),
         PilotLaw(PilotGains(kx=3.0, ky=2.5, kyaw=1.5, max_correction=0.5)),
         BorderPair(0.0, 1.0, 0.5, 1.0, 0.0, -0.25),
+        SearchWheel(0.5, -0.25, -0.1, 0.2, 0.99, -0.09, 0.98, 0.19, 0.0, 1.0, 0.5, 1.0, 0.0, 0.2),
     ]
 
 

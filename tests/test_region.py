@@ -263,7 +263,7 @@ def test_a_search_wheel_holds_its_window_and_its_two_normals() -> None:
     assert wheel.window() == window
     assert (wheel.normal(0), wheel.normal(1)) == (pair.normal(0), pair.normal(1))
     assert _pair_normals([wheel]) == _pair_normals([pair])
-    # Pickled and copied by value (a compiled instance cannot be set after it is made).
+    # Pickled and copied by value (a compiled class has no __dict__ to copy).
     assert pickle.loads(pickle.dumps(wheel)) == wheel
     assert copy.copy(wheel) == wheel and copy.deepcopy(wheel) == wheel
     assert hash(copy.copy(wheel)) == hash(wheel)
@@ -342,8 +342,60 @@ def test_the_search_on_pairs_is_the_search_on_wheels(constraints, target) -> Non
     expected = search(joined, list(along), target, FEASIBILITY_TOLERANCE)
     assert closest_from_pairs(wheels, pairs, list(along), target, FEASIBILITY_TOLERANCE) == expected
     assert closest_from_borders(wheels, normals, along, target, FEASIBILITY_TOLERANCE) == expected
-    with pytest.raises(ValueError, match=r"windows for \d+ pairs of border normals"):
-        closest_from_pairs([*wheels, constraints[0]], pairs, list(along), target, 1e-9)
+    # A free window admits every ICR: left out, as border_search_input leaves it out.
+    free = WheelConstraint.make(0.3, -0.5, 0.0, 4.0)
+    assert closest_from_pairs([free, *wheels], pairs, list(along), target, 1e-9) == expected
+    with pytest.raises(ValueError, match=r"narrower than pi for \d+ wheels, border normals for"):
+        closest_from_pairs(
+            [*wheels, (0.3, -0.5, 0.0, 0.1, 1.0, 0.0, 1.0, 0.1)], pairs, list(along), target, 1e-9
+        )
+    with pytest.raises(ValueError, match="dot products for"):  # checked first, as before
+        closest_from_pairs([*wheels, free, free], pairs, [*along, 0.0], target, 1e-9)
+
+
+def test_the_search_checks_its_answers_without_the_fallback(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """On a closed loop of the paper robot (edge and vertex ticks by the thousand) every
+    answer of the per-circle search passes its own admission check: none goes to the
+    candidate search.  A wrong argument to that check (two swapped, say) still gives valid
+    answers, by the fallback, with other bits on ties: only the count of fallbacks shows it.
+    Compiled code calls its module's functions directly, so the count is taken on the
+    pure-Python kernel (CI runs the suite on it too)."""
+    import random
+
+    from wmr_limit import Limiter, Twist, WheelState, paper_robot
+
+    if kernel_status().compiled:
+        pytest.skip("compiled code calls _nearest_by_candidates directly: nothing to count")
+    fallbacks: list[object] = []
+    fallback = region._nearest_by_candidates
+
+    def counted(*args):  # type: ignore[no-untyped-def]
+        fallbacks.append(args)
+        return fallback(*args)
+
+    monkeypatch.setattr(region, "_nearest_by_candidates", counted)
+    robot = paper_robot()
+    limiter = Limiter(robot)
+    rng = random.Random(7)
+    cases: dict[str, int] = {}
+    for _ in range(20):
+        limiter.reset()
+        steer, rate = [rng.uniform(-1.0, 1.0)] * 4, [0.0] * 4
+        desired = [rng.uniform(-1.0, 1.0) for _ in range(3)]
+        for _ in range(150):
+            if rng.random() < 0.05:
+                desired = [rng.uniform(-2.0, 2.0), rng.uniform(-2.0, 2.0), rng.uniform(-3.0, 3.0)]
+            else:
+                desired = [value + rng.gauss(0.0, 0.05) for value in desired]
+            result = limiter.step(Twist(*desired), WheelState(steer, rate))
+            cases[result.case] = cases.get(result.case, 0) + 1
+            pairs = zip(steer, result.steer_set, strict=True)
+            rate = [(new - old) / robot.period for old, new in pairs]
+            steer = list(result.steer_set)
+    assert cases.get("vertex", 0) + cases.get("edge", 0) >= 1000, cases
+    assert fallbacks == []
 
 
 @given(

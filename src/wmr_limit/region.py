@@ -646,8 +646,7 @@ class BorderPair:
         self.q2 = q2
 
     def __reduce__(self) -> tuple[type[BorderPair], tuple[float, ...]]:
-        """Pickle and copy by the values (compiled instances cannot be set after they are
-        made)."""
+        """Pickle and copy by the values (compiled classes have no ``__dict__`` to copy)."""
         return (BorderPair, (self.o0, self.o1, self.o2, self.q0, self.q1, self.q2))
 
     def __eq__(self, other: object) -> bool:
@@ -773,8 +772,7 @@ class SearchWheel:
         return (*self.window(), *self.normal(0), *self.normal(1))
 
     def __reduce__(self) -> tuple[type[SearchWheel], tuple[float, ...]]:
-        """Pickle and copy by the values (compiled instances cannot be set after they are
-        made)."""
+        """Pickle and copy by the values (compiled classes have no ``__dict__`` to copy)."""
         return (SearchWheel, self._values())
 
     def __eq__(self, other: object) -> bool:
@@ -813,7 +811,9 @@ def closest_from_borders(
 
     Raises:
         ValueError: an odd number of normals, or not one ``along`` value per normal (before
-            version 0.2 an IndexError, or extra values ignored).
+            version 0.2 an IndexError, or extra values ignored), or not one window narrower
+            than pi per pair of normals (before, such an extra window was checked by the
+            final admission test without being searched, and a missing one not checked).
     """
     return closest_from_pairs(wheels, border_pairs(normals), list(along), target, tolerance)
 
@@ -834,13 +834,20 @@ def closest_from_pairs(
     ``j`` holds circles ``2j`` and ``2j + 1``; ``along`` has one value per circle), and
     :func:`closest_from_search_wheels` with each wheel's window apart from its normals.
 
-    Raises ValueError when ``along`` does not hold two values per pair, or ``wheels`` not
-    one window per pair.
+    A free window (pi or wider) in ``wheels`` admits every ICR and is left out, as
+    :func:`border_search_input` leaves it out.  Raises ValueError when ``along`` does not
+    hold two values per pair, or the other windows are not one per pair.
     """
-    if len(wheels) != len(pairs):
-        raise ValueError(f"{len(wheels)} windows for {len(pairs)} pairs of border normals")
+    if len(along) != 2 * len(pairs):
+        raise ValueError(f"{len(along)} dot products for {len(pairs)} wheels' two borders")
+    windows = [window for window in wheels if not window[3] - window[2] >= _PI]
+    if len(windows) != len(pairs):
+        raise ValueError(
+            f"windows narrower than pi for {len(windows)} wheels, border normals for"
+            f" {len(pairs)}: give each constrained wheel's window, in the order of its normals"
+        )
     return closest_from_search_wheels(
-        [SearchWheel.of(window, pair) for window, pair in zip(wheels, pairs, strict=True)],
+        [SearchWheel.of(window, pair) for window, pair in zip(windows, pairs, strict=True)],
         along,
         target,
         tolerance,
