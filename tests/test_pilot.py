@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 from wmr_limit.batch import LogRequest, replay_to_folder
 from wmr_limit.io.base import CommandSample
 from wmr_limit.kinematics import Twist, odometry
-from wmr_limit.pilot import Odometer, PilotLaw, PilotMode, Pose, pilot_command
+from wmr_limit.pilot import Odometer, PilotLaw, PilotMode, Pose, make_pose, pilot_command
 from wmr_limit.replay import ReplayOptions, integrate_path, replay
 from wmr_limit.robot import PilotGains, paper_robot
 from wmr_limit.samples import fig9_log
@@ -295,3 +295,8 @@ def test_odometer_refuses_wheel_values_of_another_robot(
     with pytest.raises(ValueError, match="the robot has 4 wheels"):
         odometer.twist(steer, speed)
     assert odometer.pose == Pose(0.0, 0.0, 0.0)  # unmoved
+
+
+def test_make_pose_is_a_pose() -> None:
+    made = make_pose((1.0, -2.0, 0.5))
+    assert type(made) is Pose and made == Pose(1.0, -2.0, 0.5) and made.yaw == 0.5

@@ -15,9 +15,8 @@ same ICR, driven in opposite directions.
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Final, NamedTuple, SupportsFloat
 
 import numpy as np
@@ -64,12 +63,19 @@ class Twist(NamedTuple):
         return hypot(self.vx, self.vy)
 
 
-make_twist: Final[Callable[[tuple[float, float, float]], Twist]] = functools.partial(
-    tuple.__new__, Twist
-)
-"""``Twist`` from the tuple ``(vx, vy, omega)``: equal to ``Twist(vx, vy, omega)``, without
-the NamedTuple's ``__new__``, a Python function even when compiled (a few thousand
-instructions a call; the replay's loop builds several Twists and Poses a tick)."""
+# Final: compiled, C statics (a class name is looked up in the module's dict at each use).
+_tuple_new: Final = tuple.__new__
+_twist: Final = Twist
+
+
+def make_twist(values: tuple[float, float, float]) -> Twist:
+    """``Twist`` from the tuple ``(vx, vy, omega)``: equal to ``Twist(vx, vy, omega)``, without
+    the NamedTuple's ``__new__``, a Python function even when compiled (a few thousand
+    instructions a call; the replay's loop builds several Twists and Poses a tick).
+
+    A function, not a ``functools.partial`` of ``tuple.__new__``: compiled, it is a C call,
+    where a partial is an interpreter call that joins its arguments into a new tuple."""
+    return _tuple_new(_twist, values)
 
 
 def wheel_velocity(robot: Robot, twist: Twist, index: int) -> tuple[float, float]:

@@ -32,9 +32,8 @@ dropped and reported in ``flags`` as ``bounds_conflict``.
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from math import cos, sin, sqrt
 from typing import Final, Literal, NamedTuple, SupportsFloat
@@ -485,10 +484,11 @@ class Limiter:
             total += drive_values[i]
         if not _finite(total):
             self._check_state(state)
-        if type(total) is not float or type(desired[0] + desired[1] + desired[2]) is not float:
-            raise _NotPlainFloatsError  # see _limit_any
         vx_des, vy_des, omega_des = desired
-        if not _finite(vx_des + vy_des + omega_des):
+        desired_sum = vx_des + vy_des + omega_des
+        if type(total) is not float or type(desired_sum) is not float:
+            raise _NotPlainFloatsError  # see _limit_any
+        if not _finite(desired_sum):
             raise LimiterError(f"desired command {tuple(desired)} is not finite")
         options = self.options
         scale = self._scale
@@ -837,10 +837,17 @@ class Limiter:
         return intervals
 
 
-_new_result: Final[Callable[[tuple[object, ...]], StepResult]] = functools.partial(
-    tuple.__new__, StepResult
-)
-"""``StepResult`` from a tuple of its fields, without the Python-level ``__new__``."""
+# Final: compiled, C statics (a class name is looked up in the module's dict at each use).
+_tuple_new: Final = tuple.__new__
+_step_result: Final = StepResult
+
+
+def _new_result(fields: tuple[object, ...]) -> StepResult:
+    """``StepResult`` from a tuple of its fields, without the Python-level ``__new__``.
+
+    A function, not a ``functools.partial`` of ``tuple.__new__``: compiled, it is a C call,
+    where a partial is an interpreter call that joins its arguments into a new tuple."""
+    return _tuple_new(_step_result, fields)
 
 
 def astuple_window(window: SteeringWindow) -> tuple[float, float, float, float, float]:

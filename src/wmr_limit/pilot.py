@@ -33,9 +33,8 @@ over one period, with the heading at the period's midpoint (as
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from enum import Enum
 from typing import Final, NamedTuple
 
@@ -72,11 +71,14 @@ class Pose(NamedTuple):
     yaw: float
 
 
-make_pose: Final[Callable[[tuple[float, float, float]], Pose]] = functools.partial(
-    tuple.__new__, Pose
-)
-"""``Pose`` from the tuple ``(x, y, yaw)``, equal to ``Pose(x, y, yaw)``; see
-:data:`~wmr_limit.kinematics.make_twist`."""
+_tuple_new: Final = tuple.__new__
+_pose: Final = Pose
+
+
+def make_pose(values: tuple[float, float, float]) -> Pose:
+    """``Pose`` from the tuple ``(x, y, yaw)``, equal to ``Pose(x, y, yaw)``; see
+    :func:`~wmr_limit.kinematics.make_twist`."""
+    return _tuple_new(_pose, values)
 
 
 def pilot_command(reference: Pose, feedforward: Twist, pose: Pose, gains: PilotGains) -> Twist:
