@@ -144,6 +144,29 @@ def test_the_odometer_is_integrate_path_of_odometry(
     np.testing.assert_allclose(np.array(poses_seen), np.column_stack([x, y, yaw]), atol=1e-9)
 
 
+@given(
+    st.lists(
+        st.tuples(
+            st.lists(st.floats(-4.0, 4.0), min_size=4, max_size=4),
+            st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4),
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
+def test_move_is_advance_without_making_the_pose(
+    wheels: list[tuple[list[float], list[float]]],
+) -> None:
+    """What the loop runs (move, then x, y, yaw) and the public advance and pose: the same
+    floats to the last bit, tick by tick."""
+    advanced, moved = Odometer(ROBOT), Odometer(ROBOT)
+    for angles, speeds_ in wheels:
+        returned = advanced.advance(angles, speeds_)
+        assert moved.move(angles, speeds_) is None
+        assert type(returned) is Pose and type(moved.pose) is Pose
+        assert returned == advanced.pose == moved.pose == (moved.x, moved.y, moved.yaw)
+
+
 # -- in a replay ----------------------------------------------------------------------------
 
 

@@ -75,7 +75,7 @@ _tuple_new: Final = tuple.__new__
 _pose: Final = Pose
 
 
-def make_pose(values: tuple[float, float, float]) -> Pose:
+def make_pose(values: tuple[float, ...]) -> Pose:
     """``Pose`` from the tuple ``(x, y, yaw)``, equal to ``Pose(x, y, yaw)``; see
     :func:`~wmr_limit.kinematics.make_twist`."""
     return _tuple_new(_pose, values)
@@ -118,8 +118,15 @@ class PilotLaw:
 
     def command(self, reference: Pose, feedforward: Twist, pose: Pose) -> Twist:
         """See :func:`pilot_command`."""
-        x_ref, y_ref, yaw_ref = reference
         x, y, yaw = pose
+        return self.command_at(reference, feedforward, x, y, yaw)
+
+    def command_at(
+        self, reference: Pose, feedforward: Twist, x: float, y: float, yaw: float
+    ) -> Twist:
+        """:meth:`command` for the pose ``(x, y, yaw)`` given as floats (an
+        :class:`Odometer`'s ``x``, ``y`` and ``yaw``: the loop makes no :class:`Pose`)."""
+        x_ref, y_ref, yaw_ref = reference
         heading_error = remainder(yaw_ref - yaw, _TWO_PI)
         dx = x_ref - x
         dy = y_ref - y
@@ -177,9 +184,14 @@ class Odometer:
     of the wheel states after the tick (least squares, Eq. 5), heading at the midpoint: the
     same pose as :func:`wmr_limit.replay.integrate_path` of
     :func:`~wmr_limit.kinematics.odometry`, computed one tick at a time.
+
+    The pose is held as three floats, ``x``, ``y`` (m) and ``yaw`` (rad, unwrapped), which
+    :meth:`move` updates; :attr:`pose` makes them a :class:`Pose`.  (Compiled, they are C
+    doubles, and the per-tick loop reads them without making a Pose: a NamedTuple made at C
+    level is a call into the interpreter, two a piloted tick.)
     """
 
-    __slots__ = ("_columns", "_period", "_robot", "pose")
+    __slots__ = ("_columns", "_period", "_robot", "x", "y", "yaw")
 
     def __init__(self, robot: Robot) -> None:
         rows: list[list[float]] = odometry_matrix(robot).tolist()  # 3 x 2N
@@ -190,14 +202,24 @@ class Odometer:
         )  # fmt: skip
         self._period = robot.period
         self._robot = robot
-        self.pose = Pose(0.0, 0.0, 0.0)
+        self.x = 0.0
+        self.y = 0.0
+        self.yaw = 0.0
+
+    @property
+    def pose(self) -> Pose:
+        """The pose now (start frame): x, y in m, yaw in rad."""
+        return make_pose((self.x, self.y, self.yaw))
 
     def __reduce__(self) -> tuple[type[Odometer], tuple[Robot], Pose]:
         """Pickle and copy as the robot and the pose (compiled classes have no ``__dict__``)."""
         return (Odometer, (self._robot,), self.pose)
 
     def __setstate__(self, pose: Pose) -> None:
-        self.pose = Pose(*pose)
+        x, y, yaw = pose
+        self.x = float(x)
+        self.y = float(y)
+        self.yaw = float(yaw)
 
     def twist(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Twist:
         """The least-squares rigid twist of wheels at ``steer`` (rad) driving at
@@ -221,6 +243,13 @@ class Odometer:
 
     def advance(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> Pose:
         """Move the pose by one period with the wheels' twist; returns the new pose."""
+        self.move(steer, wheel_speed)
+        return self.pose
+
+    def move(self, steer: Sequence[float], wheel_speed: Sequence[float]) -> None:
+        """:meth:`advance` without making the new :class:`Pose`: ``x``, ``y`` and ``yaw``
+        move by one period with the twist of wheels at ``steer`` (rad) driving at
+        ``wheel_speed`` (signed ground speeds, m/s)."""
         # The body of twist(), inlined: this runs twice per tick of a piloted replay.
         columns = self._columns
         _check_wheels(len(columns), steer, wheel_speed)
@@ -237,16 +266,10 @@ class Odometer:
             vx += column.xx * along + column.xy * across
             vy += column.yx * along + column.yy * across
             omega += column.wx * along + column.wy * across
-        x, y, yaw = self.pose
         period = self._period
-        heading = yaw + 0.5 * omega * period
+        heading = self.yaw + 0.5 * omega * period
         cos_h = math.cos(heading)
         sin_h = math.sin(heading)
-        self.pose = make_pose(
-            (
-                x + (vx * cos_h - vy * sin_h) * period,
-                y + (vx * sin_h + vy * cos_h) * period,
-                yaw + omega * period,
-            )
-        )
-        return self.pose
+        self.x += (vx * cos_h - vy * sin_h) * period
+        self.y += (vx * sin_h + vy * cos_h) * period
+        self.yaw += omega * period

@@ -159,16 +159,17 @@ class UnlimitedPipeline:
         """One tick of ``command`` (the log's), piloted towards ``reference`` when given."""
         servo = self.servo
         if reference is not None:
-            pose = self.odometer.pose
-            command = self.pilot_law.command(reference, command, pose)
+            odometer = self.odometer
+            x, y, yaw = odometer.x, odometer.y, odometer.yaw
+            command = self.pilot_law.command_at(reference, command, x, y, yaw)
             self.put_pilot(command)
-            self.put_pose(pose)
+            self.put_pose((x, y, yaw))
         steer_des, speed_des = self.geometry.inverse_kinematics(command, self.reference_des)
         self.reference_des = steer_des
         servo.advance(steer_des, speed_des)
         self.saturated += servo.any_saturated
         if reference is not None:
-            self.odometer.advance(servo.steer, servo.speed)
+            self.odometer.move(servo.steer, servo.speed)
         self.put_steer_des(steer_des)
         self.put_steer(servo.steer)
         self.put_steer_rate(servo.steer_rate)
@@ -252,10 +253,10 @@ def run_loop(
             if pipeline_unl is not None:
                 pipeline_unl.tick(command, reference)
             if reference is not None:
-                pose = odometer_lim.pose
-                command = pilot_law.command(reference, command, pose)
+                x, y, yaw = odometer_lim.x, odometer_lim.y, odometer_lim.yaw
+                command = pilot_law.command_at(reference, command, x, y, yaw)
                 put_pilot(command)
-                put_pose(pose)
+                put_pose((x, y, yaw))
             # Limited pipeline.
             state = log_states[i] if log_states is not None else sim_state
             started = perf()
@@ -267,7 +268,7 @@ def run_loop(
                 servo_lim.advance(result.steer_set, result.wheel_speed_set)
             saturated_lim += servo_lim.any_saturated
             if reference is not None:
-                odometer_lim.advance(servo_lim.steer, servo_lim.speed)
+                odometer_lim.move(servo_lim.steer, servo_lim.speed)
             # Record.
             opt = result.command
             put_vx(opt.vx)
