@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 
 from wmr_limit.batch import LogRequest, replay_to_folder
 from wmr_limit.io.base import CommandSample
-from wmr_limit.kinematics import Twist, odometry
+from wmr_limit.kinematics import Twist, make_twist, odometry
 from wmr_limit.pilot import Odometer, PilotLaw, PilotMode, Pose, make_pose, pilot_command
 from wmr_limit.replay import ReplayOptions, integrate_path, replay
 from wmr_limit.robot import PilotGains, paper_robot
@@ -158,13 +158,32 @@ def test_move_is_advance_without_making_the_pose(
     wheels: list[tuple[list[float], list[float]]],
 ) -> None:
     """What the loop runs (move, then x, y, yaw) and the public advance and pose: the same
-    floats to the last bit, tick by tick."""
+    floats to the last bit, tick by tick, as the midpoint rule written out here on the
+    odometer's twist (the pose was computed so before it was held as three floats)."""
     advanced, moved = Odometer(ROBOT), Odometer(ROBOT)
+    x = y = yaw = 0.0
     for angles, speeds_ in wheels:
+        vx, vy, omega = moved.twist(angles, speeds_)
+        heading = yaw + 0.5 * omega * T
+        x, y, yaw = (
+            x + (vx * math.cos(heading) - vy * math.sin(heading)) * T,
+            y + (vx * math.sin(heading) + vy * math.cos(heading)) * T,
+            yaw + omega * T,
+        )
         returned = advanced.advance(angles, speeds_)
         assert moved.move(angles, speeds_) is None
         assert type(returned) is Pose and type(moved.pose) is Pose
         assert returned == advanced.pose == moved.pose == (moved.x, moved.y, moved.yaw)
+        assert [v.hex() for v in moved.pose] == [v.hex() for v in (x, y, yaw)]
+
+
+def test_the_odometer_pose_can_be_set_and_makes_from_any_iterable() -> None:
+    odometer = Odometer(ROBOT)
+    odometer.pose = Pose(1.0, -2.0, 0.5)
+    assert (odometer.x, odometer.y, odometer.yaw) == (1.0, -2.0, 0.5)
+    assert odometer.advance((0.0,) * 4, (0.0,) * 4) == Pose(1.0, -2.0, 0.5)  # standing
+    assert make_pose([1.0, 2.0, 3.0]) == make_pose(v for v in (1.0, 2.0, 3.0)) == (1.0, 2.0, 3.0)
+    assert type(make_twist([0.1, 0.2, 0.3])) is Twist
 
 
 # -- in a replay ----------------------------------------------------------------------------

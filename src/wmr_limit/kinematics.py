@@ -16,7 +16,7 @@ same ICR, driven in opposite directions.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Final, NamedTuple, SupportsFloat
 
 import numpy as np
@@ -68,15 +68,16 @@ _tuple_new: Final = tuple.__new__
 _twist: Final = Twist
 
 
-def make_twist(values: tuple[float, ...]) -> Twist:
+def make_twist(values: Iterable[float]) -> Twist:
     """``Twist`` from the tuple ``(vx, vy, omega)``: equal to ``Twist(vx, vy, omega)``, without
     the NamedTuple's ``__new__``, a Python function even when compiled (a few thousand
     instructions a call; the replay's loop builds several Twists and Poses a tick).
 
     A function, not a ``functools.partial`` of ``tuple.__new__``: compiled, it is a C call,
     where a partial is an interpreter call that joins its arguments into a new tuple.  Typed
-    ``tuple[float, ...]``, not three floats: compiled, a fixed-length tuple parameter is a C
-    struct, and a tuple object passed from Python would be unboxed into it and made anew."""
+    ``Iterable[float]``, not a tuple of three floats: compiled, a fixed-length tuple parameter
+    is a C struct, and a tuple object passed from Python would be unboxed into it and made
+    anew (and, like the partial, it takes any iterable, on both kernels)."""
     return _tuple_new(_twist, values)
 
 

@@ -34,7 +34,7 @@ over one period, with the heading at the period's midpoint (as
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from enum import Enum
 from typing import Final, NamedTuple
 
@@ -75,7 +75,7 @@ _tuple_new: Final = tuple.__new__
 _pose: Final = Pose
 
 
-def make_pose(values: tuple[float, ...]) -> Pose:
+def make_pose(values: Iterable[float]) -> Pose:
     """``Pose`` from the tuple ``(x, y, yaw)``, equal to ``Pose(x, y, yaw)``; see
     :func:`~wmr_limit.kinematics.make_twist`."""
     return _tuple_new(_pose, values)
@@ -210,6 +210,10 @@ class Odometer:
     def pose(self) -> Pose:
         """The pose now (start frame): x, y in m, yaw in rad."""
         return make_pose((self.x, self.y, self.yaw))
+
+    @pose.setter
+    def pose(self, pose: Pose) -> None:
+        self.__setstate__(pose)
 
     def __reduce__(self) -> tuple[type[Odometer], tuple[Robot], Pose]:
         """Pickle and copy as the robot and the pose (compiled classes have no ``__dict__``)."""
