@@ -119,16 +119,18 @@ def test_heading_errors_are_taken_the_short_way_round() -> None:
     assert command.omega == pytest.approx(-0.1)
 
 
-@given(
-    st.lists(
-        st.tuples(
-            st.lists(st.floats(-4.0, 4.0), min_size=4, max_size=4),
-            st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4),
-        ),
-        min_size=1,
-        max_size=30,
-    )
+wheel_ticks = st.lists(
+    st.tuples(
+        st.lists(st.floats(-4.0, 4.0), min_size=4, max_size=4),
+        st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4),
+    ),
+    min_size=1,
+    max_size=30,
 )
+"""Ticks of the paper robot's four wheels: (steering angles in rad, wheel speeds in m/s)."""
+
+
+@given(wheel_ticks)
 def test_the_odometer_is_integrate_path_of_odometry(
     wheels: list[tuple[list[float], list[float]]],
 ) -> None:
@@ -144,16 +146,7 @@ def test_the_odometer_is_integrate_path_of_odometry(
     np.testing.assert_allclose(np.array(poses_seen), np.column_stack([x, y, yaw]), atol=1e-9)
 
 
-@given(
-    st.lists(
-        st.tuples(
-            st.lists(st.floats(-4.0, 4.0), min_size=4, max_size=4),
-            st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4),
-        ),
-        min_size=1,
-        max_size=30,
-    )
-)
+@given(wheel_ticks)
 def test_move_is_advance_without_making_the_pose(
     wheels: list[tuple[list[float], list[float]]],
 ) -> None:
